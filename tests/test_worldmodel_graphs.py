@@ -70,6 +70,17 @@ def test_straight_through_sample_is_binary_with_a_gradient():
         gumbel_sigmoid(logits, tau=0.0)
 
 
+def test_batched_masks_draw_independently_per_sample_in_training_only():
+    mask = BernoulliMask((2, 3), init_logit=0.0)
+    torch.manual_seed(0)
+    draws = mask(batch=64)  # (64, 2, 3)
+    assert draws.shape == (64, 2, 3)
+    assert draws.std(0).min() > 0.1  # every entry varies across the batch
+    mask.eval()
+    hard = mask(batch=4)
+    assert hard.shape == (4, 2, 3) and torch.equal(hard, mask.hard().expand(4, 2, 3))
+
+
 def test_metrics_count_added_and_missing_edges():
     true = np.array([[1, 0], [1, 1]], bool)
     learned = np.array([[1, 1], [0, 1]], bool)

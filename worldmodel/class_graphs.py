@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import torch
 from torch import nn
@@ -15,13 +15,18 @@ THETA_OFF_LOGIT = -10.0  # theta edges stay off until latent parameters are lear
 
 @dataclass(frozen=True)
 class TemplateSample:
-    """One draw of every class template mask (soft in training, hard in evaluation)."""
+    """One draw of every class template mask per batch element (soft in training, hard in evaluation)."""
 
-    state: torch.Tensor  # (k, n, n) [class, target, source]
-    action: torch.Tensor  # (k, n)
-    theta: torch.Tensor  # (k, n)
-    reward_state: torch.Tensor  # (k, n)
-    reward_action: torch.Tensor  # (k,)
+    state: torch.Tensor  # (B, k, n, n) [sample, class, target, source]
+    action: torch.Tensor  # (B, k, n)
+    theta: torch.Tensor  # (B, k, n)
+    reward_state: torch.Tensor  # (B, k, n)
+    reward_action: torch.Tensor  # (B, k)
+
+    def per_object(self, classes: torch.Tensor) -> TemplateSample:
+        """The masks of each object's class: ``classes`` (B, K) int64 (no padding ids) -> fields (B, K, ...)."""
+        rows = torch.arange(classes.shape[0], device=classes.device)[:, None]  # (B, 1)
+        return TemplateSample(*(getattr(self, f.name)[rows, classes] for f in fields(self)))
 
 
 class ClassTemplateMasks(nn.Module):
@@ -44,8 +49,10 @@ class ClassTemplateMasks(nn.Module):
         """The masks step 1 learns (the theta mask is learned later)."""
         return self.state, self.action, self.reward_state, self.reward_action
 
-    def forward(self) -> TemplateSample:
-        return TemplateSample(self.state(), self.action(), self.theta(), self.reward_state(), self.reward_action())
+    def forward(self, batch: int) -> TemplateSample:
+        """Draw every mask for ``batch`` samples."""
+        masks = (self.state, self.action, self.theta, self.reward_state, self.reward_action)
+        return TemplateSample(*(mask(batch) for mask in masks))
 
     def l1(self) -> torch.Tensor:
         """Step-1 sparsity penalty: expected edge count of the learned masks, summed over classes."""

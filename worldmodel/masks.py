@@ -12,15 +12,18 @@ from torch import nn
 
 
 def gumbel_sigmoid(
-    logits: torch.Tensor, tau: float = 1.0, hard: bool = False, generator: torch.Generator | None = None
+    logits: torch.Tensor, tau: float = 1.0, hard: bool = False, generator: torch.Generator | None = None,
+    batch: int | None = None,
 ) -> torch.Tensor:
-    """A relaxed Bernoulli sample of ``sigmoid(logits)``, same shape as ``logits``.
+    """A relaxed Bernoulli sample of ``sigmoid(logits)``: shape ``logits.shape``, or ``(batch, *logits.shape)``
+    with one independent draw per batch element.
 
     With ``hard=True`` the forward value is the thresholded sample and the gradient that of the soft one.
     """
     if tau <= 0:
         raise ValueError(f"tau must be positive, got {tau}")
-    u = torch.rand(logits.shape, generator=generator, device=logits.device, dtype=logits.dtype)
+    shape = logits.shape if batch is None else (batch, *logits.shape)
+    u = torch.rand(shape, generator=generator, device=logits.device, dtype=logits.dtype)
     u = u.clamp(1e-6, 1 - 1e-6)
     soft = torch.sigmoid((logits + torch.log(u) - torch.log1p(-u)) / tau)
     if not hard:
@@ -66,8 +69,14 @@ class BernoulliMask(nn.Module):
         self.frozen.fill_(True)
         self.logits.requires_grad_(False)
 
-    def forward(self) -> torch.Tensor:
-        """A mask sample: soft (or straight-through) in training, hard in evaluation or when frozen."""
+    def forward(self, batch: int | None = None) -> torch.Tensor:
+        """A mask sample: soft (or straight-through) in training, hard in evaluation or when frozen.
+
+        With ``batch``, shape ``(batch, *shape)``: one draw per sample in training, so that the mask gradient
+        averages over the batch and no single draw removes a parent from a whole batch (which would reward
+        the predictors for leaning on redundant, correlated inputs); the hard mask is broadcast.
+        """
         if not self.training or bool(self.frozen):
-            return self.hard()
-        return gumbel_sigmoid(self.logits, self.tau, hard=self.straight_through)
+            hard = self.hard()
+            return hard if batch is None else hard.expand(batch, *hard.shape)
+        return gumbel_sigmoid(self.logits, self.tau, hard=self.straight_through, batch=batch)

@@ -136,10 +136,11 @@ class FactoredWorldModel(nn.Module):
         c = classes.clamp_min(0)
         onehot = nn.functional.one_hot(c, self.spec.num_classes).to(states.dtype) * valid[..., None]
         alpha, bound = self.bind(states, onehot, valid, action)  # (B, K), (B, K, A)
-        parents = torch.einsum("bkls,bksd->bklsd", masks.state[c], states)  # (B, K, n, n, d)
+        own = masks.per_object(c)  # fields (B, K, ...)
+        parents = torch.einsum("bkls,bksd->bklsd", own.state, states)  # (B, K, n, n, d)
         inputs = [
             rearrange(parents, "b k l s d -> b k l (s d)"),
-            masks.action[c][..., None] * bound[:, :, None, :],  # (B, K, n, A)
+            own.action[..., None] * bound[:, :, None, :],  # (B, K, n, A)
             repeat(onehot, "b k c -> b k n c", n=n),
         ]
         if self.context_dim:
@@ -149,8 +150,8 @@ class FactoredWorldModel(nn.Module):
         next_states, h_dyn = self.dynamics(torch.cat(inputs, dim=-1), None if hidden is None else hidden.dynamics)
         reward_inputs = torch.cat(
             [
-                rearrange(masks.reward_state[c][..., None] * states, "b k n d -> b k (n d)"),
-                masks.reward_action[c][..., None] * bound,
+                rearrange(own.reward_state[..., None] * states, "b k n d -> b k (n d)"),
+                own.reward_action[..., None] * bound,
                 onehot,
             ],
             dim=-1,
@@ -171,7 +172,7 @@ class FactoredWorldModel(nn.Module):
     ) -> Unroll:
         """Predict ``T`` steps, feeding the true states (teacher forcing) or the model's own predictions.
 
-        The masks are sampled once for the whole sequence.
+        The masks are sampled once per sequence (independently for each of the ``B`` sequences).
         """
         B, T = actions.shape[:2]
         K = states.shape[2]
@@ -179,7 +180,7 @@ class FactoredWorldModel(nn.Module):
             valid = repeat(valid, "b k -> b t k", t=T + 1)
         if teacher_forcing and states.shape[1] < T + 1:
             raise ValueError(f"teacher forcing needs {T + 1} states, got {states.shape[1]}")
-        masks, current = self.masks(), states[:, 0]
+        masks, current = self.masks(B), states[:, 0]
         hidden = self.initial_hidden(B, K) if self.recurrent else None
         predicted, rewards, alphas = [], [], []
         for t in range(T):
