@@ -1,15 +1,21 @@
-"""Grouped layers: one independent set of weights per group (attribute), applied in one batched einsum."""
+"""Grouped layers: one independent set of weights per group (attribute), applied as one batched matmul.
+
+Inside a predictor the activations are kept group-major, ``(G, N, features)``, so that every layer is a single
+``baddbmm`` without the permute-and-copy an einsum over ``(N, G, features)`` would make at each layer; the
+predictor converts from and to ``(..., G, features)`` once per call.
+"""
 
 from __future__ import annotations
 
 import math
 
 import torch
+from einops import rearrange
 from torch import nn
 
 
 class GroupedLinear(nn.Module):
-    """``G`` independent linear maps: ``(..., G, in) -> (..., G, out)``."""
+    """``G`` independent linear maps: ``(G, N, in) -> (G, N, out)``."""
 
     def __init__(self, groups: int, in_features: int, out_features: int) -> None:
         super().__init__()
@@ -18,11 +24,11 @@ class GroupedLinear(nn.Module):
         self.bias = nn.Parameter(torch.empty(groups, out_features).uniform_(-bound, bound))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return torch.einsum("...gi,gio->...go", x, self.weight) + self.bias
+        return torch.baddbmm(self.bias[:, None, :], x, self.weight)
 
 
 class GroupedGRUCell(nn.Module):
-    """``G`` independent GRU cells (the ``torch.nn.GRUCell`` equations): inputs ``(..., G, in)``, state ``(..., G, H)``."""
+    """``G`` independent GRU cells (the ``torch.nn.GRUCell`` equations): inputs ``(G, N, in)``, state ``(G, N, H)``."""
 
     def __init__(self, groups: int, in_features: int, hidden: int) -> None:
         super().__init__()
@@ -32,7 +38,7 @@ class GroupedGRUCell(nn.Module):
     def forward(self, x: torch.Tensor, h: torch.Tensor | None) -> torch.Tensor:
         """``h=None`` is a zero state, computed without the hidden-to-hidden product."""
         xr, xz, xn = self.input_map(x).chunk(3, dim=-1)
-        hr, hz, hn = (self.hidden_map.bias if h is None else self.hidden_map(h)).chunk(3, dim=-1)
+        hr, hz, hn = (self.hidden_map.bias[:, None, :] if h is None else self.hidden_map(h)).chunk(3, dim=-1)
         r, z = torch.sigmoid(xr + hr), torch.sigmoid(xz + hz)
         n = torch.tanh(xn + r * hn)
         return (1 - z) * n if h is None else (1 - z) * n + z * h
@@ -58,5 +64,13 @@ class FactoredPredictor(nn.Module):
 
     def forward(self, x: torch.Tensor, h: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
         """``x`` (..., G, in), ``h`` (..., G, H) or None (zero state) -> ``(y (..., G, out), h' (..., G, H))``."""
-        h = self.gru(self.encode(x), h)
-        return self.decode(h), h
+        lead = x.shape[:-2]
+        x = rearrange(x.reshape(-1, *x.shape[-2:]), "n g i -> g n i")
+        if h is not None:
+            h = rearrange(h.reshape(-1, *h.shape[-2:]), "n g h -> g n h")
+        h = self.gru(self.encode(x), h)  # (G, N, H)
+        y = self.decode(h)  # (G, N, out)
+        return (
+            rearrange(y, "g n o -> n g o").reshape(*lead, *y.shape[::2]),
+            rearrange(h, "g n h -> n g h").reshape(*lead, *h.shape[::2]),
+        )
