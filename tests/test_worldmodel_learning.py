@@ -37,8 +37,8 @@ def test_tiny_class_template_graph_is_recovered(world_files):
     train(step1, data, steps=400)
     learned = graphs_recovery(step1.graphs(), world.graphs())["class0"]
     assert start >= 6  # the dense start is far from the truth
-    # within 400 steps all but at most one of the 15 possible edges are right (600 steps do no better)
-    assert learned["shd"] <= 1, (step1.graphs().class_templates[0].edges(), world.graphs().class_templates[0].edges())
+    # within 400 steps every one of the 15 possible edges is right (seeds 0, 1 and 2 all recover it exactly)
+    assert learned["shd"] == 0, (step1.graphs().class_templates[0].edges(), world.graphs().class_templates[0].edges())
 
 
 def test_action_binding_finds_the_moved_object(world_files, tmp_path):

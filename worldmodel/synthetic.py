@@ -3,14 +3,17 @@
 Every object has ``n`` attributes; attributes 0 and 1 are a position. Each class draws its own sparse class
 template graph; an attribute is one of four kinds:
 
-- position (0 and 1): ``s' = 0.9 s + 0.5 tanh(u)`` (held near the centre, so that it never sticks to a wall)
+- position (0 and 1): ``s' = 0.8 s + 0.3 u`` (held near the centre, so that it never sticks to a wall)
 - static (a colour, say): ``s' = s``
-- decaying: ``s' = 0.6 s + 0.8 tanh(u)``
-- driven (no self edge): ``s' = tanh(u)``
+- decaying: ``s' = 0.6 s + 0.5 u``
+- driven (no self edge): ``s' = 0.8 u``
 
-where ``u`` is a weighted sum of the attribute's parents, of the bound action's effect part (when the class
-template has the action edge), of the object's latent parameter (theta edge) and, when objects are in
-contact, of the other object's attributes through the interaction pattern of the two classes.
+plus Gaussian noise, where ``u = sum_j w_j tanh(s_j)`` over the attribute's parents, plus the bound action's
+effect part (when the class template has the action edge), the object's latent parameter (theta edge) and,
+when objects are in contact, the other object's ``tanh(s_j)`` through the interaction pattern of the two
+classes. The effects add up outside the nonlinearity so that every true edge stays detectable: with one
+``tanh`` around the whole sum, a strong parent saturated it and hid a weak one (an edge then explained
+under 0.1 nats of the next state, and step 1 dropped it in every setting we tried).
 
 An action is ``(pick_x, pick_y, effect_1, ..., effect_d)``: it acts on the object nearest to the pick point
 (the known action binding). The data policy draws pick points uniformly, so that in single-object data the
@@ -154,15 +157,16 @@ class SyntheticWorld:
         bound[target] = action[2:]
         gaps = np.linalg.norm(states[:, None, :2] - states[None, :, :2], axis=-1)  # (K, K)
         contacts = (gaps < CONTACT_RADIUS) & valid[:, None] & valid[None, :] & ~np.eye(len(states), dtype=bool)
-        drive = np.einsum("knj,kj->kn", self.parents[c], states)
+        squashed = np.tanh(states)  # (K, n)
+        drive = np.einsum("knj,kj->kn", self.parents[c], squashed)
         drive += np.einsum("knd,kd->kn", self.action_weights[c], bound) + self.theta_weights[c] * theta[:, None]
-        drive += np.einsum("kmnj,km,mj->kn", self.interaction_weights[c[:, None], c[None, :]], contacts, states)
+        drive += np.einsum("kmnj,km,mj->kn", self.interaction_weights[c[:, None], c[None, :]], contacts, squashed)
         kind = self.kinds[c]  # (K, n)
         noise = rng.normal(0.0, NOISE, size=states.shape)
         new = np.select(
             [kind == 0, kind == 1, kind == 2],
-            [0.9 * states + 0.5 * np.tanh(drive) + noise, states, 0.6 * states + 0.8 * np.tanh(drive) + noise],
-            np.tanh(drive) + noise,
+            [0.8 * states + 0.3 * drive + noise, states, 0.6 * states + 0.5 * drive + noise],
+            0.8 * drive + noise,
         )
         rewards = (self.reward_weights[c] * np.tanh(states)).sum(-1) + (self.reward_action_weights[c] * bound).sum(-1)
         new = np.where(valid[:, None], new, 0.0).astype(np.float32)
