@@ -112,7 +112,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("outputs/benchmarks/worldmodel"))
     parser.add_argument("--episodes", type=int, default=300, help="training episodes per synthetic file")
     parser.add_argument("--steps1", type=int, default=3500, help="optimiser steps of step 1")
-    parser.add_argument("--steps2", type=int, default=1000, help="optimiser steps of step 2.1")
+    parser.add_argument("--steps2", type=int, default=3000, help="optimiser steps of step 2.1")
     parser.add_argument("--sparsity", type=float, default=0.005)
     parser.add_argument("--warmup", type=int, default=1500, help="sparsity warm-up steps of step 1")
     parser.add_argument("--threads", type=int, default=1)

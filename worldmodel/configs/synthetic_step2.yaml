@@ -2,7 +2,7 @@
 # Data: daft-worldmodel synthetic --out datasets/synthetic_multi.h5 --objects 2:4 --episodes 300 --seed 1
 seed_everything: 0
 trainer:
-  max_epochs: 40
+  max_epochs: 90    # about 3000 optimiser steps: the binding keeps improving on near-ties
   check_val_every_n_epoch: 10
   gradient_clip_val: 1.0
   enable_progress_bar: false
