@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch
 import yaml
+from rerun.chunk import RrdReader
 
 from worldmodel import DAFTWorldModel, SyntheticWorld
 from worldmodel.cli import main
@@ -43,11 +44,18 @@ def test_fit_resume_bind_load_and_test(tmp_path, files):
     single, multi = files
     step1 = config(tmp_path, "step1", {"class_path": "worldmodel.training.ClassLearning", "init_args": {"mlp_hidden": 8, "gru_hidden": 8}},
                    {"train_path": str(single)}, max_steps=4)
-    main(["fit", "--config", step1])
+    recording = tmp_path / "step1.rrd"
+    main(["fit", "--config", step1, "--rerun.path", str(recording), "--rerun.every_n_steps", "1"])
     last = tmp_path / "step1" / "last.ckpt"
     assert torch.load(last, weights_only=True)["global_step"] == 4
     main(["fit", "--config", step1, "--trainer.max_steps", "8", "--ckpt_path", "last"])
     assert torch.load(last, weights_only=True)["global_step"] == 8  # resumed, not restarted
+    logged = {}
+    for chunk in RrdReader(str(recording)).stream():
+        logged.setdefault(str(chunk.entity_path), set()).update(chunk.timeline_names)
+    for path in ("/metrics/train/loss", "/metrics/train/sparsity", "/metrics/val/loss", "/metrics/graph/edges_class0"):
+        assert "step" in logged.get(path, set()), sorted(logged)
+    assert "step" in logged["/graphs/class0"]  # the class template graphs as they were at each validation
 
     step2 = config(tmp_path, "step2", {"class_path": "worldmodel.training.ActionBindingLearning", "init_args": {"init_from": str(last)}},
                    {"train_path": str(multi), "test_path": str(multi)}, max_steps=4)
@@ -72,3 +80,10 @@ def test_step2_rejects_a_bad_start(tmp_path, files):
         main(["fit", "--config", step2])
     with pytest.raises(ValueError, match="cannot read world-model checkpoint"):
         DAFTWorldModel.load(tmp_path / "missing.ckpt")
+
+
+def test_rerun_training_log_rejects_a_bad_interval():
+    from worldmodel.rerun_training import RerunTraining
+
+    with pytest.raises(ValueError, match="every_n_steps"):
+        RerunTraining("x.rrd", every_n_steps=0)

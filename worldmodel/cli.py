@@ -3,6 +3,7 @@
     daft-worldmodel synthetic --out datasets/synthetic_single.h5 --objects 1 --episodes 300 --seed 0
     daft-worldmodel fit --config worldmodel/configs/synthetic_step1.yaml
     daft-worldmodel fit --config worldmodel/configs/synthetic_step1.yaml --ckpt_path last   # resume
+    daft-worldmodel fit --config worldmodel/configs/synthetic_step1.yaml --rerun.path step1.rrd   # curves, graphs
     daft-worldmodel show --ckpt CKPT --data FILE.h5 --episodes 0:2 --out graphs.rrd
 """
 
@@ -14,14 +15,16 @@ import sys
 from lightning.pytorch.cli import LightningCLI
 
 from worldmodel.datamodule import SymbolicTrajectoryData
+from worldmodel.rerun_training import RerunTraining
 from worldmodel.training import WorldModelModule
 
 
 class WorldModelCLI(LightningCLI):
-    """LightningCLI with the data layout linked into the model."""
+    """LightningCLI with the data layout linked into the model and a switchable Rerun log of the training."""
 
     def add_arguments_to_parser(self, parser) -> None:
         parser.link_arguments("data.data_spec", "model.init_args.data_spec", apply_on="instantiate")
+        parser.add_lightning_class_args(RerunTraining, "rerun")
 
 
 def cli_main(args: list[str] | None = None) -> WorldModelCLI:

@@ -12,7 +12,7 @@ import rerun.blueprint as rrb
 from data.datasets import open_checked
 from worldmodel.api import DAFTWorldModel
 from worldmodel.datamodule import read_arrays
-from worldmodel.graphs import ClassTemplateGraph
+from worldmodel.graphs import ClassTemplateGraph, DAFTGraphs
 
 APP_ID = "daft-worldmodel"
 COLUMN_GAP = 300.0  # horizontal distance between the t and t+1 node columns, graph view units
@@ -31,6 +31,14 @@ def graph_nodes(graph: ClassTemplateGraph) -> tuple[list[str], list[str], np.nda
         [[COLUMN_GAP / 2, -ROW_GAP * 1.5], [COLUMN_GAP / 2, n * ROW_GAP + ROW_GAP * 0.5], [-COLUMN_GAP / 2, (n - 1) * ROW_GAP / 2]],
     ])
     return ids, labels, positions
+
+
+def log_class_graphs(stream: rr.RecordingStream, graphs: DAFTGraphs, static: bool = False) -> None:
+    """Log every class template graph under ``graphs/<class>`` (at the stream's current time unless ``static``)."""
+    for graph in graphs.class_templates:
+        ids, labels, positions = graph_nodes(graph)
+        stream.log(f"graphs/{graph.class_name}", rr.GraphNodes(ids, labels=labels, positions=positions, show_labels=True), static=static)
+        stream.log(f"graphs/{graph.class_name}", rr.GraphEdges(graph.edges(), graph_type="directed"), static=static)
 
 
 def parse_episodes(text: str, num_episodes: int) -> list[int]:
@@ -82,10 +90,7 @@ def record(ckpt: str, data: str, episodes: str, out: str) -> Path:
     path = Path(out)
     stream = rr.RecordingStream(APP_ID)
     stream.save(path, default_blueprint=blueprint)
-    for graph in graphs.class_templates:
-        ids, labels, positions = graph_nodes(graph)
-        stream.log(f"graphs/{graph.class_name}", rr.GraphNodes(ids, labels=labels, positions=positions, show_labels=True), static=True)
-        stream.log(f"graphs/{graph.class_name}", rr.GraphEdges(graph.edges(), graph_type="directed"), static=True)
+    log_class_graphs(stream, graphs, static=True)
     for e in chosen:
         rows = slice(int(starts[e]), int(ends[e]))
         objects, valid = arrays["objects"][rows], arrays["valid"][rows]
