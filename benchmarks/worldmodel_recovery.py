@@ -28,8 +28,6 @@ from worldmodel.metrics import graphs_recovery
 from worldmodel.synthetic import SyntheticWorld, write_hdf5
 from worldmodel.training import ActionBindingLearning, ClassLearning
 
-EVAL_WINDOW = 10  # steps of the open-loop evaluation windows
-
 
 def sprites_implied(names: tuple[str, ...], class_names: tuple[str, ...]) -> DAFTGraphs:
     """What the sprite physics implies: position from itself and its velocity, velocity from itself (floor
@@ -64,27 +62,27 @@ def fit(module: L.LightningModule, data: SymbolicTrajectoryData, steps: int, ckp
     return ckpt_dir / "last.ckpt"
 
 
-def held_out(ckpt: Path, test_path: str, attributes: list[str] | None) -> dict[str, float]:
-    """Binding accuracy and 1-step / 10-step errors of a checkpoint on a held-out file."""
-    data = SymbolicTrajectoryData(test_path, window=EVAL_WINDOW, batch_size=256, attributes=attributes, val_fraction=0.0,
+def held_out(ckpt: Path, test_path: str, attributes: list[str] | None, window: int) -> dict[str, float]:
+    """Binding accuracy and 1-step / ``window``-step errors of a checkpoint on a held-out file."""
+    data = SymbolicTrajectoryData(test_path, window=window, batch_size=256, attributes=attributes, val_fraction=0.0,
                                   test_path=test_path)
     module = ActionBindingLearning.load_from_checkpoint(ckpt, weights_only=True)
     trainer = L.Trainer(logger=False, enable_progress_bar=False, enable_model_summary=False)
     metrics = trainer.test(module, data, verbose=False)[0]
     return {"binding_acc": metrics.get("test/binding_acc", float("nan")), "mse_1": metrics["test/state_mse"],
-            "mse_10": metrics["test/open_loop_mse"]}
+            "mse_open_loop": metrics["test/open_loop_mse"]}
 
 
 def chain(
     single: str, multi: str, test: str, out: Path, seed: int, steps1: int, steps2: int,
-    attributes: list[str] | None, step1_options: dict,
+    attributes: list[str] | None, step1_options: dict, window: int = 10,
 ) -> tuple[Path, dict[str, float]]:
     data1 = SymbolicTrajectoryData(single, window=1, batch_size=256, attributes=attributes, val_fraction=0.0)
     L.seed_everything(seed, verbose=False)
     ckpt1 = fit(ClassLearning(data1.data_spec, **step1_options), data1, steps1, out / "step1", seed)
     data2 = SymbolicTrajectoryData(multi, window=1, batch_size=256, attributes=attributes, val_fraction=0.0)
     ckpt2 = fit(ActionBindingLearning(data2.data_spec, str(ckpt1)), data2, steps2, out / "step2", seed)
-    return ckpt2, held_out(ckpt2, test, attributes)
+    return ckpt2, held_out(ckpt2, test, attributes, window)
 
 
 def synthetic(seed: int, args: argparse.Namespace) -> dict:
@@ -116,6 +114,8 @@ def main() -> None:
     parser.add_argument("--sparsity", type=float, default=0.005)
     parser.add_argument("--warmup", type=int, default=1500, help="sparsity warm-up steps of step 1")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--eval-window", type=int, default=10,
+                        help="open-loop steps of the scene evaluation (at most the shortest test episode)")
     parser.add_argument("--skip-synthetic", action="store_true")
     for scene in ("sprites", "stacking"):
         for part in ("single", "multi", "test"):
@@ -131,7 +131,7 @@ def main() -> None:
             r = synthetic(seed, args)
             results["synthetic"].append(r)
             print(f"| {seed} | {list(r['shd'].values())} | {list(r['f1'].values())} | {r['binding_acc']:.3f} | "
-                  f"{r['mse_1']:.4f} | {r['mse_10']:.4f} |", flush=True)
+                  f"{r['mse_1']:.4f} | {r['mse_open_loop']:.4f} |", flush=True)
         exact = sum(all(v == 0 for v in r["shd"].values()) for r in results["synthetic"])
         print(f"\nexact recovery (SHD 0 in every class): {exact} of {len(args.seeds)} seeds")
     for scene in ("sprites", "stacking"):
@@ -139,18 +139,18 @@ def main() -> None:
         if not all(files):
             continue
         results[scene] = []
-        print(f"\n{scene} (symbolic)\n| seed | binding acc vs action_target | 1-step MSE | 10-step MSE |\n|---|---|---|---|")
+        print(f"\n{scene} (symbolic)\n| seed | binding acc vs action_target | 1-step MSE | {args.eval_window}-step MSE |\n|---|---|---|---|")
         for seed in args.seeds:
             out = args.out / f"{scene}_seed{seed}"
             ckpt, scores = chain(*files, out, seed, args.steps1, args.steps2, getattr(args, f"{scene}_attributes"),
-                                 {"sparsity_weight": args.sparsity, "sparsity_warmup": args.warmup})
+                                 {"sparsity_weight": args.sparsity, "sparsity_warmup": args.warmup}, args.eval_window)
             learned = DAFTWorldModel.load(ckpt).graphs()
             learned.save(out / "learned_graphs.json")
             implied = sprites_implied(learned.class_templates[0].attribute_names, learned.class_names)
             save_figure(learned, out / "learned_graphs.png", implied if scene == "sprites" else None)
             results[scene].append({"seed": seed, **scores})
-            print(f"| {seed} | {scores['binding_acc']:.3f} | {scores['mse_1']:.4f} | {scores['mse_10']:.4f} |", flush=True)
-        for key in ("binding_acc", "mse_1", "mse_10"):
+            print(f"| {seed} | {scores['binding_acc']:.3f} | {scores['mse_1']:.4f} | {scores['mse_open_loop']:.4f} |", flush=True)
+        for key in ("binding_acc", "mse_1", "mse_open_loop"):
             values = np.array([r[key] for r in results[scene]])
             print(f"{key}: {values.mean():.4f} +- {values.std():.4f}")
     args.out.mkdir(parents=True, exist_ok=True)
