@@ -18,6 +18,7 @@ import rerun as rr
 import torch
 from torch.nn import functional as F
 
+from data.recording import RecordingCallback
 from perception.base import ObjectCentricModule
 from perception.encode import encode_episode, episode_frames
 from perception.outputs import ObjectsOutput
@@ -61,7 +62,7 @@ def _unbatch(out: ObjectsOutput, index: int | tuple[int, ...]) -> ObjectsOutput:
     return ObjectsOutput(**{k: (v[index] if v is not None else None) for k, v in vars(out).items()})
 
 
-class RerunCallback(pl.Callback):
+class RerunCallback(RecordingCallback):
     """At each validation, log a few held-out images, their decomposition and the metric curves to a ``.rrd`` file.
 
     Args:
@@ -69,18 +70,12 @@ class RerunCallback(pl.Callback):
         num_images: held-out images logged per validation (the first of validation loader 0).
     """
 
-    def __init__(self, path: str | None = None, num_images: int = 4) -> None:
-        super().__init__()
-        self.path, self.num_images = path, num_images
-        self.rec: rr.RecordingStream | None = None
-        self.images: torch.Tensor | None = None
+    application_id = APPLICATION_ID
 
-    def setup(self, trainer: pl.Trainer, pl_module: pl.LightningModule, stage: str) -> None:
-        if self.path is None or self.rec is not None or trainer.global_rank != 0:
-            return
-        os.makedirs(os.path.dirname(os.path.abspath(self.path)), exist_ok=True)
-        self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=f"{stage}-{os.getpid()}")
-        self.rec.save(self.path)  # before any log: a stream without a sink buffers in memory
+    def __init__(self, path: str | None = None, num_images: int = 4) -> None:
+        super().__init__(path)
+        self.num_images = num_images
+        self.images: torch.Tensor | None = None
 
     def on_validation_batch_start(self, trainer, pl_module, batch, batch_idx, dataloader_idx=0) -> None:
         if self.rec is not None and self.images is None and dataloader_idx == 0:
@@ -95,16 +90,8 @@ class RerunCallback(pl.Callback):
         self.rec.log("val", annotation(out.slots.shape[1]), static=True)
         for i in range(out.slots.shape[0]):
             log_decomposition(self.rec, f"val/image_{i}", self.images[i], _unbatch(out, i), pl_module)
-        for name, value in trainer.callback_metrics.items():
-            if value.numel() == 1:
-                self.rec.log(f"metrics/{name}", rr.Scalars(float(value)))
+        self.log_metrics(trainer)
         self.rec.flush()
-
-    def teardown(self, trainer: pl.Trainer, pl_module: pl.LightningModule, stage: str) -> None:
-        if self.rec is not None:
-            self.rec.flush()
-            self.rec.disconnect()
-            self.rec = None
 
 
 def show_episodes(model: ObjectCentricModule, data_path: str | os.PathLike, episodes: Sequence[int], out_path: str | os.PathLike,
