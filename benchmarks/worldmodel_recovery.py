@@ -59,7 +59,7 @@ def fit(module: L.LightningModule, data: SymbolicTrajectoryData, steps: int, ckp
         enable_model_summary=False, gradient_clip_val=1.0, limit_val_batches=0,
     )
     trainer.fit(module, data)
-    return ckpt_dir / "last.ckpt"
+    return Path(checkpoint.last_model_path)  # not always last.ckpt: an older one gets a version suffix
 
 
 def held_out(ckpt: Path, test_path: str, attributes: list[str] | None, window: int) -> dict[str, float]:
@@ -75,11 +75,13 @@ def held_out(ckpt: Path, test_path: str, attributes: list[str] | None, window: i
 
 def chain(
     single: str, multi: str, test: str, out: Path, seed: int, steps1: int, steps2: int,
-    attributes: list[str] | None, step1_options: dict, window: int = 10,
+    attributes: list[str] | None, step1_options: dict, window: int = 10, resume: bool = False,
 ) -> tuple[Path, dict[str, float]]:
-    data1 = SymbolicTrajectoryData(single, window=1, batch_size=256, attributes=attributes, val_fraction=0.0)
-    L.seed_everything(seed, verbose=False)
-    ckpt1 = fit(ClassLearning(data1.data_spec, **step1_options), data1, steps1, out / "step1", seed)
+    ckpt1 = out / "step1" / "last.ckpt"
+    if not (resume and ckpt1.exists()):
+        data1 = SymbolicTrajectoryData(single, window=1, batch_size=256, attributes=attributes, val_fraction=0.0)
+        L.seed_everything(seed, verbose=False)
+        ckpt1 = fit(ClassLearning(data1.data_spec, **step1_options), data1, steps1, out / "step1", seed)
     data2 = SymbolicTrajectoryData(multi, window=1, batch_size=256, attributes=attributes, val_fraction=0.0)
     ckpt2 = fit(ActionBindingLearning(data2.data_spec, str(ckpt1)), data2, steps2, out / "step2", seed)
     return ckpt2, held_out(ckpt2, test, attributes, window)
@@ -93,9 +95,10 @@ def synthetic(seed: int, args: argparse.Namespace) -> dict:
     for name, objects, episodes, data_seed in (("single", 1, args.episodes, 1000 + seed), ("multi", (2, 4), args.episodes, 2000 + seed),
                                                 ("test", (2, 4), args.episodes // 3, 3000 + seed)):
         files[name] = str(out / f"{name}.h5")
-        write_hdf5(files[name], world, world.generate(episodes, 30, objects, data_seed, max_objects=4), data_seed)
+        if not (args.resume and Path(files[name]).exists()):
+            write_hdf5(files[name], world, world.generate(episodes, 30, objects, data_seed, max_objects=4), data_seed)
     ckpt, scores = chain(files["single"], files["multi"], files["test"], out, seed, args.steps1, args.steps2, None,
-                         {"sparsity_weight": args.sparsity, "sparsity_warmup": args.warmup})
+                         {"sparsity_weight": args.sparsity, "sparsity_warmup": args.warmup}, resume=args.resume)
     model = DAFTWorldModel.load(ckpt)
     model.graphs().save(out / "learned_graphs.json")
     save_figure(model.graphs(), out / "learned_graphs.png", world.graphs())
@@ -117,6 +120,8 @@ def main() -> None:
     parser.add_argument("--eval-window", type=int, default=10,
                         help="open-loop steps of the scene evaluation (at most the shortest test episode)")
     parser.add_argument("--skip-synthetic", action="store_true")
+    parser.add_argument("--resume", action="store_true",
+                        help="reuse the data files and finished step-1 checkpoints already in --out (after a kill)")
     for scene in ("sprites", "stacking"):
         for part in ("single", "multi", "test"):
             parser.add_argument(f"--{scene}-{part}", default=None, help=f"{scene} {part} file (symbolic mode)")
@@ -143,7 +148,8 @@ def main() -> None:
         for seed in args.seeds:
             out = args.out / f"{scene}_seed{seed}"
             ckpt, scores = chain(*files, out, seed, args.steps1, args.steps2, getattr(args, f"{scene}_attributes"),
-                                 {"sparsity_weight": args.sparsity, "sparsity_warmup": args.warmup}, args.eval_window)
+                                 {"sparsity_weight": args.sparsity, "sparsity_warmup": args.warmup}, args.eval_window,
+                                 args.resume)
             learned = DAFTWorldModel.load(ckpt).graphs()
             learned.save(out / "learned_graphs.json")
             implied = sprites_implied(learned.class_templates[0].attribute_names, learned.class_names)
