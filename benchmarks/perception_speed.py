@@ -14,6 +14,7 @@ same loss and gradients before timing. Each measurement runs in a fresh process 
 from __future__ import annotations
 
 import argparse
+import math
 import multiprocessing as mp
 import resource
 import sys
@@ -72,13 +73,18 @@ class EagerSlotAutoEncoder(nn.Module):
         sa.gru = nn.GRUCell(d, d)
         sa.mlp = nn.Sequential(nn.Linear(d, a["slot_mlp_dim"]), nn.ReLU(), nn.Linear(a["slot_mlp_dim"], d))
         dchans = a["decoder_channels"]
+        dstrides = a.get("decoder_strides") or [1] * len(dchans)
+        up = math.prod(dstrides)
+        self.broadcast = (h // up, w // up)  # the decoder tiles the slots on this grid, then upsamples
         dec.pos, dec.pos.proj = Namespace(), nn.Linear(4, d)
         dec.convs = nn.Sequential(
-            *[m for ci, co in zip([d, *dchans[:-1]], dchans) for m in (nn.ConvTranspose2d(ci, co, dk, 1, dk // 2), nn.ReLU())],
+            *[m for ci, co, s in zip([d, *dchans[:-1]], dchans, dstrides)
+              for m in (nn.ConvTranspose2d(ci, co, dk, s, dk // 2, output_padding=s - 1), nn.ReLU())],
             nn.ConvTranspose2d(dchans[-1], c + 1, 3, 1, 1),
         )
         self.encoder, self.decoder, self.slot_attention = enc, dec, sa
         self.register_buffer("grid", grid(h, w), persistent=False)
+        self.register_buffer("decoder_grid", grid(*self.broadcast), persistent=False)
 
     def forward(self, image: torch.Tensor, slots: torch.Tensor) -> torch.Tensor:
         enc, sa, dec = self.encoder, self.slot_attention, self.decoder
@@ -94,7 +100,7 @@ class EagerSlotAutoEncoder(nn.Module):
             slots = sa.gru(updates.reshape(-1, d), slots.reshape(-1, d)).reshape(b, n_slots, d)
             slots = slots + sa.mlp(sa.norm_mlp(slots))
         h, w = self.res
-        z = slots.reshape(b * n_slots, 1, 1, d).expand(-1, h, w, -1) + dec.pos.proj(self.grid)
+        z = slots.reshape(b * n_slots, 1, 1, d).expand(-1, *self.broadcast, -1) + dec.pos.proj(self.decoder_grid)
         out = dec.convs(z.permute(0, 3, 1, 2)).reshape(b, n_slots, -1, h, w)
         rgb, alpha = out[:, :, :-1], out[:, :, -1:].softmax(1)
         return (rgb * alpha).sum(1)

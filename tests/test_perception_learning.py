@@ -44,12 +44,15 @@ def scenes(tmp_path_factory) -> str:
     return write_squares(tmp_path_factory.mktemp("learn") / "squares.h5", episodes=64, steps=8, size=16, side=5)
 
 
-def test_loss_falls_within_a_few_steps(scenes):
-    trace, held_out, black = train(scenes, 60)
+def test_loss_falls_and_objects_separate_within_a_few_steps(scenes):
+    trace, held_out, black = train(scenes, 150)
     first, last = trace.mse[0], sum(trace.mse[-10:]) / 10
     assert last < 0.6 * first, (first, last)
     assert held_out["val/mse"] < 1.1 * black  # at least as good as predicting the background everywhere
-    assert -1.0 <= held_out["val/fg_ari"] <= 1.0 and 0.0 <= held_out["val/tracking"] <= 1.0
+    # untrained models of this size score 0.05-0.06 on these scenes (seeds 0-2); seeded at 0, 150 steps reach 0.35
+    # (seeds 1 and 2 are slower: 0.11-0.12)
+    assert held_out["val/fg_ari"] >= 0.2, held_out
+    assert 0.0 <= held_out["val/tracking"] <= 1.0
 
 
 @pytest.mark.slow

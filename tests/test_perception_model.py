@@ -9,6 +9,7 @@ from torch.utils.data import DataLoader
 
 from perception import ObjectClassifier, SlotAttention, SlotAttentionAutoEncoder
 from perception.autoencoder import warmup_decay
+from perception.networks import BroadcastDecoder
 
 TINY = dict(resolution=(12, 16), num_slots=3, slot_dim=16, slot_mlp_dim=32, feature_dim=16, encoder_channels=(8, 8),
             encoder_kernel=3, decoder_channels=(8,), decoder_kernel=3, classifier_hidden=16, warmup_steps=2)
@@ -65,6 +66,18 @@ def test_output_contract_and_masks():
     assert out.pred_ids.shape == (2, 12, 16) and out.pred_ids.dtype == torch.int64
     with pytest.raises(ValueError, match="masks has shape"):
         type(out)(out.recon, out.masks[:, :2], out.slot_rgb, out.slots, out.class_logits).check_shapes()
+
+
+def test_coarse_broadcast_decoder_upsamples_to_the_image():
+    decoder = BroadcastDecoder(8, (12, 16), 3, channels=(8, 8), kernel_size=5, strides=(2, 2))
+    assert decoder.broadcast == (3, 4)  # (12, 16) / 4
+    rgb, alpha = decoder(torch.randn(2, 3, 8))
+    assert rgb.shape == (2, 3, 3, 12, 16) and alpha.shape == (2, 3, 1, 12, 16)
+    model = tiny(decoder_strides=(2,))
+    assert model.decoder.broadcast == (6, 8)
+    out = model(torch.rand(2, 3, 12, 16))
+    out.check_shapes()
+    assert torch.allclose(out.masks.sum(1), torch.ones(2, 1, 12, 16), atol=1e-5)
 
 
 def test_seeded_models_agree():

@@ -1,5 +1,8 @@
-# Slot Attention on sprites, small enough to train on two CPU cores: frames downsampled to 32x32, a 3x3
-# decoder, learnable slot queries (BO-QSA) and implicit differentiation for a stable, fast start.
+# Slot Attention on sprites, small enough to train on two CPU cores: frames downsampled to 32x32 (sprites about
+# 5 pixels across), learnable slot queries (BO-QSA) and implicit differentiation for a stable, fast start. The
+# decoder broadcasts each slot on an 8x8 grid and upsamples with two stride-2 transposed convolutions (the
+# CLEVR decoder of Locatello et al. in small), 0.42 instead of 0.63 s per batch-32 step on one thread. With
+# batch 16 (0.2 s per step) 30 minutes give ~7000 steps instead of ~2000.
 #   daft-perception fit --config perception/configs/slot_attention_sprites_cpu.yaml
 seed_everything: 0
 model:
@@ -14,22 +17,23 @@ model:
     encoder_channels: [32, 32, 32]
     encoder_kernel: 5
     decoder_channels: [32, 32]
-    decoder_kernel: 3
+    decoder_kernel: 5
+    decoder_strides: [2, 2]   # broadcast 8x8 -> 16x16 -> 32x32
     implicit_grad: true
     learned_init: true
     num_classes: 3          # circle, square, triangle
     classifier_hidden: 64
     lr: 0.001
-    warmup_steps: 500
+    warmup_steps: 300
     decay_rate: 0.5
-    decay_steps: 20000
+    decay_steps: 4000       # with warm-up 300: peak FG-ARI 0.91 vs 0.88 with 500 and 20000 (10-min probes)
     grad_clip_norm: 1.0
 data:
   train_path: datasets/perception/sprites_train.h5
   test_path: datasets/perception/sprites_test.h5
   resolution: [32, 32]
   val_fraction: 0.1
-  batch_size: 32
+  batch_size: 16
   sequence_length: 5
   max_val_frames: 256
   num_workers: 0
@@ -37,7 +41,7 @@ trainer:
   accelerator: cpu
   max_steps: 20000
   max_time: "00:00:30:00"   # the CPU budget of the issue
-  val_check_interval: 100
+  val_check_interval: 300   # ~75 s of training between validations
   check_val_every_n_epoch: null
   default_root_dir: outputs/slot_attention_sprites_cpu
   logger:
@@ -46,4 +50,4 @@ trainer:
       save_dir: outputs/slot_attention_sprites_cpu
 checkpoint:
   dirpath: outputs/slot_attention_sprites_cpu/checkpoints
-  every_n_train_steps: 100
+  every_n_train_steps: 300
