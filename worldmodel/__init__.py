@@ -1,17 +1,20 @@
 """DAFT world model: class template graphs, factored dynamics and reward, action binding.
 
 Public API: ``DAFTWorldModel`` (load, graphs, rollout), the graph structures (``DAFTGraphs`` and friends), the
-training steps (``ClassLearning``, ``ActionBindingLearning``) with their data (``SymbolicTrajectoryData``),
+training steps (``ClassLearning``, ``ActionBindingLearning``, ``InteractionLearning``) with their data (``SymbolicTrajectoryData``),
 the synthetic ground truth (``SyntheticWorld``) and the recovery metrics.
 """
 
 from worldmodel.api import DAFTWorldModel
 from worldmodel.datamodule import SymbolicTrajectoryData, TrajectoryBatch
 from worldmodel.graphs import ClassTemplateGraph, DAFTGraphs, DynamicInteractionGraph, InteractionPatternGraph
+from worldmodel.interaction_model import InteractionWorldModel
+from worldmodel.interactions import DynamicGraphEncoder
 from worldmodel.metrics import binding_accuracy, edge_f1, graphs_recovery, open_loop_error, structural_hamming_distance
 from worldmodel.spec import DataSpec
 from worldmodel.synthetic import SyntheticWorld
 from worldmodel.training import ActionBindingLearning, ClassLearning, WorldModelModule
+from worldmodel.training_interactions import InteractionLearning
 
 __all__ = [
     "ActionBindingLearning",
@@ -20,8 +23,11 @@ __all__ = [
     "DAFTGraphs",
     "DAFTWorldModel",
     "DataSpec",
+    "DynamicGraphEncoder",
     "DynamicInteractionGraph",
+    "InteractionLearning",
     "InteractionPatternGraph",
+    "InteractionWorldModel",
     "SymbolicTrajectoryData",
     "SyntheticWorld",
     "TrajectoryBatch",

@@ -49,10 +49,14 @@ def synthetic_main(argv: list[str]) -> None:
     parser.add_argument("--max-objects", type=int, default=None, help="slots per frame (default: the largest count)")
     parser.add_argument("--classes", type=int, default=3)
     parser.add_argument("--attributes", type=int, default=5)
+    parser.add_argument("--theta", action="store_true", help="latent parameters with theta edges (step 2.2)")
+    parser.add_argument("--interactions", action="store_true", help="contact-triggered interaction patterns (step 2.2)")
     args = parser.parse_args(argv)
     low, _, high = args.objects.partition(":")
     objects = int(low) if not high else (int(low), int(high))
-    world = SyntheticWorld.sample(args.world_seed, args.classes, args.attributes)
+    world = SyntheticWorld.sample(
+        args.world_seed, args.classes, args.attributes, theta=args.theta, interactions=args.interactions
+    )
     arrays = world.generate(args.episodes, args.steps, objects, args.seed, args.max_objects)
     write_hdf5(args.out, world, arrays, args.seed)
     print(args.out)

@@ -22,6 +22,7 @@ from worldmodel.graphs import DAFTGraphs
 from worldmodel.spec import DataSpec
 
 STEP_KEYS = ("actions", "rewards", "action_targets")
+CONTACTS_KEY = "contacts"  # per-step (K, K) ground-truth contacts, read only when asked for (step 2.2 metrics)
 FRAME_KEYS = ("objects", "valid", "classes")
 MIN_STD = 1e-6  # below this an attribute is treated as constant and left unscaled
 
@@ -36,6 +37,7 @@ class TrajectoryBatch:
     actions: torch.Tensor  # (B, T, *action_shape)
     rewards: torch.Tensor  # (B, T) float32
     action_targets: torch.Tensor  # (B, T) int64, -1 where no object was moved
+    contacts: torch.Tensor | None = None  # (B, T, K, K) bool, objects in contact during each step (if read)
 
 
 class WindowDataset(Dataset):
@@ -51,7 +53,7 @@ class WindowDataset(Dataset):
         s, T = int(self.starts[i]), self.window
         item = {key: self.arrays[key][s : s + T + 1] for key in ("objects", "valid")}
         item["classes"] = self.arrays["classes"][s]
-        item.update({key: self.arrays[key][s : s + T] for key in STEP_KEYS})
+        item.update({key: self.arrays[key][s : s + T] for key in (*STEP_KEYS, CONTACTS_KEY) if key in self.arrays})
         return item
 
 
@@ -61,9 +63,11 @@ def collate(items: list[dict[str, torch.Tensor]]) -> TrajectoryBatch:
 
 
 def read_arrays(
-    path: str | Path, attributes: list[str] | None, features_key: str | None, attribute_dim: int
+    path: str | Path, attributes: list[str] | None, features_key: str | None, attribute_dim: int, contacts: bool = False
 ) -> tuple[dict[str, torch.Tensor], tuple[str, ...], tuple[str, ...]]:
-    """The per-row arrays of a file: ``(arrays, attribute names, class names)``; errors name the problem."""
+    """The per-row arrays of a file: ``(arrays, attribute names, class names)``; errors name the problem.
+
+    With ``contacts`` the ground-truth ``contacts`` (N, K, K) are read too."""
     with open_checked(path) as f:
         meta = TrajectoryDataset(path, window=None, keys=FRAME_KEYS)
         names, class_names = meta.attribute_names, meta.class_names
@@ -88,7 +92,7 @@ def read_arrays(
                 )
             names = tuple(f"f{i}" for i in range(objects.shape[-1] // attribute_dim))
         arrays = {"objects": torch.from_numpy(np.asarray(objects, np.float32))}
-        for key in ("valid", "classes", *STEP_KEYS):
+        for key in ("valid", "classes", *STEP_KEYS, *([CONTACTS_KEY] if contacts else [])):
             arrays[key] = torch.from_numpy(f[key][()])
     bad = arrays["classes"][arrays["valid"]]
     if bad.numel() and (bad.min() < 0 or bad.max() >= len(class_names)):
@@ -118,6 +122,7 @@ class SymbolicTrajectoryData(L.LightningDataModule):
         standardize: scale every attribute and the reward to zero mean and unit variance (training statistics).
         val_fraction: share of training episodes held out for validation when no ``val_path`` is given.
         num_workers: DataLoader workers.
+        contacts: also read the ground-truth ``contacts`` into ``TrajectoryBatch.contacts`` (interaction metrics).
     """
 
     def __init__(
@@ -136,6 +141,7 @@ class SymbolicTrajectoryData(L.LightningDataModule):
         standardize: bool = True,
         val_fraction: float = 0.1,
         num_workers: int = 0,
+        contacts: bool = False,
     ) -> None:
         super().__init__()
         if window < 1 or stride < 1 or batch_size < 1 or not 0 <= val_fraction < 1:
@@ -145,7 +151,9 @@ class SymbolicTrajectoryData(L.LightningDataModule):
             )
         self.window, self.batch_size, self.num_workers = window, batch_size, num_workers
         self.eval_window = eval_window or window
-        self.options = {"attributes": attributes, "features_key": features_key, "attribute_dim": attribute_dim}
+        self.options = {
+            "attributes": attributes, "features_key": features_key, "attribute_dim": attribute_dim, "contacts": contacts,
+        }
         self.arrays, names, class_names = read_arrays(train_path, **self.options)
         index = TrajectoryDataset(train_path, window=window, keys=FRAME_KEYS)
         train_episodes, val_episodes = holdout_episodes(index.num_episodes, 0.0 if val_path else val_fraction)

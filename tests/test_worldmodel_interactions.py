@@ -1,0 +1,220 @@
+"""Step 2.2: the dNRI edge encoder, interaction messages, latent parameters and their training module."""
+
+import lightning as L
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from worldmodel import ActionBindingLearning, ClassLearning, DataSpec, SymbolicTrajectoryData, SyntheticWorld
+from worldmodel.cli import main
+from worldmodel.interaction_model import InteractionWorldModel
+from worldmodel.interactions import DynamicGraphEncoder, bernoulli_kl, pair_mask, sample_edges
+from worldmodel.synthetic import write_hdf5
+from worldmodel.training import CORE_KEY
+from worldmodel.training_interactions import InteractionLearning, interaction_f1
+
+N_ATTR = 3
+
+
+def train(module, data, steps):
+    trainer = L.Trainer(
+        max_steps=steps, logger=False, enable_checkpointing=False, enable_progress_bar=False,
+        enable_model_summary=False, limit_val_batches=0, gradient_clip_val=1.0,
+    )
+    trainer.fit(module, data)
+
+
+def make_spec() -> dict:
+    names = tuple(f"a{i}" for i in range(N_ATTR))
+    return DataSpec(names, ("c0", "c1"), 1, "continuous", 2, [0.0] * N_ATTR, [1.0] * N_ATTR, 0.0, 1.0).to_dict()
+
+
+def test_encoder_shapes_masks_and_causal_prior():
+    torch.manual_seed(0)
+    encoder = DynamicGraphEncoder(object_features=5, hidden=8, gru_hidden=8)
+    B, T, K = 2, 4, 3
+    objects = torch.randn(B, T + 1, K, 5)
+    valid = torch.ones(B, T + 1, K, dtype=torch.bool)
+    valid[1, :, 2] = False  # an empty slot
+    out = encoder(objects, valid)
+    out.check_shapes(B, T, K)
+    assert out.prior_logits.dtype == out.posterior_logits.dtype == out.kl.dtype == torch.float32
+    assert out.mask.dtype == torch.bool
+    assert not out.mask[..., range(K), range(K)].any()  # no self edges
+    assert not out.mask[1, :, 2, :].any() and not out.mask[1, :, :, 2].any()  # nor edges of the empty slot
+    assert (out.kl >= 0).all() and (out.kl[1, :, 2] == 0).all()
+    changed = objects.clone()
+    changed[:, T] += 1.0  # only the last frame differs
+    again = encoder(changed, valid)
+    assert torch.allclose(again.prior_logits, out.prior_logits)  # the prior sees only the past
+    assert not torch.allclose(again.posterior_logits[:, T - 1], out.posterior_logits[:, T - 1])  # the posterior the future
+
+
+def test_edges_are_soft_in_training_and_binary_in_evaluation():
+    logits = torch.randn(4, 3, 3)
+    mask = pair_mask(torch.ones(4, 3, dtype=torch.bool))
+    soft = sample_edges(logits, mask, training=True)
+    hard = sample_edges(logits, mask, training=False)
+    assert ((soft > 0) & (soft < 1)).any() and (soft[~mask] == 0).all()
+    assert torch.equal(hard, (logits > 0).float() * mask)
+
+
+def test_kl_is_zero_when_posterior_equals_prior():
+    p, q = torch.randn(50), torch.randn(50)
+    assert torch.allclose(bernoulli_kl(p, p), torch.zeros(50), atol=1e-6)
+    reference = torch.distributions.kl_divergence(
+        torch.distributions.Bernoulli(logits=q), torch.distributions.Bernoulli(logits=p)
+    )
+    assert torch.allclose(bernoulli_kl(q, p), reference, atol=1e-5) and (bernoulli_kl(q, p) > 0).all()
+
+
+def test_an_edge_switched_off_removes_the_senders_influence():
+    torch.manual_seed(0)
+    core = InteractionWorldModel(make_spec(), mlp_hidden=8, gru_hidden=8, encoder_hidden=8, encoder_gru_hidden=8).eval()
+    classes = torch.tensor([[0, 1]])
+    states = torch.randn(1, 2, 2, N_ATTR, 1)
+    actions = torch.randn(1, 1, 2)
+    theta = torch.zeros(1, 2, 1)
+
+    def receiver_prediction(states, edge):
+        edges = torch.zeros(1, 1, 2, 2)
+        edges[0, 0, 1, 0] = edge  # sender 1 -> receiver 0
+        return core.unroll(states, classes, torch.ones(1, 2, dtype=torch.bool), actions, theta=theta, edges=edges).states[:, :, 0]
+
+    moved = states.clone()
+    moved[:, :, 1] += 2.0  # object 1 is elsewhere
+    assert torch.equal(receiver_prediction(states, 0.0), receiver_prediction(moved, 0.0))
+    assert not torch.allclose(receiver_prediction(states, 1.0), receiver_prediction(moved, 1.0))
+    with torch.no_grad():
+        core.patterns.logits.fill_(-5.0)  # an active edge without any pattern edge carries nothing either
+    assert torch.equal(receiver_prediction(states, 1.0), receiver_prediction(moved, 1.0))
+
+
+def test_theta_reaches_only_the_attributes_of_its_mask():
+    torch.manual_seed(0)
+    core = InteractionWorldModel(make_spec(), mlp_hidden=8, gru_hidden=8, encoder_hidden=8, encoder_gru_hidden=8).eval()
+    with torch.no_grad():
+        core.masks.theta.logits.fill_(-5.0)
+        core.masks.theta.logits[0, 2] = 5.0  # class 0: theta -> a2 only
+    classes, valid = torch.tensor([[0, 0]]), torch.ones(1, 2, dtype=torch.bool)
+    states, actions = torch.randn(1, 2, 2, N_ATTR, 1), torch.randn(1, 1, 2)
+    edges = torch.zeros(1, 1, 2, 2)
+    base = core.unroll(states, classes, valid, actions, theta=torch.zeros(1, 2, 1), edges=edges).states
+    other = core.unroll(states, classes, valid, actions, theta=torch.ones(1, 2, 1), edges=edges).states
+    changed = (other - base).abs().amax((0, 1, 2, 4)) > 1e-6  # (n,) per attribute
+    assert changed.tolist() == [False, False, True]
+
+
+def test_open_loop_unroll_infers_edges_from_the_prior_and_checks_inputs():
+    torch.manual_seed(0)
+    core = InteractionWorldModel(make_spec(), mlp_hidden=8, gru_hidden=8, theta_dim=2).eval()
+    B, T, K = 3, 4, 3
+    classes = torch.tensor([[0, 1, -1]] * B)
+    valid = classes >= 0
+    out = core.unroll(torch.randn(B, 1, K, N_ATTR, 1), classes, valid, torch.randn(B, T, 2), teacher_forcing=False)
+    assert out.edges.shape == (B, T, K, K) and out.theta.shape == (B, K, 2) and out.encoding is None
+    assert set(out.edges.unique().tolist()) <= {0.0, 1.0} and (out.edges[:, :, 2] == 0).all()
+    assert (out.theta == 0).all()  # one frame: no evidence, the prior mean
+    with pytest.raises(ValueError, match="theta must have shape"):
+        core.unroll(torch.randn(B, 1, K, N_ATTR, 1), classes, valid, torch.randn(B, T, 2), False, theta=torch.zeros(B, K, 1))
+    with pytest.raises(ValueError, match="edges must have shape"):
+        core.unroll(torch.randn(B, T + 1, K, N_ATTR, 1), classes, valid, torch.randn(B, T, 2), edges=torch.zeros(B, T, K))
+
+
+def test_interaction_f1():
+    mask = pair_mask(torch.ones(1, 3, dtype=torch.bool))
+    truth = torch.zeros(1, 3, 3, dtype=torch.bool)
+    truth[0, 0, 1] = truth[0, 1, 0] = True
+    assert interaction_f1(truth, truth, mask) == 1.0
+    assert torch.isclose(interaction_f1(mask, truth, mask), torch.tensor(2 * 2 / (6 + 2)))
+    assert interaction_f1(torch.zeros_like(truth), torch.zeros_like(truth), mask) == 1.0
+
+
+def test_init_from_must_be_a_step21_checkpoint(tmp_path):
+    with pytest.raises(ValueError, match="cannot read the step-2.1 checkpoint"):
+        InteractionLearning(make_spec(), str(tmp_path / "missing.ckpt"))
+    step1 = ClassLearning(make_spec(), mlp_hidden=8, gru_hidden=8)
+    path = tmp_path / "step1.ckpt"
+    torch.save({CORE_KEY: step1.core_config, "state_dict": step1.state_dict()}, path)
+    with pytest.raises(ValueError, match="no action binding"):
+        InteractionLearning(make_spec(), str(path))
+    torch.save({"state_dict": step1.state_dict()}, path)
+    with pytest.raises(ValueError, match="not a world-model checkpoint"):
+        InteractionLearning(make_spec(), str(path))
+
+
+def test_cli_fits_step22_from_a_step21_checkpoint_and_resumes(tmp_path):
+    world = SyntheticWorld.sample(0, num_classes=1, num_attributes=3, theta=True, interactions=True)
+    single, multi = tmp_path / "single.h5", tmp_path / "multi.h5"
+    write_hdf5(single, world, world.generate(4, 8, 1, seed=0), 0)
+    write_hdf5(multi, world, world.generate(6, 8, 2, seed=1), 1)
+    step1 = ClassLearning(SymbolicTrajectoryData(str(single), window=1, val_fraction=0.0).data_spec, mlp_hidden=8, gru_hidden=8)
+    path1, path2 = tmp_path / "step1.ckpt", tmp_path / "step2.ckpt"
+    torch.save({CORE_KEY: step1.core_config, "state_dict": step1.state_dict()}, path1)
+    step2 = ActionBindingLearning(SymbolicTrajectoryData(str(multi), window=1, val_fraction=0.0).data_spec, str(path1))
+    torch.save({CORE_KEY: step2.core_config, "state_dict": step2.state_dict()}, path2)
+    config = tmp_path / "step22.yaml"
+    config.write_text(yaml.safe_dump({
+        "seed_everything": 0,
+        "trainer": {
+            "max_steps": 3, "log_every_n_steps": 1, "enable_progress_bar": False, "enable_model_summary": False,
+            "limit_val_batches": 1, "val_check_interval": 3, "check_val_every_n_epoch": None,
+            "logger": {"class_path": "lightning.pytorch.loggers.CSVLogger", "init_args": {"save_dir": str(tmp_path), "name": "logs"}},
+            "callbacks": [{
+                "class_path": "lightning.pytorch.callbacks.ModelCheckpoint",
+                "init_args": {"dirpath": str(tmp_path / "step22"), "save_last": True},
+            }],
+        },
+        "model": {
+            "class_path": "worldmodel.training_interactions.InteractionLearning",
+            "init_args": {"init_from": str(path2), "encoder_hidden": 8, "encoder_gru_hidden": 8, "theta_hidden": 8},
+        },
+        "data": {"train_path": str(multi), "window": 3, "batch_size": 8, "val_fraction": 0.3, "contacts": True},
+    }))
+    main(["fit", "--config", str(config)])
+    last = tmp_path / "step22" / "last.ckpt"
+    checkpoint = torch.load(last, weights_only=True)
+    assert checkpoint["global_step"] == 3 and checkpoint[CORE_KEY]["theta_dim"] == 1
+    metrics = (tmp_path / "logs" / "version_0" / "metrics.csv").read_text().splitlines()[0].split(",")
+    assert {"val/edge_f1", "val/edge_f1_prior", "val/edge_f1_all_ones", "train/edge_kl", "train/theta_kl"} <= set(metrics)
+    frozen = checkpoint["state_dict"]["core.masks.state.logits"]
+    assert torch.equal(frozen, step2.state_dict()["core.masks.state.logits"])  # class templates stay as in step 2.1
+    main(["fit", "--config", str(config), "--trainer.max_steps", "5", "--ckpt_path", "last"])
+    assert torch.load(last, weights_only=True)["global_step"] == 5  # resumed
+    with pytest.raises(ValueError, match="already a step-2.2 checkpoint"):
+        InteractionLearning(step2.core_config["spec"], str(last))
+
+
+@pytest.mark.slow  # about a minute on two loaded cores
+def test_latent_parameters_are_inferred_from_unseen_trajectories(tmp_path):
+    torch.manual_seed(0)
+    world = SyntheticWorld.sample(3, num_classes=1, num_attributes=3, theta=True, interactions=True)
+    single, multi = tmp_path / "single.h5", tmp_path / "multi.h5"
+    write_hdf5(single, world, world.generate(60, 20, 1, seed=0), 0)
+    write_hdf5(multi, world, world.generate(100, 20, 2, seed=1), 1)
+    data1 = SymbolicTrajectoryData(str(single), window=1, batch_size=256, val_fraction=0.0)
+    step1 = ClassLearning(data1.data_spec, mlp_hidden=32, gru_hidden=32, lr=5e-3, sparsity_warmup=100)
+    train(step1, data1, 200)
+    path1, path2 = tmp_path / "step1.ckpt", tmp_path / "step2.ckpt"
+    torch.save({CORE_KEY: step1.core_config, "state_dict": step1.state_dict()}, path1)
+    data2 = SymbolicTrajectoryData(str(multi), window=1, batch_size=256, val_fraction=0.0)
+    step2 = ActionBindingLearning(data2.data_spec, str(path1), lr=3e-3)
+    train(step2, data2, 20)
+    torch.save({CORE_KEY: step2.core_config, "state_dict": step2.state_dict()}, path2)
+    data = SymbolicTrajectoryData(str(multi), window=8, batch_size=64, val_fraction=0.0)
+    step22 = InteractionLearning(
+        data.data_spec, str(path2), lr=3e-3, mask_lr=3e-3, encoder_hidden=16, encoder_gru_hidden=16, theta_hidden=32,
+        sparsity_warmup=200, kl_warmup=100,
+    )
+    train(step22, data, 400)
+    unseen = world.generate(20, 20, 2, seed=7)  # new episodes: new objects and parameter values
+    objects = torch.from_numpy(unseen["objects"]).view(20, 21, 2, 3)
+    valid = torch.from_numpy(unseen["valid"]).view(20, 21, 2)
+    classes = torch.from_numpy(unseen["classes"]).view(20, 21, 2)[:, 0]
+    step22.eval()
+    with torch.no_grad():
+        theta, _ = step22.core.infer_theta(step22.core.standardize(objects), classes, valid)
+    truth = unseen["theta"].reshape(20, 21, 2)[:, 0]
+    correlation = abs(np.corrcoef(theta[..., 0].numpy().ravel(), truth.ravel())[0, 1])
+    assert correlation > 0.7, correlation  # 0.85 seen; theta weight -0.86 on py against transition noise 0.2

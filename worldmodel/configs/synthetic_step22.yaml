@@ -1,0 +1,29 @@
+# Step 2.2 (interactions and latent parameters) on synthetic multi-object data, from the step-2.1 checkpoint.
+# Steps 1 and 2.1 first, on the same world (same --world-seed, with the same --theta --interactions flags):
+#   daft-worldmodel synthetic --theta --interactions --out datasets/synthetic_inter_single.h5 --objects 1 --episodes 300 --seed 0
+#   daft-worldmodel synthetic --theta --interactions --out datasets/synthetic_inter_multi.h5 --objects 2:4 --episodes 300 --seed 1
+#   (step 1 on the single-object file, step 2.1 on the multi-object one, then this config)
+seed_everything: 0
+trainer:
+  max_epochs: 40
+  check_val_every_n_epoch: 5
+  gradient_clip_val: 1.0
+  enable_progress_bar: false
+  logger:
+    class_path: lightning.pytorch.loggers.CSVLogger
+    init_args: {save_dir: outputs/worldmodel, name: synthetic_step22}
+  callbacks:
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args: {dirpath: outputs/worldmodel/synthetic_step22/checkpoints, save_last: true}
+model:
+  class_path: worldmodel.training_interactions.InteractionLearning
+  init_args:
+    init_from: outputs/worldmodel/synthetic_step2/checkpoints/last.ckpt
+    kl_weight: 0.9         # paper
+    sparsity_weight: 0.005 # per edge, per object-step (the paper's 0.2 is for a loss summed over a batch)
+data:
+  train_path: datasets/synthetic_inter_multi.h5
+  window: 8         # the encoders need a trajectory: the posterior reads the future, theta the whole window
+  eval_window: 10   # validation open-loop error over 10 steps (edges from the prior)
+  batch_size: 64
+  contacts: true    # interaction-edge F1 against the true contacts in validation

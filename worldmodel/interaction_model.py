@@ -1,0 +1,212 @@
+"""Factored dynamics with object interactions and latent parameters (paper Section 3.2.2, Step 2.2).
+
+Attribute ``l`` of object ``i`` additionally receives, through the ``context`` input of ``FactoredWorldModel``:
+
+- the messages ``sum_j e^t_{j->i} G_{C(i),C(j)}[l, :] * o_j^t`` of the objects with an active edge into ``i``
+  (the interaction pattern masks ``G``, one ``n x n`` matrix per ordered pair of classes), and
+- ``C(i).G_{theta -> s_l} * theta_i``, the object's latent parameters behind its class's theta mask.
+
+The edges ``e^t`` come from ``DynamicGraphEncoder`` (posterior with the true future, prior on the fly in open
+loop); ``theta_i`` is amortised from the object's own transitions over the window, so a new object needs no
+optimisation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from einops import rearrange, repeat
+from torch import nn
+
+from worldmodel.graphs import InteractionPatternGraph
+from worldmodel.interactions import DynamicGraphEncoder, EdgeEncoding, pair_mask, sample_edges
+from worldmodel.masks import BernoulliMask
+from worldmodel.model import FactoredWorldModel, Unroll
+
+
+@dataclass(frozen=True)
+class InteractionUnroll(Unroll):
+    """``Unroll`` with the interaction edges and latent parameters that produced it."""
+
+    edges: torch.Tensor  # (B, T, K, K) [sample, step, sender, receiver] edges used
+    edge_kl: torch.Tensor  # (B, T, K) KL(posterior || prior) into each receiver (zero without a posterior)
+    theta: torch.Tensor  # (B, K, D) latent parameters used
+    theta_kl: torch.Tensor  # (B, K) KL(q(theta_i) || N(0, I)) (zero when theta was given)
+    encoding: EdgeEncoding | None  # prior and posterior logits when the window was encoded
+
+
+class ThetaEncoder(nn.Module):
+    """Amortised ``q(theta_i | o_i^{0:T})``: an MLP on each transition ``[o^t, o^{t+1} - o^t, class]``, averaged
+    over the object's valid transitions, then a Gaussian head."""
+
+    def __init__(self, object_features: int, class_features: int, theta_dim: int, hidden: int = 64) -> None:
+        super().__init__()
+        self.transition = nn.Sequential(
+            nn.Linear(2 * object_features + class_features, hidden), nn.ELU(), nn.Linear(hidden, hidden), nn.ELU()
+        )
+        self.head = nn.Linear(hidden, 2 * theta_dim)
+
+    def forward(
+        self, states: torch.Tensor, onehot: torch.Tensor, valid: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``states`` (B, T + 1, K, F), ``onehot`` (B, K, k), ``valid`` (B, T + 1, K) -> mean, log-var (B, K, D)."""
+        steps = states.shape[1] - 1
+        inputs = torch.cat(
+            [states[:, :-1], states[:, 1:] - states[:, :-1], repeat(onehot, "b k c -> b t k c", t=steps)], dim=-1
+        )
+        weight = (valid[:, 1:] & valid[:, :-1]).to(states.dtype)[..., None]  # (B, T, K, 1)
+        pooled = (self.transition(inputs) * weight).sum(1) / weight.sum(1).clamp_min(1)  # (B, K, H)
+        mean, log_var = self.head(pooled).chunk(2, dim=-1)
+        return mean, log_var
+
+
+class InteractionWorldModel(FactoredWorldModel):
+    """``FactoredWorldModel`` with dynamic interactions, interaction patterns and latent parameters.
+
+    Args:
+        spec and the ``FactoredWorldModel`` options: as there (``context_dim`` is set from the sizes here).
+        theta_dim: size of each object's latent parameters.
+        encoder_hidden, encoder_gru_hidden: widths of the dNRI encoder.
+        theta_hidden: width of the latent parameter encoder.
+    """
+
+    def __init__(
+        self,
+        spec: dict,
+        mlp_hidden: int = 64,
+        gru_hidden: int = 128,
+        binding_hidden: int = 128,
+        key_dim: int = 32,
+        init_logit: float = 2.0,
+        tau: float = 1.0,
+        straight_through: bool = False,
+        recurrent: bool = False,
+        theta_dim: int = 1,
+        encoder_hidden: int = 64,
+        encoder_gru_hidden: int = 64,
+        theta_hidden: int = 64,
+    ) -> None:
+        n, d = len(spec["attribute_names"]), spec["attribute_dim"]
+        if theta_dim < 1:
+            raise ValueError(f"theta_dim must be at least 1, got {theta_dim}")
+        super().__init__(
+            spec, mlp_hidden, gru_hidden, binding_hidden, key_dim, init_logit, tau, straight_through,
+            context_dim=n * d + theta_dim, recurrent=recurrent,
+        )
+        k = self.spec.num_classes
+        self.theta_dim = theta_dim
+        # [receiver class, sender class, target attribute, source attribute]
+        self.patterns = BernoulliMask((k, k, n, n), init_logit, tau, straight_through)
+        self.edge_encoder = DynamicGraphEncoder(n * d + k, encoder_hidden, encoder_gru_hidden)
+        self.theta_encoder = ThetaEncoder(n * d, k, theta_dim, theta_hidden)
+
+    def object_inputs(self, states: torch.Tensor, classes: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+        """Encoder input of every object: states (..., K, n, d), classes (B, K), valid (..., K) -> (..., K, n d + k)."""
+        onehot = nn.functional.one_hot(classes.clamp_min(0), self.spec.num_classes).to(states.dtype)
+        if states.dim() == 5:
+            onehot = repeat(onehot, "b k c -> b t k c", t=states.shape[1])
+        flat = rearrange(states, "... k n d -> ... k (n d)")
+        return torch.cat([flat, onehot], dim=-1) * valid[..., None]
+
+    def infer_theta(
+        self, states: torch.Tensor, classes: torch.Tensor, valid: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(theta (B, K, D), KL (B, K))`` from a window: a sample in training, the mean in evaluation."""
+        onehot = nn.functional.one_hot(classes.clamp_min(0), self.spec.num_classes).to(states.dtype)
+        mean, log_var = self.theta_encoder(rearrange(states, "b t k n d -> b t k (n d)"), onehot, valid)
+        theta = mean + torch.randn_like(mean) * torch.exp(0.5 * log_var) if self.training else mean
+        kl = 0.5 * (mean**2 + log_var.exp() - log_var - 1).sum(-1) * valid.any(1)
+        return theta * valid.any(1)[..., None], kl
+
+    def context(
+        self,
+        states: torch.Tensor,  # (B, K, n, d)
+        classes: torch.Tensor,  # (B, K)
+        edges: torch.Tensor,  # (B, K, K) [sender, receiver]
+        theta: torch.Tensor,  # (B, K, D)
+        patterns: torch.Tensor,  # (B, k, k, n, n) sampled pattern masks
+        theta_mask: torch.Tensor,  # (B, K, n) theta mask of each object's class
+    ) -> torch.Tensor:
+        """The ``context`` input of ``step``: interaction messages and gated theta, (B, K, n, n d + D)."""
+        c = classes.clamp_min(0)
+        rows = torch.arange(c.shape[0], device=c.device)[:, None, None]
+        pattern = patterns[rows, c[:, :, None], c[:, None, :]]  # (B, K receiver, K sender, n, n)
+        messages = torch.einsum("bji,bijls,bjsd->bilsd", edges, pattern, states)  # (B, K, n, n, d)
+        gated_theta = theta_mask[..., None] * theta[:, :, None, :]  # (B, K, n, D)
+        return torch.cat([rearrange(messages, "b i l s d -> b i l (s d)"), gated_theta], dim=-1)
+
+    def unroll(
+        self,
+        states: torch.Tensor,  # (B, T + 1, K, n, d) with teacher forcing, else (B, S, K, n, d), S >= 1
+        classes: torch.Tensor,  # (B, K)
+        valid: torch.Tensor,  # (B, T + 1, K) or (B, K)
+        actions: torch.Tensor,  # (B, T, A)
+        teacher_forcing: bool = True,
+        theta: torch.Tensor | None = None,  # (B, K, D) given latent parameters
+        edges: torch.Tensor | None = None,  # (B, T, K, K) given interaction edges
+    ) -> InteractionUnroll:
+        """Predict ``T`` steps like ``FactoredWorldModel.unroll``, with interactions and latent parameters.
+
+        Edges: the given ones; else the posterior of the window with teacher forcing (it needs all ``T + 1``
+        states); else the prior, run on the model's own predictions. Theta: the given one; else inferred from
+        the observed states when there are at least two frames; else zero (the prior mean).
+        """
+        B, T = actions.shape[:2]
+        K = states.shape[2]
+        if valid.dim() == 2:
+            valid = repeat(valid, "b k -> b t k", t=T + 1)
+        if teacher_forcing and states.shape[1] < T + 1:
+            raise ValueError(f"teacher forcing needs {T + 1} states, got {states.shape[1]}")
+        if edges is not None and edges.shape != (B, T, K, K):
+            raise ValueError(f"edges must have shape {(B, T, K, K)}, got {tuple(edges.shape)}")
+        observed = states.shape[1]
+        theta_kl = states.new_zeros(B, K)
+        if theta is None and observed > 1:
+            theta, theta_kl = self.infer_theta(states, classes, valid[:, :observed])
+        elif theta is None:
+            theta = states.new_zeros(B, K, self.theta_dim)
+        elif theta.shape != (B, K, self.theta_dim):
+            raise ValueError(f"theta must have shape {(B, K, self.theta_dim)}, got {tuple(theta.shape)}")
+        encoding = None
+        if edges is None and teacher_forcing:
+            encoding = self.edge_encoder(self.object_inputs(states[:, : T + 1], classes, valid), valid)
+            edges = sample_edges(encoding.posterior_logits, encoding.mask, self.training)
+        masks, patterns = self.masks(B), self.patterns(B)
+        rows = torch.arange(B, device=classes.device)[:, None]
+        theta_mask = masks.theta[rows, classes.clamp_min(0)]  # (B, K, n)
+        hidden = self.initial_hidden(B, K) if self.recurrent else None
+        current, prior_h = states[:, 0], None
+        predicted, rewards, alphas, used = [], [], [], []
+        for t in range(T):
+            if edges is None:
+                logits, prior_h = self.edge_encoder.prior_step(self.object_inputs(current, classes, valid[:, t]), valid[:, t], prior_h)
+                step_edges = sample_edges(logits, pair_mask(valid[:, t]) & pair_mask(valid[:, t + 1]), self.training)
+            else:
+                step_edges = edges[:, t]
+            context = self.context(current, classes, step_edges, theta, patterns, theta_mask)
+            current, reward, alpha, hidden = self.step(current, classes, valid[:, t], actions[:, t], hidden, masks, context)
+            predicted.append(current)
+            rewards.append(reward)
+            alphas.append(alpha)
+            used.append(step_edges)
+            if teacher_forcing:
+                current = states[:, t + 1]
+        edge_kl = states.new_zeros(B, T, K) if encoding is None else encoding.kl
+        out = InteractionUnroll(
+            torch.stack(predicted, 1), torch.stack(rewards, 1), torch.stack(alphas, 1),
+            torch.stack(used, 1), edge_kl, theta, theta_kl, encoding,
+        )
+        out.check_shapes(B, T, K)
+        return out
+
+    def pattern_graphs(self) -> tuple[InteractionPatternGraph, ...]:
+        """The hard interaction pattern graphs of every ordered pair of classes that has an edge."""
+        hard = self.patterns.hard().detach().cpu().bool().numpy()  # (k, k, n, n)
+        names = self.spec.class_names
+        return tuple(
+            InteractionPatternGraph(names[sender], names[receiver], self.spec.attribute_names, hard[receiver, sender])
+            for receiver in range(len(names))
+            for sender in range(len(names))
+            if hard[receiver, sender].any()
+        )

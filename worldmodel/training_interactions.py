@@ -1,0 +1,196 @@
+"""Step 2.2: dynamic interaction graph, interaction patterns and latent parameters, from a step-2.1 checkpoint."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+
+from worldmodel.datamodule import TrajectoryBatch
+from worldmodel.graphs import DAFTGraphs
+from worldmodel.interaction_model import InteractionWorldModel
+from worldmodel.spec import DataSpec
+from worldmodel.training import CORE_KEY, WorldModelModule
+
+CORE_CLASS_KEY = "daft_core_class"  # checkpoint entry naming the core class when it is not FactoredWorldModel
+FIRST_DYNAMICS_LAYER = "dynamics.encode.0.weight"  # (n, inputs, hidden): grows by the context inputs
+NEW_MODULES = ("patterns.", "edge_encoder.", "theta_encoder.")
+
+
+def interaction_f1(edges: torch.Tensor, contacts: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """F1 of binary edges (..., K, K) against true contacts over the pairs in ``mask``; 1 when both are empty."""
+    predicted, true = edges.bool() & mask, contacts.bool() & mask
+    hits = (predicted & true).sum()
+    total = predicted.sum() + true.sum()
+    return torch.where(total > 0, 2 * hits / total.clamp_min(1), torch.ones((), device=edges.device))
+
+
+def load_step21(path: str) -> dict[str, Any]:
+    """The checkpoint dict of a step-2.1 world model; a clear ValueError for anything else."""
+    try:
+        checkpoint = torch.load(path, map_location="cpu", weights_only=True)
+    except (FileNotFoundError, RuntimeError) as error:
+        raise ValueError(f"init_from: cannot read the step-2.1 checkpoint {path}: {error}") from None
+    if CORE_KEY not in checkpoint:
+        raise ValueError(f"init_from: {path} is not a world-model checkpoint (no {CORE_KEY!r} entry)")
+    if CORE_CLASS_KEY in checkpoint:
+        raise ValueError(f"init_from: {path} is already a step-2.2 checkpoint; resume it with --ckpt_path instead")
+    if not bool(checkpoint["state_dict"].get("core.binding_enabled", torch.tensor(False))):
+        raise ValueError(f"init_from: {path} has no action binding (a step-1 checkpoint?); train step 2.1 first")
+    return checkpoint
+
+
+class InteractionLearning(WorldModelModule):
+    """Step 2.2: learn the dynamic interaction graph (dNRI encoder), the interaction patterns, the latent parameter
+    encoder and the theta masks; fine-tune the dynamics and reward predictors.
+
+    Loss: state and reward prediction + ``kl_weight`` KL(posterior || prior) of the edges + ``theta_kl_weight``
+    KL of the latent parameters to N(0, I) + ``sparsity_weight`` times the expected edge count of the pattern and
+    theta masks. Every term is per valid object-step (KLs summed over an object's incoming edges and its theta,
+    the latter spread over the steps of the window), so the KL weight keeps the paper's balance with the
+    prediction loss, while the sparsity weight, a per-edge price, is in the units of the step-1 one.
+    The class template graphs and the action binding stay frozen.
+
+    Args:
+        data_spec: ``DataSpec`` dict of the multi-object data (linked by the CLI).
+        init_from: step-2.1 checkpoint.
+        kl_weight: weight of the edge KL (paper: 0.9).
+        kl_warmup: optimiser steps over which the KL weights ramp up from 0. At full weight an informative
+            posterior costs about the entropy of the contact rate in KL until the prior has learned to predict
+            the contacts, more than the prediction gain of a weak interaction, so the edges would never start.
+        theta_kl_weight: weight of the latent parameter KL.
+        sparsity_weight: per-edge weight of the pattern and theta mask L1 (the paper's 0.2 is for a loss summed over
+            a batch; per object-step it would price every interaction edge out of the model).
+        sparsity_warmup: optimiser steps over which the sparsity weight ramps up from 0.
+        reward_weight, likelihood, lr: as in the earlier steps.
+        mask_lr: Adam learning rate of the pattern and theta mask logits; lower than in step 1, since the predictors
+            must first learn to read the new inputs (at 2e-2 every pattern closed within 200 steps).
+        theta_dim: size of each object's latent parameters.
+        encoder_hidden, encoder_gru_hidden, theta_hidden: encoder widths.
+    """
+
+    def __init__(
+        self,
+        data_spec: dict,
+        init_from: str,
+        kl_weight: float = 0.9,
+        kl_warmup: int = 500,
+        theta_kl_weight: float = 1.0,
+        sparsity_weight: float = 0.005,
+        sparsity_warmup: int = 500,
+        reward_weight: float = 1.0,
+        likelihood: str = "gaussian",
+        lr: float = 1e-3,
+        mask_lr: float = 3e-3,
+        theta_dim: int = 1,
+        encoder_hidden: int = 64,
+        encoder_gru_hidden: int = 64,
+        theta_hidden: int = 64,
+    ) -> None:
+        super().__init__(reward_weight, lr, likelihood)
+        self.save_hyperparameters()
+        if min(kl_weight, theta_kl_weight, sparsity_weight) < 0:
+            raise ValueError(f"loss weights must be non-negative, got {kl_weight}, {theta_kl_weight}, {sparsity_weight}")
+        self.kl_weight, self.kl_warmup, self.theta_kl_weight = kl_weight, kl_warmup, theta_kl_weight
+        self.sparsity_weight, self.sparsity_warmup, self.mask_lr = sparsity_weight, sparsity_warmup, mask_lr
+        checkpoint = load_step21(init_from)
+        previous = {k: v for k, v in checkpoint[CORE_KEY].items() if k != "context_dim"}
+        self.core_config = {
+            **previous, "theta_dim": theta_dim, "encoder_hidden": encoder_hidden,
+            "encoder_gru_hidden": encoder_gru_hidden, "theta_hidden": theta_hidden,
+        }
+        self.core = InteractionWorldModel(**self.core_config)
+        self.core.spec.compatible_with(DataSpec.from_dict(data_spec))
+        self._load_previous(checkpoint["state_dict"], init_from)
+        self.core.masks.freeze()
+        for parameter in self.core.binding.parameters():
+            parameter.requires_grad_(False)
+        theta = self.core.masks.theta  # learned in this step, from a dense start
+        theta.frozen.fill_(False)
+        with torch.no_grad():
+            theta.logits.fill_(previous.get("init_logit", 2.0))
+        theta.logits.requires_grad_(True)
+
+    def _load_previous(self, state_dict: dict[str, torch.Tensor], path: str) -> None:
+        """Step-2.1 weights; the first dynamics layer keeps its step-2.1 weights for the old inputs and its fresh
+        random ones for the new context inputs (zeros there would give the pattern masks no gradient at first,
+        and the sparsity penalty would close them before the predictors learn to use the messages)."""
+        weights = {k.removeprefix("core."): v for k, v in state_dict.items() if k.startswith("core.")}
+        old = weights.get(FIRST_DYNAMICS_LAYER)
+        new = self.core.state_dict()[FIRST_DYNAMICS_LAYER]
+        if old is None or old.shape[0] != new.shape[0] or old.shape[2] != new.shape[2] or old.shape[1] >= new.shape[1]:
+            raise ValueError(f"init_from: {path} does not match the model ({FIRST_DYNAMICS_LAYER})")
+        grown = new.clone()
+        grown[:, : old.shape[1]] = old
+        weights[FIRST_DYNAMICS_LAYER] = grown
+        missing, unexpected = self.core.load_state_dict(weights, strict=False)
+        if unexpected or any(not key.startswith(NEW_MODULES) for key in missing):
+            raise ValueError(f"init_from: {path} does not match the model (missing {missing}, unexpected {unexpected})")
+
+    def learned_masks(self) -> tuple[torch.nn.Parameter, ...]:
+        return self.core.patterns.logits, self.core.masks.theta.logits
+
+    def ramp(self, warmup: int) -> float:
+        """Linear warm-up factor in [0, 1] after ``global_step`` of ``warmup`` steps."""
+        return min(1.0, self.global_step / warmup) if warmup > 0 else 1.0
+
+    def training_step(self, batch: TrajectoryBatch, batch_idx: int) -> torch.Tensor:
+        state_loss, reward_loss, _, out = self.prediction_losses(batch)
+        steps = (batch.valid[:, 1:] & batch.valid[:, :-1]).to(state_loss.dtype)  # (B, T, K)
+        count = steps.sum().clamp_min(1)
+        edge_kl = (out.edge_kl * steps).sum() / count
+        theta_kl = out.theta_kl.sum() / count
+        sparsity = self.core.patterns.l1() + self.core.masks.theta.l1()
+        ramp, kl_ramp = self.ramp(self.sparsity_warmup), self.ramp(self.kl_warmup)
+        loss = (
+            state_loss + self.reward_weight * reward_loss + kl_ramp * self.kl_weight * edge_kl
+            + kl_ramp * self.theta_kl_weight * theta_kl + ramp * self.sparsity_weight * sparsity
+        )
+        if not torch.isfinite(loss):
+            raise FloatingPointError(f"training loss is {loss.item()} at step {self.global_step}; lower the learning rate")
+        self.log_dict({
+            "train/loss": loss, "train/state_loss": state_loss, "train/reward_loss": reward_loss,
+            "train/edge_kl": edge_kl, "train/theta_kl": theta_kl, "train/sparsity": sparsity,
+            "train/edge_rate": (out.edges * out.encoding.mask).sum() / out.encoding.mask.sum().clamp_min(1),
+        })
+        return loss
+
+    @torch.no_grad()
+    def edge_scores(self, batch: TrajectoryBatch) -> dict[str, torch.Tensor]:
+        """Interaction-edge F1 of the hard posterior and prior edges against ``batch.contacts``, and that of the
+        all-ones graph for reference."""
+        if batch.contacts is None:
+            raise ValueError("edge scores need the true contacts: build the data with contacts=True")
+        states, _ = self.prepare(batch)
+        inputs = self.core.object_inputs(states, batch.classes, batch.valid)
+        encoding = self.core.edge_encoder(inputs, batch.valid)
+        return {
+            "edge_f1": interaction_f1(encoding.posterior_logits > 0, batch.contacts, encoding.mask),
+            "edge_f1_prior": interaction_f1(encoding.prior_logits > 0, batch.contacts, encoding.mask),
+            "edge_f1_all_ones": interaction_f1(encoding.mask, batch.contacts, encoding.mask),
+        }
+
+    def evaluate(self, batch: TrajectoryBatch, stage: str) -> None:
+        super().evaluate(batch, stage)
+        if batch.contacts is not None:
+            scores = self.edge_scores(batch)
+            self.log_dict({f"{stage}/{k}": v for k, v in scores.items()}, batch_size=len(batch.rewards))
+
+    def on_validation_epoch_end(self) -> None:
+        super().on_validation_epoch_end()
+        self.log("graph/pattern_edges", self.core.patterns.hard().sum())
+
+    def graphs(self) -> DAFTGraphs:
+        """The hard class template graphs (with their theta edges) and interaction patterns."""
+        templates = super().graphs().class_templates
+        return DAFTGraphs(templates, self.core.pattern_graphs())
+
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        super().on_save_checkpoint(checkpoint)
+        checkpoint[CORE_CLASS_KEY] = "InteractionWorldModel"
+
+    def configure_optimizers(self) -> torch.optim.Optimizer:
+        masks = self.learned_masks()
+        ids = {id(p) for p in masks}
+        rest = [p for p in self.parameters() if p.requires_grad and id(p) not in ids]
+        return torch.optim.Adam([{"params": rest}, {"params": list(masks), "lr": self.mask_lr}], lr=self.lr)
