@@ -1,5 +1,7 @@
 """Synthetic ground truth, its trajectory files, and the world-model data module with its input checks."""
 
+import warnings
+
 import h5py
 import numpy as np
 import pytest
@@ -7,8 +9,9 @@ import torch
 
 from data import TrajectoryDataset
 from data.datasets import DatasetError
-from worldmodel import SymbolicTrajectoryData, SyntheticWorld
+from worldmodel import ActionBindingLearning, ClassLearning, SymbolicTrajectoryData, SyntheticWorld
 from worldmodel.synthetic import write_hdf5
+from worldmodel.training import CORE_KEY
 
 
 def write_file(path, objects=(2, 3), episodes=6, steps=12, seed=0, world_seed=0):
@@ -106,3 +109,19 @@ def test_bad_inputs_get_clear_errors(tmp_path):
         SymbolicTrajectoryData(str(path), window=0)
     with pytest.raises(ValueError, match="no window of 40 steps"):
         SymbolicTrajectoryData(str(path), window=40)
+
+
+def test_step2_warns_about_attributes_that_step1_never_saw_vary(tmp_path):
+    world = SyntheticWorld.sample(0, num_classes=1, num_attributes=3)
+    single, multi = world.generate(4, 5, 1, seed=0), world.generate(4, 5, 2, seed=1)
+    single["objects"][..., 2] = 0.5 + 1e-4 * single["objects"][..., 2]  # s2 all but constant in step-1 data
+    write_hdf5(tmp_path / "single.h5", world, single, 0)
+    write_hdf5(tmp_path / "multi.h5", world, multi, 1)
+    step1 = ClassLearning(SymbolicTrajectoryData(str(tmp_path / "single.h5"), window=1).data_spec, mlp_hidden=8, gru_hidden=8)
+    torch.save({CORE_KEY: step1.core_config, "state_dict": step1.state_dict()}, tmp_path / "step1.ckpt")
+    spec2 = SymbolicTrajectoryData(str(tmp_path / "multi.h5"), window=1).data_spec
+    with pytest.warns(UserWarning, match="attributes s2 vary"):
+        ActionBindingLearning(spec2, str(tmp_path / "step1.ckpt"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        ActionBindingLearning(SymbolicTrajectoryData(str(tmp_path / "single.h5"), window=1).data_spec, str(tmp_path / "step1.ckpt"))

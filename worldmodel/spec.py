@@ -8,6 +8,7 @@ from typing import Any
 import torch
 
 ACTION_KINDS = ("discrete", "continuous")
+SPREAD_WARNING = 20.0  # std ratio (new data / training data) above which an attribute is flagged
 
 
 @dataclass(frozen=True)
@@ -67,6 +68,16 @@ class DataSpec:
         for key in ("attribute_names", "class_names", "attribute_dim", "action_kind", "action_size"):
             if getattr(self, key) != getattr(other, key):
                 raise ValueError(f"data do not match the model: {key} {getattr(other, key)} vs {getattr(self, key)}")
+
+    def outgrown_by(self, other: DataSpec, factor: float = SPREAD_WARNING) -> list[str]:
+        """Names of the attributes whose spread in ``other`` exceeds ``factor`` times their spread here.
+
+        Their standardised values (with these statistics) are then ``factor`` times larger than any the model
+        was trained on, e.g. a block's height, constant in single-block data, once blocks are stacked.
+        """
+        ratio = torch.tensor(other.state_std) / torch.tensor(self.state_std)  # (n * d,)
+        per_attribute = ratio.view(self.num_attributes, self.attribute_dim).amax(-1)  # (n,)
+        return [name for name, r in zip(self.attribute_names, per_attribute.tolist()) if r > factor]
 
     def action_features(self, actions: torch.Tensor) -> torch.Tensor:
         """Actions ``(..., *action_shape)`` -> features ``(..., action_size)`` float32.

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import lightning as L
@@ -11,7 +12,7 @@ from worldmodel.datamodule import TrajectoryBatch
 from worldmodel.graphs import DAFTGraphs
 from worldmodel.metrics import binding_accuracy, graphs_recovery, open_loop_error
 from worldmodel.model import FactoredWorldModel, Unroll
-from worldmodel.spec import DataSpec
+from worldmodel.spec import SPREAD_WARNING, DataSpec
 
 CORE_KEY = "daft_core"  # checkpoint entry holding the FactoredWorldModel constructor arguments
 LIKELIHOODS = ("gaussian", "mse")
@@ -212,6 +213,14 @@ class ActionBindingLearning(WorldModelModule):
         self.core_config = {**checkpoint[CORE_KEY], "binding_hidden": binding_hidden, "key_dim": key_dim}
         self.core = FactoredWorldModel(**self.core_config)
         self.core.spec.compatible_with(DataSpec.from_dict(data_spec))
+        outgrown = self.core.spec.outgrown_by(DataSpec.from_dict(data_spec))
+        if outgrown:
+            warnings.warn(
+                f"attributes {', '.join(outgrown)} vary over {SPREAD_WARNING:.0f}x more in these data than in the "
+                "step-1 data; standardised with the step-1 statistics they are far outside anything step 1 saw. "
+                "Leave them out (data.attributes) or give step 1 data in which they vary.",
+                stacklevel=2,
+            )
         weights = {k.removeprefix("core."): v for k, v in checkpoint["state_dict"].items() if k.startswith("core.")}
         weights = {k: v for k, v in weights.items() if not k.startswith("binding.")}  # untrained in step 1
         missing, unexpected = self.core.load_state_dict(weights, strict=False)
