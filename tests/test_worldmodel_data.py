@@ -114,7 +114,7 @@ def test_bad_inputs_get_clear_errors(tmp_path):
 def test_step2_warns_about_attributes_that_step1_never_saw_vary(tmp_path):
     world = SyntheticWorld.sample(0, num_classes=1, num_attributes=3)
     single, multi = world.generate(4, 5, 1, seed=0), world.generate(4, 5, 2, seed=1)
-    single["objects"][..., 2] = 0.5 + 1e-4 * single["objects"][..., 2]  # s2 all but constant in step-1 data
+    single["objects"][..., 2] = 0.5 + 0.02 * single["objects"][..., 2]  # s2 varies 50x less in step-1 data
     write_hdf5(tmp_path / "single.h5", world, single, 0)
     write_hdf5(tmp_path / "multi.h5", world, multi, 1)
     step1 = ClassLearning(SymbolicTrajectoryData(str(tmp_path / "single.h5"), window=1).data_spec, mlp_hidden=8, gru_hidden=8)

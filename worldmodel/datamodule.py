@@ -24,7 +24,7 @@ from worldmodel.spec import DataSpec
 STEP_KEYS = ("actions", "rewards", "action_targets")
 CONTACTS_KEY = "contacts"  # per-step (K, K) ground-truth contacts, read only when asked for (step 2.2 metrics)
 FRAME_KEYS = ("objects", "valid", "classes")
-MIN_STD = 1e-6  # below this an attribute is treated as constant and left unscaled
+MIN_STD = 1e-2  # below this (attribute units) an attribute is treated as constant: centred, not scaled (a block's height with one block: 1e-3)
 
 
 @dataclass
