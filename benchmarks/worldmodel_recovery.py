@@ -50,6 +50,17 @@ def sprites_implied(names: tuple[str, ...], class_names: tuple[str, ...]) -> DAF
     ))
 
 
+def stacking_implied(names: tuple[str, ...], class_names: tuple[str, ...]) -> DAFTGraphs:
+    """What the stacking physics implies: every attribute from itself, and the action moving the picked block's
+    position (the binding decides which block); rewards are not scored."""
+    n = len(names)
+    moved = np.array([name in ("x", "y", "z", "vx", "vy", "vz") for name in names])
+    return DAFTGraphs(tuple(
+        ClassTemplateGraph(c, names, np.eye(n, dtype=bool), moved, np.zeros(n, bool), np.zeros(n, bool), False)
+        for c in class_names
+    ))
+
+
 def fit(module: L.LightningModule, data: SymbolicTrajectoryData, steps: int, ckpt_dir: Path, seed: int) -> Path:
     """Train for ``steps`` optimiser steps (no validation), keep the last checkpoint, return its path."""
     L.seed_everything(seed, verbose=False)
@@ -152,8 +163,10 @@ def main() -> None:
                                  args.resume)
             learned = DAFTWorldModel.load(ckpt).graphs()
             learned.save(out / "learned_graphs.json")
-            implied = sprites_implied(learned.class_templates[0].attribute_names, learned.class_names)
-            save_figure(learned, out / "learned_graphs.png", implied if scene == "sprites" else None)
+            implied = (sprites_implied if scene == "sprites" else stacking_implied)(
+                learned.class_templates[0].attribute_names, learned.class_names
+            )
+            save_figure(learned, out / "learned_graphs.png", implied)
             results[scene].append({"seed": seed, **scores})
             print(f"| {seed} | {scores['binding_acc']:.3f} | {scores['mse_1']:.4f} | {scores['mse_open_loop']:.4f} |", flush=True)
         for key in ("binding_acc", "mse_1", "mse_open_loop"):
