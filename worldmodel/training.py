@@ -25,6 +25,17 @@ def gaussian_nll(error2: torch.Tensor, log_var: torch.Tensor) -> torch.Tensor:
     return 0.5 * (error2 * torch.exp(-log_var) + log_var)
 
 
+def read_core_checkpoint(path: str, step: str) -> dict[str, Any]:
+    """The dict of a world-model checkpoint (weights only) that an ``init_from`` names; a clear ValueError otherwise."""
+    try:
+        checkpoint = torch.load(path, map_location="cpu", weights_only=True)
+    except (FileNotFoundError, RuntimeError) as error:
+        raise ValueError(f"init_from: cannot read the {step} checkpoint {path}: {error}") from None
+    if CORE_KEY not in checkpoint:
+        raise ValueError(f"init_from: {path} is not a world-model checkpoint (no {CORE_KEY!r} entry)")
+    return checkpoint
+
+
 class WorldModelModule(L.LightningModule):
     """Shared loss, evaluation and logging of the training steps; subclasses build ``self.core``."""
 
@@ -66,13 +77,21 @@ class WorldModelModule(L.LightningModule):
         per_step = open_loop_error(out.states.flatten(-2), states[:, 1:].flatten(-2), weight.bool())
         return state_loss, reward_terms.mean(), per_step, out
 
-    def extra_loss(self) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """Step-specific regulariser (e.g. sparsity) and its logs."""
+    def extra_loss(self, batch: TrajectoryBatch, out: Unroll) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """Step-specific regulariser (e.g. sparsity, KL) of a batch and its predictions, and its logs."""
         return torch.zeros((), device=self.device), {}
 
+    def ramp(self, warmup: int) -> float:
+        """Linear warm-up factor in [0, 1] after ``global_step`` of ``warmup`` steps."""
+        return min(1.0, self.global_step / warmup) if warmup > 0 else 1.0
+
+    def mask_parameters(self) -> tuple[torch.nn.Parameter, ...]:
+        """Mask logits this step learns, optimised with ``self.mask_lr`` (none by default)."""
+        return ()
+
     def training_step(self, batch: TrajectoryBatch, batch_idx: int) -> torch.Tensor:
-        state_loss, reward_loss, _, _ = self.prediction_losses(batch)
-        extra, logs = self.extra_loss()
+        state_loss, reward_loss, _, out = self.prediction_losses(batch)
+        extra, logs = self.extra_loss(batch, out)
         loss = state_loss + self.reward_weight * reward_loss + extra
         if not torch.isfinite(loss):
             raise FloatingPointError(f"training loss is {loss.item()} at step {self.global_step}; lower the learning rate")
@@ -116,7 +135,11 @@ class WorldModelModule(L.LightningModule):
         checkpoint[CORE_KEY] = self.core_config
 
     def configure_optimizers(self) -> torch.optim.Optimizer:
-        return torch.optim.Adam([p for p in self.parameters() if p.requires_grad], lr=self.lr)
+        masks = self.mask_parameters()
+        ids = {id(p) for p in masks}
+        rest = [p for p in self.parameters() if p.requires_grad and id(p) not in ids]
+        groups = [{"params": rest}] + ([{"params": list(masks), "lr": self.mask_lr}] if masks else [])
+        return torch.optim.Adam(groups, lr=self.lr)
 
 
 class ClassLearning(WorldModelModule):
@@ -164,16 +187,12 @@ class ClassLearning(WorldModelModule):
         }
         self.core = FactoredWorldModel(**self.core_config)
 
-    def extra_loss(self) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    def extra_loss(self, batch: TrajectoryBatch, out: Unroll) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         l1 = self.core.masks.l1()
-        ramp = min(1.0, self.global_step / self.sparsity_warmup) if self.sparsity_warmup > 0 else 1.0
-        return ramp * self.sparsity_weight * l1, {"train/sparsity": l1}
+        return self.ramp(self.sparsity_warmup) * self.sparsity_weight * l1, {"train/sparsity": l1}
 
-    def configure_optimizers(self) -> torch.optim.Optimizer:
-        masks = [mask.logits for mask in self.core.masks.learned()]
-        ids = {id(p) for p in masks}
-        rest = [p for p in self.parameters() if p.requires_grad and id(p) not in ids]
-        return torch.optim.Adam([{"params": rest}, {"params": masks, "lr": self.mask_lr}], lr=self.lr)
+    def mask_parameters(self) -> tuple[torch.nn.Parameter, ...]:
+        return tuple(mask.logits for mask in self.core.masks.learned())
 
 
 class ActionBindingLearning(WorldModelModule):
@@ -204,12 +223,7 @@ class ActionBindingLearning(WorldModelModule):
     ) -> None:
         super().__init__(reward_weight, lr, likelihood)
         self.save_hyperparameters()
-        try:
-            checkpoint = torch.load(init_from, map_location="cpu", weights_only=True)
-        except (FileNotFoundError, RuntimeError) as error:
-            raise ValueError(f"init_from: cannot read the step-1 checkpoint {init_from}: {error}") from None
-        if CORE_KEY not in checkpoint:
-            raise ValueError(f"init_from: {init_from} is not a world-model checkpoint (no {CORE_KEY!r} entry)")
+        checkpoint = read_core_checkpoint(init_from, "step-1")
         self.core_config = {**checkpoint[CORE_KEY], "binding_hidden": binding_hidden, "key_dim": key_dim}
         self.core = FactoredWorldModel(**self.core_config)
         self.core.spec.compatible_with(DataSpec.from_dict(data_spec))

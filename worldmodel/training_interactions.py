@@ -8,9 +8,9 @@ import torch
 
 from worldmodel.datamodule import TrajectoryBatch
 from worldmodel.graphs import DAFTGraphs
-from worldmodel.interaction_model import InteractionWorldModel
+from worldmodel.interaction_model import InteractionUnroll, InteractionWorldModel
 from worldmodel.spec import DataSpec
-from worldmodel.training import CORE_KEY, WorldModelModule
+from worldmodel.training import CORE_KEY, WorldModelModule, read_core_checkpoint
 
 CORE_CLASS_KEY = "daft_core_class"  # checkpoint entry naming the core class when it is not FactoredWorldModel
 FIRST_DYNAMICS_LAYER = "dynamics.encode.0.weight"  # (n, inputs, hidden): grows by the context inputs
@@ -27,12 +27,7 @@ def interaction_f1(edges: torch.Tensor, contacts: torch.Tensor, mask: torch.Tens
 
 def load_step21(path: str) -> dict[str, Any]:
     """The checkpoint dict of a step-2.1 world model; a clear ValueError for anything else."""
-    try:
-        checkpoint = torch.load(path, map_location="cpu", weights_only=True)
-    except (FileNotFoundError, RuntimeError) as error:
-        raise ValueError(f"init_from: cannot read the step-2.1 checkpoint {path}: {error}") from None
-    if CORE_KEY not in checkpoint:
-        raise ValueError(f"init_from: {path} is not a world-model checkpoint (no {CORE_KEY!r} entry)")
+    checkpoint = read_core_checkpoint(path, "step-2.1")
     if CORE_CLASS_KEY in checkpoint:
         raise ValueError(f"init_from: {path} is already a step-2.2 checkpoint; resume it with --ckpt_path instead")
     if not bool(checkpoint["state_dict"].get("core.binding_enabled", torch.tensor(False))):
@@ -127,33 +122,24 @@ class InteractionLearning(WorldModelModule):
         if unexpected or any(not key.startswith(NEW_MODULES) for key in missing):
             raise ValueError(f"init_from: {path} does not match the model (missing {missing}, unexpected {unexpected})")
 
-    def learned_masks(self) -> tuple[torch.nn.Parameter, ...]:
+    def mask_parameters(self) -> tuple[torch.nn.Parameter, ...]:
         return self.core.patterns.logits, self.core.masks.theta.logits
 
-    def ramp(self, warmup: int) -> float:
-        """Linear warm-up factor in [0, 1] after ``global_step`` of ``warmup`` steps."""
-        return min(1.0, self.global_step / warmup) if warmup > 0 else 1.0
-
-    def training_step(self, batch: TrajectoryBatch, batch_idx: int) -> torch.Tensor:
-        state_loss, reward_loss, _, out = self.prediction_losses(batch)
-        steps = (batch.valid[:, 1:] & batch.valid[:, :-1]).to(state_loss.dtype)  # (B, T, K)
+    def extra_loss(self, batch: TrajectoryBatch, out: InteractionUnroll) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        steps = (batch.valid[:, 1:] & batch.valid[:, :-1]).to(out.states.dtype)  # (B, T, K)
         count = steps.sum().clamp_min(1)
         edge_kl = (out.edge_kl * steps).sum() / count
         theta_kl = out.theta_kl.sum() / count
         sparsity = self.core.patterns.l1() + self.core.masks.theta.l1()
-        ramp, kl_ramp = self.ramp(self.sparsity_warmup), self.ramp(self.kl_warmup)
-        loss = (
-            state_loss + self.reward_weight * reward_loss + kl_ramp * self.kl_weight * edge_kl
-            + kl_ramp * self.theta_kl_weight * theta_kl + ramp * self.sparsity_weight * sparsity
+        kl_ramp = self.ramp(self.kl_warmup)
+        extra = (
+            kl_ramp * (self.kl_weight * edge_kl + self.theta_kl_weight * theta_kl)
+            + self.ramp(self.sparsity_warmup) * self.sparsity_weight * sparsity
         )
-        if not torch.isfinite(loss):
-            raise FloatingPointError(f"training loss is {loss.item()} at step {self.global_step}; lower the learning rate")
-        self.log_dict({
-            "train/loss": loss, "train/state_loss": state_loss, "train/reward_loss": reward_loss,
+        return extra, {
             "train/edge_kl": edge_kl, "train/theta_kl": theta_kl, "train/sparsity": sparsity,
             "train/edge_rate": (out.edges * out.encoding.mask).sum() / out.encoding.mask.sum().clamp_min(1),
-        })
-        return loss
+        }
 
     @torch.no_grad()
     def edge_scores(self, batch: TrajectoryBatch) -> dict[str, torch.Tensor]:
@@ -188,9 +174,3 @@ class InteractionLearning(WorldModelModule):
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         super().on_save_checkpoint(checkpoint)
         checkpoint[CORE_CLASS_KEY] = "InteractionWorldModel"
-
-    def configure_optimizers(self) -> torch.optim.Optimizer:
-        masks = self.learned_masks()
-        ids = {id(p) for p in masks}
-        rest = [p for p in self.parameters() if p.requires_grad and id(p) not in ids]
-        return torch.optim.Adam([{"params": rest}, {"params": list(masks), "lr": self.mask_lr}], lr=self.lr)
