@@ -172,9 +172,8 @@ class InteractionWorldModel(FactoredWorldModel):
         if edges is None and teacher_forcing:
             encoding = self.edge_encoder(self.object_inputs(states[:, : T + 1], classes, valid), valid)
             edges = sample_edges(encoding.posterior_logits, encoding.mask, self.training)
-        masks, patterns = self.masks(B), self.patterns(B)
-        rows = torch.arange(B, device=classes.device)[:, None]
-        theta_mask = masks.theta[rows, classes.clamp_min(0)]  # (B, K, n)
+        masks, patterns = self.masks(B).per_object(classes.clamp_min(0)), self.patterns(B)
+        theta_mask = masks.theta  # (B, K, n)
         hidden = self.initial_hidden(B, K) if self.recurrent else None
         current, prior_h = states[:, 0], None
         predicted, rewards, alphas, used = [], [], [], []

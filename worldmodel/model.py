@@ -125,7 +125,7 @@ class FactoredWorldModel(nn.Module):
         valid: torch.Tensor,  # (B, K) bool
         action: torch.Tensor,  # (B, A) features
         hidden: Hidden | None,
-        masks: TemplateSample,
+        masks: TemplateSample,  # each object's class template masks, fields (B, K, ...) (``per_object``)
         context: torch.Tensor | None = None,  # (B, K, n, context_dim)
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, Hidden | None]:
         """One transition: ``(next states (B, K, n, d), reward (B,), alpha (B, K), hidden)``.
@@ -136,11 +136,10 @@ class FactoredWorldModel(nn.Module):
         c = classes.clamp_min(0)
         onehot = nn.functional.one_hot(c, self.spec.num_classes).to(states.dtype) * valid[..., None]
         alpha, bound = self.bind(states, onehot, valid, action)  # (B, K), (B, K, A)
-        own = masks.per_object(c)  # fields (B, K, ...)
-        parents = torch.einsum("bkls,bksd->bklsd", own.state, states)  # (B, K, n, n, d)
+        parents = torch.einsum("bkls,bksd->bklsd", masks.state, states)  # (B, K, n, n, d)
         inputs = [
             rearrange(parents, "b k l s d -> b k l (s d)"),
-            own.action[..., None] * bound[:, :, None, :],  # (B, K, n, A)
+            masks.action[..., None] * bound[:, :, None, :],  # (B, K, n, A)
             repeat(onehot, "b k c -> b k n c", n=n),
         ]
         if self.context_dim:
@@ -150,8 +149,8 @@ class FactoredWorldModel(nn.Module):
         next_states, h_dyn = self.dynamics(torch.cat(inputs, dim=-1), None if hidden is None else hidden.dynamics)
         reward_inputs = torch.cat(
             [
-                rearrange(own.reward_state[..., None] * states, "b k n d -> b k (n d)"),
-                own.reward_action[..., None] * bound,
+                rearrange(masks.reward_state[..., None] * states, "b k n d -> b k (n d)"),
+                masks.reward_action[..., None] * bound,
                 onehot,
             ],
             dim=-1,
@@ -180,7 +179,7 @@ class FactoredWorldModel(nn.Module):
             valid = repeat(valid, "b k -> b t k", t=T + 1)
         if teacher_forcing and states.shape[1] < T + 1:
             raise ValueError(f"teacher forcing needs {T + 1} states, got {states.shape[1]}")
-        masks, current = self.masks(B), states[:, 0]
+        masks, current = self.masks(B).per_object(classes.clamp_min(0)), states[:, 0]
         hidden = self.initial_hidden(B, K) if self.recurrent else None
         predicted, rewards, alphas = [], [], []
         for t in range(T):
