@@ -5,7 +5,7 @@ training steps (``ClassLearning``, ``ActionBindingLearning``, ``InteractionLearn
 the synthetic ground truth (``SyntheticWorld``) and the recovery metrics.
 """
 
-from worldmodel.api import DAFTWorldModel
+from worldmodel.api import DAFTWorldModel, SceneInference
 from worldmodel.datamodule import SymbolicTrajectoryData, TrajectoryBatch
 from worldmodel.graphs import ClassTemplateGraph, DAFTGraphs, DynamicInteractionGraph, InteractionPatternGraph
 from worldmodel.interaction_model import InteractionWorldModel
@@ -28,6 +28,7 @@ __all__ = [
     "InteractionLearning",
     "InteractionPatternGraph",
     "InteractionWorldModel",
+    "SceneInference",
     "SymbolicTrajectoryData",
     "SyntheticWorld",
     "TrajectoryBatch",

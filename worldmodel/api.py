@@ -2,18 +2,36 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
+from einops import rearrange
 
 from worldmodel.graphs import DAFTGraphs
+from worldmodel.interaction_model import InteractionWorldModel
 from worldmodel.model import FactoredWorldModel
 from worldmodel.spec import DataSpec
 from worldmodel.training import CORE_KEY
+from worldmodel.training_interactions import CORE_CLASS_KEY
+
+CORE_CLASSES = {"FactoredWorldModel": FactoredWorldModel, "InteractionWorldModel": InteractionWorldModel}
+
+
+@dataclass(frozen=True)
+class SceneInference:
+    """What ``DAFTWorldModel.infer`` finds in a few trajectories of one scene."""
+
+    theta: torch.Tensor  # (K, D) latent parameters of each object slot, pooled over the trajectories
+    edges: torch.Tensor  # (N, T, K, K) bool [trajectory, step, sender, receiver] posterior interaction edges
+    edge_probs: torch.Tensor  # (N, T, K, K) posterior probability of each edge
 
 
 class DAFTWorldModel:
     """A trained DAFT world model (any training step), evaluated without gradients.
+
+    A step-2.2 model also infers latent parameters and interaction graphs (``infer``) and predicts the
+    interactions from its prior during ``rollout``.
 
     States are ``(K, S)`` per scene with ``S = len(spec.attribute_names) * spec.attribute_dim`` numbers per
     object, in the units of the dataset and in the order of ``spec.attribute_names``; classes are ``(K,)``
@@ -32,7 +50,10 @@ class DAFTWorldModel:
             raise ValueError(f"cannot read world-model checkpoint {ckpt}: {error}") from None
         if CORE_KEY not in checkpoint:
             raise ValueError(f"{ckpt} is not a world-model checkpoint (no {CORE_KEY!r} entry)")
-        core = FactoredWorldModel(**checkpoint[CORE_KEY])
+        kind = checkpoint.get(CORE_CLASS_KEY, "FactoredWorldModel")
+        if kind not in CORE_CLASSES:
+            raise ValueError(f"{ckpt}: unknown world-model class {kind!r} (known: {', '.join(CORE_CLASSES)})")
+        core = CORE_CLASSES[kind](**checkpoint[CORE_KEY])
         core.load_state_dict({k.removeprefix("core."): v for k, v in checkpoint["state_dict"].items()})
         return cls(core.to(map_location))
 
@@ -49,9 +70,15 @@ class DAFTWorldModel:
         self.core.to(device)
         return self
 
+    @property
+    def has_interactions(self) -> bool:
+        """Whether the model has the step-2.2 parts: interaction graphs and latent parameters."""
+        return isinstance(self.core, InteractionWorldModel)
+
     def graphs(self) -> DAFTGraphs:
-        """The learned class template graphs (hard), with attribute and class names."""
-        return self.core.masks.graphs(self.spec.attribute_names, self.spec.class_names)
+        """The learned graphs (hard), with attribute and class names: class templates, and the interaction
+        patterns of a step-2.2 model."""
+        return self.core.graphs()
 
     def _scenes(
         self, states: torch.Tensor, classes: torch.Tensor, valid: torch.Tensor | None, batch: int
@@ -77,6 +104,7 @@ class DAFTWorldModel:
         classes: torch.Tensor,
         actions: torch.Tensor,
         valid: torch.Tensor | None = None,
+        theta: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Imagine ``B`` action sequences of horizon ``H`` from one start (or ``B`` starts), open loop, in one call.
 
@@ -85,6 +113,8 @@ class DAFTWorldModel:
             classes: (B, K) or (K,) int64 class indices, -1 for empty slots.
             actions: (B, H, *action_shape): int64 indices for a discrete action space, floats for a continuous one.
             valid: (B, K) or (K,) bool, which slots hold an object (default: ``classes >= 0``).
+            theta: (B, K, D) or (K, D) latent parameters (step-2.2 models; from ``infer``), default the prior
+                mean 0. The interaction edges of each step come from the model's prior on its own predictions.
 
         Returns:
             ``(states (B, H, K, S), rewards (B, H))``: the predicted states after each action and the rewards.
@@ -92,10 +122,56 @@ class DAFTWorldModel:
         actions = torch.as_tensor(actions, device=self.device)
         if actions.dim() < 2:
             raise ValueError(f"actions must be (B, H, *action_shape), got {tuple(actions.shape)}")
-        start, classes, valid = self._scenes(states, classes, valid, actions.shape[0])
-        out = self.core.unroll(start[:, None], classes, valid, self.spec.action_features(actions), teacher_forcing=False)
+        batch = actions.shape[0]
+        start, classes, valid = self._scenes(states, classes, valid, batch)
+        features = self.spec.action_features(actions)
+        if theta is None:
+            out = self.core.unroll(start[:, None], classes, valid, features, teacher_forcing=False)
+        elif not self.has_interactions:
+            raise ValueError("theta: this model has no latent parameters (it is not a step-2.2 model)")
+        else:
+            theta = torch.as_tensor(theta, device=self.device).float()
+            theta = theta.expand(batch, *theta.shape) if theta.dim() == 2 else theta
+            out = self.core.unroll(start[:, None], classes, valid, features, teacher_forcing=False, theta=theta)
         predicted = self.core.destandardize(out.states) * valid[:, None, :, None]
         return predicted, out.rewards * self.core.reward_std + self.core.reward_mean
+
+    @torch.no_grad()
+    def infer(
+        self, objects: torch.Tensor, classes: torch.Tensor, valid: torch.Tensor | None = None
+    ) -> SceneInference:
+        """Step 4, adaptation: latent parameters and interaction graphs of a new scene from a few observed
+        trajectories of it, with no optimisation (the encoders are amortised).
+
+        Args:
+            objects: (N, T + 1, K, S) trajectories of one scene, in data units; slot k holds the same object in
+                every trajectory (its theta is pooled over all of them).
+            classes: (K,) int64 class indices, -1 for empty slots.
+            valid: (N, T + 1, K) bool (default: ``classes >= 0`` everywhere).
+        """
+        if not self.has_interactions:
+            raise ValueError("infer needs a step-2.2 model (interactions and latent parameters)")
+        objects = torch.as_tensor(objects, device=self.device).float()
+        if objects.dim() != 4 or objects.shape[1] < 2 or objects.shape[-1] != self.spec.state_size:
+            raise ValueError(f"objects must be (N, T + 1 >= 2, K, {self.spec.state_size}), got {tuple(objects.shape)}")
+        N, T1, K = objects.shape[:3]
+        classes = torch.as_tensor(classes, device=self.device).long()
+        if classes.shape != (K,):
+            raise ValueError(f"classes must be ({K},), got {tuple(classes.shape)}")
+        self.spec.check_classes(classes)
+        valid = (classes >= 0).expand(N, T1, K) if valid is None else torch.as_tensor(valid, device=self.device).bool()
+        states = self.core.standardize(objects)  # (N, T + 1, K, n, d)
+        # one long sequence for the theta encoder, with an empty frame between trajectories so that no
+        # transition spans two of them
+        gap_states = torch.cat([states, states.new_zeros(N, 1, *states.shape[2:])], 1)
+        gap_valid = torch.cat([valid, valid.new_zeros(N, 1, K)], 1)
+        theta, _ = self.core.infer_theta(
+            rearrange(gap_states, "n t k a d -> 1 (n t) k a d"), classes[None], rearrange(gap_valid, "n t k -> 1 (n t) k")
+        )
+        batch_classes = classes.expand(N, K)
+        encoding = self.core.edge_encoder(self.core.object_inputs(states, batch_classes, valid), valid)
+        probs = torch.sigmoid(encoding.posterior_logits) * encoding.mask
+        return SceneInference(theta[0], (encoding.posterior_logits > 0) & encoding.mask, probs)
 
     @torch.no_grad()
     def action_binding(

@@ -19,7 +19,7 @@ import torch
 from einops import rearrange, repeat
 from torch import nn
 
-from worldmodel.graphs import InteractionPatternGraph
+from worldmodel.graphs import DAFTGraphs, InteractionPatternGraph
 from worldmodel.interactions import DynamicGraphEncoder, EdgeEncoding, pair_mask, sample_edges
 from worldmodel.masks import BernoulliMask
 from worldmodel.model import FactoredWorldModel, Unroll
@@ -199,13 +199,15 @@ class InteractionWorldModel(FactoredWorldModel):
         out.check_shapes(B, T, K)
         return out
 
-    def pattern_graphs(self) -> tuple[InteractionPatternGraph, ...]:
-        """The hard interaction pattern graphs of every ordered pair of classes that has an edge."""
+    def graphs(self) -> DAFTGraphs:
+        """The hard class template graphs (with their theta edges) and the interaction pattern graphs of every
+        ordered pair of classes that has an edge."""
         hard = self.patterns.hard().detach().cpu().bool().numpy()  # (k, k, n, n)
         names = self.spec.class_names
-        return tuple(
+        patterns = tuple(
             InteractionPatternGraph(names[sender], names[receiver], self.spec.attribute_names, hard[receiver, sender])
             for receiver in range(len(names))
             for sender in range(len(names))
             if hard[receiver, sender].any()
         )
+        return DAFTGraphs(super().graphs().class_templates, patterns)

@@ -15,6 +15,7 @@ from torch import nn
 
 from worldmodel.action_binding import ActionBinding
 from worldmodel.class_graphs import ClassTemplateMasks, TemplateSample
+from worldmodel.graphs import DAFTGraphs
 from worldmodel.layers import FactoredPredictor
 from worldmodel.spec import DataSpec
 
@@ -90,6 +91,10 @@ class FactoredWorldModel(nn.Module):
         self.register_buffer("state_std", torch.tensor(self.spec.state_std).view(n, d))
         self.register_buffer("reward_mean", torch.tensor(self.spec.reward_mean))
         self.register_buffer("reward_std", torch.tensor(self.spec.reward_std))
+
+    def graphs(self) -> DAFTGraphs:
+        """The hard class template graphs, with attribute and class names."""
+        return self.masks.graphs(self.spec.attribute_names, self.spec.class_names)
 
     # -- units -------------------------------------------------------------------------------------------
     def standardize(self, states: torch.Tensor) -> torch.Tensor:

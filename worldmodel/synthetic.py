@@ -37,6 +37,8 @@ from worldmodel.graphs import ClassTemplateGraph, DAFTGraphs, InteractionPattern
 BOX = 2.5  # half-width of the rendered area, attribute units
 CONTACT_RADIUS = 0.5  # position distance under which two objects interact, attribute units
 PICK_RANGE = 2.0  # pick points are uniform in [-PICK_RANGE, PICK_RANGE]^2, attribute units
+INTERACTION_GAIN = 4.0  # interaction weights are this many times the template ones: a contact is rare, so a weak
+# effect would explain too little of the data to be found
 NOISE = 0.2  # std of the transition noise on non-static attributes (it keeps every attribute varying on its own), attribute units
 KINDS = ("position", "static", "decaying", "driven")
 IMAGE_SIZE = 32  # side of the rendered frames, pixels
@@ -122,7 +124,9 @@ class SyntheticWorld:
             for c in range(k):
                 for c2 in range(k):
                     target = rng.choice([l for l in range(n) if kinds[c, l] != 1])
-                    inter[c, c2, target, rng.integers(n)] = weights(())
+                    # from a non-position attribute: two objects in contact have nearly the same position, so a
+                    # position source would act like the receiver's own position and could not be told apart
+                    inter[c, c2, target, rng.integers(2, n)] = INTERACTION_GAIN * weights(())
         return cls(kinds, parents, action, theta_w, reward, reward_action.astype(np.float32), inter)
 
     def graphs(self) -> DAFTGraphs:

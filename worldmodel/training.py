@@ -128,8 +128,8 @@ class WorldModelModule(L.LightningModule):
             self.log("val/shd", float(sum(r["shd"] for r in recovery.values())))
 
     def graphs(self) -> DAFTGraphs:
-        """The current hard class template graphs."""
-        return self.core.masks.graphs(self.core.spec.attribute_names, self.core.spec.class_names)
+        """The current hard graphs of the model."""
+        return self.core.graphs()
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         checkpoint[CORE_KEY] = self.core_config

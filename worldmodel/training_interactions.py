@@ -7,7 +7,6 @@ from typing import Any
 import torch
 
 from worldmodel.datamodule import TrajectoryBatch
-from worldmodel.graphs import DAFTGraphs
 from worldmodel.interaction_model import InteractionUnroll, InteractionWorldModel
 from worldmodel.spec import DataSpec
 from worldmodel.training import CORE_KEY, WorldModelModule, read_core_checkpoint
@@ -165,11 +164,6 @@ class InteractionLearning(WorldModelModule):
     def on_validation_epoch_end(self) -> None:
         super().on_validation_epoch_end()
         self.log("graph/pattern_edges", self.core.patterns.hard().sum())
-
-    def graphs(self) -> DAFTGraphs:
-        """The hard class template graphs (with their theta edges) and interaction patterns."""
-        templates = super().graphs().class_templates
-        return DAFTGraphs(templates, self.core.pattern_graphs())
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         super().on_save_checkpoint(checkpoint)
