@@ -169,7 +169,7 @@ class DAFTWorldModel:
             rearrange(gap_states, "n t k a d -> 1 (n t) k a d"), classes[None], rearrange(gap_valid, "n t k -> 1 (n t) k")
         )
         batch_classes = classes.expand(N, K)
-        encoding = self.core.edge_encoder(self.core.object_inputs(states, batch_classes, valid), valid)
+        encoding = self.core.encode_edges(states, batch_classes, valid)
         probs = torch.sigmoid(encoding.posterior_logits) * encoding.mask
         return SceneInference(theta[0], (encoding.posterior_logits > 0) & encoding.mask, probs)
 

@@ -20,8 +20,8 @@ from einops import rearrange, repeat
 from torch import nn
 
 from worldmodel.graphs import DAFTGraphs, InteractionPatternGraph
-from worldmodel.interactions import DynamicGraphEncoder, EdgeEncoding, pair_mask, sample_edges
-from worldmodel.masks import BernoulliMask
+from worldmodel.interactions import DynamicGraphEncoder, EdgeEncoding, sample_edges, transition_pairs
+from worldmodel.masks import FIXED_LOGIT, BernoulliMask
 from worldmodel.model import FactoredWorldModel, Unroll
 
 
@@ -69,6 +69,9 @@ class InteractionWorldModel(FactoredWorldModel):
         theta_dim: size of each object's latent parameters.
         encoder_hidden, encoder_gru_hidden: widths of the dNRI encoder.
         theta_hidden: width of the latent parameter encoder.
+        dynamic_edges, pattern_factorisation, latent_parameters: ``False`` for the ablations (paper Fig. 3D)
+            where every pair of objects always interacts, the interaction patterns are fixed on (each attribute
+            sees every attribute of an interacting object), and objects have no latent parameters.
     """
 
     def __init__(
@@ -82,22 +85,31 @@ class InteractionWorldModel(FactoredWorldModel):
         tau: float = 1.0,
         straight_through: bool = False,
         recurrent: bool = False,
+        template_factorisation: bool = True,
         theta_dim: int = 1,
         encoder_hidden: int = 64,
         encoder_gru_hidden: int = 64,
         theta_hidden: int = 64,
+        dynamic_edges: bool = True,
+        pattern_factorisation: bool = True,
+        latent_parameters: bool = True,
     ) -> None:
         n, d = len(spec["attribute_names"]), spec["attribute_dim"]
         if theta_dim < 1:
             raise ValueError(f"theta_dim must be at least 1, got {theta_dim}")
         super().__init__(
             spec, mlp_hidden, gru_hidden, binding_hidden, key_dim, init_logit, tau, straight_through,
-            context_dim=n * d + theta_dim, recurrent=recurrent,
+            context_dim=n * d + theta_dim, recurrent=recurrent, template_factorisation=template_factorisation,
         )
         k = self.spec.num_classes
         self.theta_dim = theta_dim
+        self.dynamic_edges, self.latent_parameters = dynamic_edges, latent_parameters
         # [receiver class, sender class, target attribute, source attribute]
         self.patterns = BernoulliMask((k, k, n, n), init_logit, tau, straight_through)
+        if not pattern_factorisation:
+            self.patterns.fix(True)
+        if not latent_parameters:
+            self.masks.theta.fix(False)
         self.edge_encoder = DynamicGraphEncoder(n * d + k, encoder_hidden, encoder_gru_hidden)
         self.theta_encoder = ThetaEncoder(n * d, k, theta_dim, theta_hidden)
 
@@ -108,6 +120,15 @@ class InteractionWorldModel(FactoredWorldModel):
             onehot = repeat(onehot, "b k c -> b t k c", t=states.shape[1])
         flat = rearrange(states, "... k n d -> ... k (n d)")
         return torch.cat([flat, onehot], dim=-1) * valid[..., None]
+
+    def encode_edges(self, states: torch.Tensor, classes: torch.Tensor, valid: torch.Tensor) -> EdgeEncoding:
+        """Prior and posterior edges of a window: states (B, T + 1, K, n, d), classes (B, K), valid (B, T + 1, K).
+        Without dynamic edges (ablation) every pair that can interact is on, in both."""
+        if self.dynamic_edges:
+            return self.edge_encoder(self.object_inputs(states, classes, valid), valid)
+        mask = transition_pairs(valid)
+        on = torch.where(mask, FIXED_LOGIT, -FIXED_LOGIT).to(states.dtype)
+        return EdgeEncoding(on, on, mask, states.new_zeros(mask.shape[:3]))
 
     def infer_theta(
         self, states: torch.Tensor, classes: torch.Tensor, valid: torch.Tensor
@@ -162,7 +183,7 @@ class InteractionWorldModel(FactoredWorldModel):
             raise ValueError(f"edges must have shape {(B, T, K, K)}, got {tuple(edges.shape)}")
         observed = states.shape[1]
         theta_kl = states.new_zeros(B, K)
-        if theta is None and observed > 1:
+        if theta is None and observed > 1 and self.latent_parameters:
             theta, theta_kl = self.infer_theta(states, classes, valid[:, :observed])
         elif theta is None:
             theta = states.new_zeros(B, K, self.theta_dim)
@@ -170,8 +191,10 @@ class InteractionWorldModel(FactoredWorldModel):
             raise ValueError(f"theta must have shape {(B, K, self.theta_dim)}, got {tuple(theta.shape)}")
         encoding = None
         if edges is None and teacher_forcing:
-            encoding = self.edge_encoder(self.object_inputs(states[:, : T + 1], classes, valid), valid)
+            encoding = self.encode_edges(states[:, : T + 1], classes, valid)
             edges = sample_edges(encoding.posterior_logits, encoding.mask, self.training)
+        elif edges is None and not self.dynamic_edges:
+            edges = transition_pairs(valid).to(states.dtype)
         masks, patterns = self.masks(B).per_object(classes.clamp_min(0)), self.patterns(B)
         theta_mask = masks.theta  # (B, K, n)
         hidden = self.initial_hidden(B, K) if self.recurrent else None
@@ -180,7 +203,7 @@ class InteractionWorldModel(FactoredWorldModel):
         for t in range(T):
             if edges is None:
                 logits, prior_h = self.edge_encoder.prior_step(self.object_inputs(current, classes, valid[:, t]), valid[:, t], prior_h)
-                step_edges = sample_edges(logits, pair_mask(valid[:, t]) & pair_mask(valid[:, t + 1]), self.training)
+                step_edges = sample_edges(logits, transition_pairs(valid[:, t : t + 2])[:, 0], self.training)
             else:
                 step_edges = edges[:, t]
             context = self.context(current, classes, step_edges, theta, patterns, theta_mask)

@@ -38,6 +38,12 @@ def pair_mask(valid: torch.Tensor) -> torch.Tensor:
     return valid[..., :, None] & valid[..., None, :] & ~eye
 
 
+def transition_pairs(valid: torch.Tensor) -> torch.Tensor:
+    """``valid`` (B, T + 1, K) -> (B, T, K, K) bool: the pairs that can interact in each transition (both
+    objects exist at ``t`` and ``t + 1``)."""
+    return pair_mask(valid[:, :-1]) & pair_mask(valid[:, 1:])
+
+
 def bernoulli_kl(posterior_logits: torch.Tensor, prior_logits: torch.Tensor) -> torch.Tensor:
     """Elementwise ``KL(Bern(sigmoid(q)) || Bern(sigmoid(p)))`` from logits, in nats."""
     q = torch.sigmoid(posterior_logits)
@@ -154,7 +160,7 @@ class DynamicGraphEncoder(nn.Module):
         backward_h = torch.stack(backward_states[::-1][:T], 1)  # (B, T, K, K, G)
         prior = rearrange(self.prior_head(forward_h), "b t j i 1 -> b t j i")
         posterior = rearrange(self.posterior_head(torch.cat([forward_h, backward_h], -1)), "b t j i 1 -> b t j i")
-        mask = masks[:, :-1] & valid[:, 1:, :, None] & valid[:, 1:, None, :]  # both exist at t and t + 1
+        mask = transition_pairs(valid)
         kl = (bernoulli_kl(posterior, prior) * mask).sum(-2)  # (B, T, K) into each receiver
         out = EdgeEncoding(prior, posterior, mask, kl)
         out.check_shapes(B, T, K)

@@ -10,6 +10,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+FIXED_LOGIT = 10.0  # logit magnitude of a mask fixed on or off
+
 
 def gumbel_sigmoid(
     logits: torch.Tensor, tau: float = 1.0, hard: bool = False, generator: torch.Generator | None = None,
@@ -68,6 +70,12 @@ class BernoulliMask(nn.Module):
         """Fix the mask at its hard value and stop its gradient."""
         self.frozen.fill_(True)
         self.logits.requires_grad_(False)
+
+    def fix(self, value: bool) -> None:
+        """Fix every entry on (``True``) or off, for good: the ablations that drop a factorisation."""
+        with torch.no_grad():
+            self.logits.fill_(FIXED_LOGIT if value else -FIXED_LOGIT)
+        self.freeze()
 
     def forward(self, batch: int | None = None) -> torch.Tensor:
         """A mask sample: soft (or straight-through) in training, hard in evaluation or when frozen.

@@ -60,6 +60,8 @@ class FactoredWorldModel(nn.Module):
         recurrent: carry the GRU state from step to step. Off by default: the DAFT-MDP transition is Markov in
             the parents, and a memory would let an attribute recover a pruned parent from its own history, so
             the sparsity penalty would remove true edges.
+        template_factorisation: learn the class template masks; ``False`` is the ablation that fixes them all
+            on (every attribute predicted from all attributes, the action and the reward from everything).
     """
 
     def __init__(
@@ -74,12 +76,16 @@ class FactoredWorldModel(nn.Module):
         straight_through: bool = False,
         context_dim: int = 0,
         recurrent: bool = False,
+        template_factorisation: bool = True,
     ) -> None:
         super().__init__()
         self.spec = DataSpec.from_dict(spec)
         n, d, k, a = self.spec.num_attributes, self.spec.attribute_dim, self.spec.num_classes, self.spec.action_size
         self.context_dim, self.recurrent = context_dim, recurrent
         self.masks = ClassTemplateMasks(k, n, init_logit, tau, straight_through)
+        if not template_factorisation:  # ablation: every attribute sees every attribute, action and its class
+            for mask in self.masks.learned():
+                mask.fix(True)
         self.dynamics = FactoredPredictor(n, n * d + a + k + context_dim, d, mlp_hidden, gru_hidden)
         self.reward = FactoredPredictor(1, n * d + a + k, 1, mlp_hidden, gru_hidden)
         self.binding = ActionBinding(n * d + k, a, binding_hidden, key_dim)

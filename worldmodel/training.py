@@ -159,6 +159,7 @@ class ClassLearning(WorldModelModule):
         mlp_hidden, gru_hidden: predictor widths (paper: 64 and 128).
         init_logit, tau, straight_through: mask options (``BernoulliMask``).
         recurrent: carry the GRU state across steps (``FactoredWorldModel``).
+        template_factorisation: ``False`` for the ablation without class template graphs (masks fixed on).
     """
 
     def __init__(
@@ -176,6 +177,7 @@ class ClassLearning(WorldModelModule):
         tau: float = 1.0,
         straight_through: bool = False,
         recurrent: bool = False,
+        template_factorisation: bool = True,
     ) -> None:
         super().__init__(reward_weight, lr, likelihood)
         self.save_hyperparameters()
@@ -183,7 +185,7 @@ class ClassLearning(WorldModelModule):
         self.core_config = {
             "spec": data_spec, "mlp_hidden": mlp_hidden, "gru_hidden": gru_hidden,
             "init_logit": init_logit, "tau": tau, "straight_through": straight_through,
-            "recurrent": recurrent,
+            "recurrent": recurrent, "template_factorisation": template_factorisation,
         }
         self.core = FactoredWorldModel(**self.core_config)
 

@@ -39,10 +39,11 @@ class InteractionLearning(WorldModelModule):
     encoder and the theta masks; fine-tune the dynamics and reward predictors.
 
     Loss: state and reward prediction + ``kl_weight`` KL(posterior || prior) of the edges + ``theta_kl_weight``
-    KL of the latent parameters to N(0, I) + ``sparsity_weight`` times the expected edge count of the pattern and
-    theta masks. Every term is per valid object-step (KLs summed over an object's incoming edges and its theta,
-    the latter spread over the steps of the window), so the KL weight keeps the paper's balance with the
-    prediction loss, while the sparsity weight, a per-edge price, is in the units of the step-1 one.
+    KL of the latent parameters to N(0, I) + ``edge_weight`` times the expected number of interaction edges +
+    ``sparsity_weight`` times the expected edge count of the pattern and theta masks. Every term is per valid
+    object-step (KLs and edges summed over an object's incoming edges, its theta KL spread over the steps of the
+    window), so the KL weight keeps the paper's balance with the prediction loss, while the sparsity weight, a
+    per-edge price, is in the units of the step-1 one.
     The class template graphs and the action binding stay frozen.
 
     Args:
@@ -53,6 +54,11 @@ class InteractionLearning(WorldModelModule):
             posterior costs about the entropy of the contact rate in KL until the prior has learned to predict
             the contacts, more than the prediction gain of a weak interaction, so the edges would never start.
         theta_kl_weight: weight of the latent parameter KL.
+        edge_weight: price of an interaction edge, per expected active edge (posterior probability) into an
+            object at a step, ramped up with the KL. Our addition to the paper's loss: with a learned prior the
+            KL puts no price on edges, and a decoder that reads the sender's position through the pattern
+            masks can tell contacts apart by itself, so with every edge on it predicts as well and the edges
+            mean nothing (F1 of the all-ones graph in every synthetic run without it).
         sparsity_weight: per-edge weight of the pattern and theta mask L1 (the paper's 0.2 is for a loss summed over
             a batch; per object-step it would price every interaction edge out of the model).
         sparsity_warmup: optimiser steps over which the sparsity weight ramps up from 0.
@@ -61,6 +67,8 @@ class InteractionLearning(WorldModelModule):
             must first learn to read the new inputs (at 2e-2 every pattern closed within 200 steps).
         theta_dim: size of each object's latent parameters.
         encoder_hidden, encoder_gru_hidden, theta_hidden: encoder widths.
+        dynamic_edges, pattern_factorisation, latent_parameters: ``False`` for the ablations of
+            ``InteractionWorldModel`` (every pair interacts; patterns fixed on; no theta).
     """
 
     def __init__(
@@ -70,6 +78,7 @@ class InteractionLearning(WorldModelModule):
         kl_weight: float = 0.9,
         kl_warmup: int = 500,
         theta_kl_weight: float = 1.0,
+        edge_weight: float = 0.03,
         sparsity_weight: float = 0.005,
         sparsity_warmup: int = 500,
         reward_weight: float = 1.0,
@@ -80,18 +89,25 @@ class InteractionLearning(WorldModelModule):
         encoder_hidden: int = 64,
         encoder_gru_hidden: int = 64,
         theta_hidden: int = 64,
+        dynamic_edges: bool = True,
+        pattern_factorisation: bool = True,
+        latent_parameters: bool = True,
     ) -> None:
         super().__init__(reward_weight, lr, likelihood)
         self.save_hyperparameters()
-        if min(kl_weight, theta_kl_weight, sparsity_weight) < 0:
-            raise ValueError(f"loss weights must be non-negative, got {kl_weight}, {theta_kl_weight}, {sparsity_weight}")
+        if min(kl_weight, theta_kl_weight, edge_weight, sparsity_weight) < 0:
+            raise ValueError(
+                f"loss weights must be non-negative, got {kl_weight}, {theta_kl_weight}, {edge_weight}, {sparsity_weight}"
+            )
         self.kl_weight, self.kl_warmup, self.theta_kl_weight = kl_weight, kl_warmup, theta_kl_weight
+        self.edge_weight = edge_weight
         self.sparsity_weight, self.sparsity_warmup, self.mask_lr = sparsity_weight, sparsity_warmup, mask_lr
         checkpoint = load_step21(init_from)
         previous = {k: v for k, v in checkpoint[CORE_KEY].items() if k != "context_dim"}
         self.core_config = {
             **previous, "theta_dim": theta_dim, "encoder_hidden": encoder_hidden,
-            "encoder_gru_hidden": encoder_gru_hidden, "theta_hidden": theta_hidden,
+            "encoder_gru_hidden": encoder_gru_hidden, "theta_hidden": theta_hidden, "dynamic_edges": dynamic_edges,
+            "pattern_factorisation": pattern_factorisation, "latent_parameters": latent_parameters,
         }
         self.core = InteractionWorldModel(**self.core_config)
         self.core.spec.compatible_with(DataSpec.from_dict(data_spec))
@@ -99,11 +115,12 @@ class InteractionLearning(WorldModelModule):
         self.core.masks.freeze()
         for parameter in self.core.binding.parameters():
             parameter.requires_grad_(False)
-        theta = self.core.masks.theta  # learned in this step, from a dense start
-        theta.frozen.fill_(False)
-        with torch.no_grad():
-            theta.logits.fill_(previous.get("init_logit", 2.0))
-        theta.logits.requires_grad_(True)
+        if latent_parameters:
+            theta = self.core.masks.theta  # learned in this step, from a dense start
+            theta.frozen.fill_(False)
+            with torch.no_grad():
+                theta.logits.fill_(previous.get("init_logit", 2.0))
+            theta.logits.requires_grad_(True)
 
     def _load_previous(self, state_dict: dict[str, torch.Tensor], path: str) -> None:
         """Step-2.1 weights; the first dynamics layer keeps its step-2.1 weights for the old inputs and its fresh
@@ -129,15 +146,18 @@ class InteractionLearning(WorldModelModule):
         count = steps.sum().clamp_min(1)
         edge_kl = (out.edge_kl * steps).sum() / count
         theta_kl = out.theta_kl.sum() / count
+        probs = torch.sigmoid(out.encoding.posterior_logits) * out.encoding.mask  # (B, T, K, K)
+        expected_edges = (probs.sum(-2) * steps).sum() / count  # into an object at a step
         sparsity = self.core.patterns.l1() + self.core.masks.theta.l1()
         kl_ramp = self.ramp(self.kl_warmup)
         extra = (
-            kl_ramp * (self.kl_weight * edge_kl + self.theta_kl_weight * theta_kl)
+            kl_ramp * (self.kl_weight * edge_kl + self.theta_kl_weight * theta_kl + self.edge_weight * expected_edges)
             + self.ramp(self.sparsity_warmup) * self.sparsity_weight * sparsity
         )
         return extra, {
             "train/edge_kl": edge_kl, "train/theta_kl": theta_kl, "train/sparsity": sparsity,
-            "train/edge_rate": (out.edges * out.encoding.mask).sum() / out.encoding.mask.sum().clamp_min(1),
+            "train/expected_edges": expected_edges,
+
         }
 
     @torch.no_grad()
@@ -147,8 +167,7 @@ class InteractionLearning(WorldModelModule):
         if batch.contacts is None:
             raise ValueError("edge scores need the true contacts: build the data with contacts=True")
         states, _ = self.prepare(batch)
-        inputs = self.core.object_inputs(states, batch.classes, batch.valid)
-        encoding = self.core.edge_encoder(inputs, batch.valid)
+        encoding = self.core.encode_edges(states, batch.classes, batch.valid)
         return {
             "edge_f1": interaction_f1(encoding.posterior_logits > 0, batch.contacts, encoding.mask),
             "edge_f1_prior": interaction_f1(encoding.prior_logits > 0, batch.contacts, encoding.mask),

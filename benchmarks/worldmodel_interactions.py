@@ -1,0 +1,133 @@
+"""Step 2.2 recovery on synthetic ground truth: interaction edges, interaction patterns and latent parameters.
+
+    python benchmarks/worldmodel_interactions.py --seeds 0 1 2 3 4 [--out outputs/benchmarks/interactions]
+
+Per seed: a new synthetic world with contact-triggered interactions and one latent parameter per object; step 1
+on single-object data, step 2.1 and step 2.2 on scenes of 2 to 3 objects. Then, on held-out scenes (each
+episode a new scene: new objects and parameter values) of 2 to 3 objects and of 4 (a count never trained on),
+``DAFTWorldModel.infer`` gives each scene's theta and interaction edges from its own trajectory:
+
+- interaction-edge F1 of the posterior edges against the true contacts, pooled over pairs and steps (the
+  prior's F1 beside it: the edges a rollout would predict);
+- SHD of the learned interaction pattern graphs against the true ones (all ordered class pairs);
+- |correlation| of the inferred theta with the true one (its sign is not identifiable).
+
+Prints a markdown table and writes ``results.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+from einops import rearrange
+from worldmodel_recovery import fit
+
+from worldmodel.api import DAFTWorldModel
+from worldmodel.datamodule import SymbolicTrajectoryData
+from worldmodel.metrics import structural_hamming_distance
+from worldmodel.synthetic import SyntheticWorld, write_hdf5
+from worldmodel.training import ActionBindingLearning, ClassLearning
+from worldmodel.training_interactions import InteractionLearning, interaction_f1
+
+CLASSES, ATTRIBUTES, STEPS = 2, 4, 20  # per world; steps per episode
+
+
+def pattern_shd(model: DAFTWorldModel, world: SyntheticWorld) -> int:
+    """Edges that differ between the learned and true interaction patterns, over every ordered class pair."""
+    def dense(graphs) -> np.ndarray:
+        out = np.zeros((CLASSES, CLASSES, ATTRIBUTES, ATTRIBUTES), bool)
+        names = list(world.class_names)
+        for g in graphs.interaction_patterns:
+            out[names.index(g.target_class), names.index(g.source_class)] = g.state
+        return out
+    return structural_hamming_distance(dense(model.graphs()), dense(world.graphs()))
+
+
+def scene_scores(model: DAFTWorldModel, arrays: dict[str, np.ndarray], episodes: int) -> dict[str, float]:
+    """Infer every held-out episode as its own scene; edge F1 and theta correlation against the truth."""
+    K = arrays["valid"].shape[-1]
+    per_episode = {key: rearrange(arrays[key], "(e t) ... -> e t ...", e=episodes) for key in ("objects", "valid", "contacts", "theta", "classes")}
+    thetas, truths, edges, contacts, masks = [], [], [], [], []
+    for e in range(episodes):
+        valid = torch.from_numpy(per_episode["valid"][e])
+        found = model.infer(torch.from_numpy(per_episode["objects"][e])[None], torch.from_numpy(per_episode["classes"][e, 0]), valid[None])
+        present = valid[0]
+        thetas.append(found.theta[present, 0])
+        truths.append(torch.from_numpy(per_episode["theta"][e, 0])[present])
+        edges.append(found.edges[0])
+        contacts.append(torch.from_numpy(per_episode["contacts"][e, :-1]))
+        masks.append((valid[:-1, :, None] & valid[:-1, None, :]) & ~torch.eye(K, dtype=torch.bool))
+    f1 = interaction_f1(torch.stack(edges), torch.stack(contacts), torch.stack(masks))
+    theta, truth = torch.cat(thetas).numpy(), torch.cat(truths).numpy()
+    return {"edge_f1": float(f1), "theta_corr": float(abs(np.corrcoef(theta, truth)[0, 1]))}
+
+
+def prior_f1(ckpt: Path, test: str) -> float:
+    """Interaction-edge F1 of the prior (causal: what a rollout predicts) on a held-out file."""
+    module = InteractionLearning.load_from_checkpoint(ckpt, weights_only=True).eval()
+    data = SymbolicTrajectoryData(test, window=STEPS, batch_size=1024, val_fraction=0.0, contacts=True, test_path=test)
+    return float(module.edge_scores(next(iter(data.test_dataloader())))["edge_f1_prior"])
+
+
+def run_seed(seed: int, args: argparse.Namespace) -> dict:
+    out = args.out / f"seed{seed}"
+    out.mkdir(parents=True, exist_ok=True)
+    world = SyntheticWorld.sample(seed, num_classes=CLASSES, num_attributes=ATTRIBUTES, theta=True, interactions=True)
+    specs = {"single": (1, 1000), "multi": ((2, 3), 2000), "test": ((2, 3), 3000), "test4": (4, 4000)}
+    files, test_arrays = {}, {}
+    for name, (objects, data_seed) in specs.items():
+        episodes = args.episodes if name in ("single", "multi") else args.test_episodes
+        arrays = world.generate(episodes, STEPS, objects, data_seed + seed, max_objects=4 if name == "test4" else 3)
+        files[name] = str(out / f"{name}.h5")
+        if name.startswith("test"):
+            test_arrays[name] = arrays
+        if not Path(files[name]).exists():
+            write_hdf5(files[name], world, arrays, data_seed + seed)
+    data1 = SymbolicTrajectoryData(files["single"], window=1, batch_size=256, val_fraction=0.0)
+    ckpt1 = fit(ClassLearning(data1.data_spec), data1, args.steps1, out / "step1", seed)
+    data2 = SymbolicTrajectoryData(files["multi"], window=1, batch_size=256, val_fraction=0.0)
+    ckpt2 = fit(ActionBindingLearning(data2.data_spec, str(ckpt1)), data2, args.steps2, out / "step2", seed)
+    data3 = SymbolicTrajectoryData(files["multi"], window=8, batch_size=64, val_fraction=0.0)
+    module = InteractionLearning(data3.data_spec, str(ckpt2), edge_weight=args.edge_weight)
+    ckpt3 = fit(module, data3, args.steps3, out / "step22", seed)
+    model = DAFTWorldModel.load(ckpt3)
+    model.graphs().save(out / "learned_graphs.json")
+    result = {"seed": seed, "pattern_shd": pattern_shd(model, world), "prior_f1": prior_f1(ckpt3, files["test"])}
+    for name, arrays in test_arrays.items():
+        result[name] = scene_scores(model, arrays, args.test_episodes)
+    return result
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    parser.add_argument("--out", type=Path, default=Path("outputs/benchmarks/interactions"))
+    parser.add_argument("--episodes", type=int, default=300, help="training episodes per file")
+    parser.add_argument("--test-episodes", type=int, default=60)
+    parser.add_argument("--steps1", type=int, default=2000, help="optimiser steps of step 1")
+    parser.add_argument("--steps2", type=int, default=500, help="optimiser steps of step 2.1")
+    parser.add_argument("--steps3", type=int, default=2000, help="optimiser steps of step 2.2")
+    parser.add_argument("--edge-weight", type=float, default=0.03)
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    print("| seed | pattern SHD | edge F1 (posterior / prior) | theta corr | edge F1, 4 objects | theta corr, 4 objects |")
+    print("|---|---|---|---|---|---|")
+    results = []
+    for seed in args.seeds:
+        r = run_seed(seed, args)
+        results.append(r)
+        print(f"| {seed} | {r['pattern_shd']} | {r['test']['edge_f1']:.3f} / {r['prior_f1']:.3f} | "
+              f"{r['test']['theta_corr']:.3f} | {r['test4']['edge_f1']:.3f} | {r['test4']['theta_corr']:.3f} |", flush=True)
+    exact = sum(r["pattern_shd"] == 0 for r in results)
+    print(f"\npatterns exact (SHD 0): {exact} of {len(results)} seeds")
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / f"results_{'_'.join(map(str, args.seeds))}.json").write_text(json.dumps(results, indent=1))
+
+
+if __name__ == "__main__":
+    main()
