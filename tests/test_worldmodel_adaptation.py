@@ -6,8 +6,7 @@ import torch
 from worldmodel import DAFTWorldModel, DataSpec, SceneInference
 from worldmodel.interaction_model import InteractionWorldModel
 from worldmodel.model import FactoredWorldModel
-from worldmodel.training import CORE_KEY
-from worldmodel.training_interactions import CORE_CLASS_KEY
+from worldmodel.training import CORE_CLASS_KEY, CORE_KEY
 
 N_ATTR = 3
 

@@ -2,10 +2,12 @@
 
 Public API: ``DAFTWorldModel`` (load, graphs, rollout), the graph structures (``DAFTGraphs`` and friends), the
 training steps (``ClassLearning``, ``ActionBindingLearning``, ``InteractionLearning``) with their data (``SymbolicTrajectoryData``),
+the baselines (``GNNWorldModel``, ``MLPWorldModel``, trained by ``BaselineLearning``),
 the synthetic ground truth (``SyntheticWorld``) and the recovery metrics.
 """
 
 from worldmodel.api import DAFTWorldModel, SceneInference
+from worldmodel.baselines import BaselineLearning, GNNWorldModel, MLPWorldModel
 from worldmodel.datamodule import SymbolicTrajectoryData, TrajectoryBatch
 from worldmodel.graphs import ClassTemplateGraph, DAFTGraphs, DynamicInteractionGraph, InteractionPatternGraph
 from worldmodel.interaction_model import InteractionWorldModel
@@ -18,6 +20,7 @@ from worldmodel.training_interactions import InteractionLearning
 
 __all__ = [
     "ActionBindingLearning",
+    "BaselineLearning",
     "ClassLearning",
     "ClassTemplateGraph",
     "DAFTGraphs",
@@ -25,9 +28,11 @@ __all__ = [
     "DataSpec",
     "DynamicGraphEncoder",
     "DynamicInteractionGraph",
+    "GNNWorldModel",
     "InteractionLearning",
     "InteractionPatternGraph",
     "InteractionWorldModel",
+    "MLPWorldModel",
     "SceneInference",
     "SymbolicTrajectoryData",
     "SyntheticWorld",

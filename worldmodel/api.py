@@ -8,14 +8,16 @@ from pathlib import Path
 import torch
 from einops import rearrange
 
+from worldmodel.baselines import GNNWorldModel, MLPWorldModel
 from worldmodel.graphs import DAFTGraphs
 from worldmodel.interaction_model import InteractionWorldModel
-from worldmodel.model import FactoredWorldModel
+from worldmodel.model import FactoredWorldModel, WorldModelCore
 from worldmodel.spec import DataSpec
-from worldmodel.training import CORE_KEY
-from worldmodel.training_interactions import CORE_CLASS_KEY
+from worldmodel.training import CORE_CLASS_KEY, CORE_KEY
 
-CORE_CLASSES = {"FactoredWorldModel": FactoredWorldModel, "InteractionWorldModel": InteractionWorldModel}
+CORE_CLASSES = {
+    cls.__name__: cls for cls in (FactoredWorldModel, InteractionWorldModel, GNNWorldModel, MLPWorldModel)
+}
 
 
 @dataclass(frozen=True)
@@ -28,7 +30,8 @@ class SceneInference:
 
 
 class DAFTWorldModel:
-    """A trained DAFT world model (any training step), evaluated without gradients.
+    """A trained DAFT world model (any training step), evaluated without gradients; the baselines of
+    ``worldmodel.baselines`` load too, for rollouts (they have no graphs).
 
     A step-2.2 model also infers latent parameters and interaction graphs (``infer``) and predicts the
     interactions from its prior during ``rollout``.
@@ -38,7 +41,7 @@ class DAFTWorldModel:
     indices into ``spec.class_names`` with -1 for empty slots.
     """
 
-    def __init__(self, core: FactoredWorldModel) -> None:
+    def __init__(self, core: WorldModelCore) -> None:
         self.core = core.eval()
 
     @classmethod

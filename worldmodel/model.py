@@ -43,7 +43,33 @@ class Unroll:
         assert self.alpha.shape == (batch, steps, objects), self.alpha.shape
 
 
-class FactoredWorldModel(nn.Module):
+class WorldModelCore(nn.Module):
+    """What every world model here shares: the data spec, its standardisation and the Gaussian likelihood's
+    log-variances. Subclasses implement ``unroll`` (returning an ``Unroll``) and ``graphs``."""
+
+    def __init__(self, spec: dict) -> None:
+        super().__init__()
+        self.spec = DataSpec.from_dict(spec)
+        n, d, k = self.spec.num_attributes, self.spec.attribute_dim, self.spec.num_classes
+        # log-variances of the Gaussian likelihood, per class and attribute number (standardised units)
+        self.state_log_var = nn.Parameter(torch.zeros(k, n, d))
+        self.reward_log_var = nn.Parameter(torch.zeros(()))
+        self.register_buffer("state_mean", torch.tensor(self.spec.state_mean).view(n, d))
+        self.register_buffer("state_std", torch.tensor(self.spec.state_std).view(n, d))
+        self.register_buffer("reward_mean", torch.tensor(self.spec.reward_mean))
+        self.register_buffer("reward_std", torch.tensor(self.spec.reward_std))
+
+    def standardize(self, states: torch.Tensor) -> torch.Tensor:
+        """``(..., n * d)`` in data units -> ``(..., n, d)`` standardised."""
+        states = rearrange(states, "... (n d) -> ... n d", d=self.spec.attribute_dim)
+        return (states - self.state_mean) / self.state_std
+
+    def destandardize(self, states: torch.Tensor) -> torch.Tensor:
+        """Inverse of ``standardize``."""
+        return rearrange(states * self.state_std + self.state_mean, "... n d -> ... (n d)")
+
+
+class FactoredWorldModel(WorldModelCore):
     """Dynamics and reward of every object, factored by its class template graph.
 
     Attribute ``l`` of an object of class ``c`` is predicted from ``G_c[s -> s_l] * o^t``,
@@ -78,8 +104,7 @@ class FactoredWorldModel(nn.Module):
         recurrent: bool = False,
         template_factorisation: bool = True,
     ) -> None:
-        super().__init__()
-        self.spec = DataSpec.from_dict(spec)
+        super().__init__(spec)
         n, d, k, a = self.spec.num_attributes, self.spec.attribute_dim, self.spec.num_classes, self.spec.action_size
         self.context_dim, self.recurrent = context_dim, recurrent
         self.masks = ClassTemplateMasks(k, n, init_logit, tau, straight_through)
@@ -89,28 +114,11 @@ class FactoredWorldModel(nn.Module):
         self.dynamics = FactoredPredictor(n, n * d + a + k + context_dim, d, mlp_hidden, gru_hidden)
         self.reward = FactoredPredictor(1, n * d + a + k, 1, mlp_hidden, gru_hidden)
         self.binding = ActionBinding(n * d + k, a, binding_hidden, key_dim)
-        # log-variances of the Gaussian likelihood, per class and attribute number (standardised units)
-        self.state_log_var = nn.Parameter(torch.zeros(k, n, d))
-        self.reward_log_var = nn.Parameter(torch.zeros(()))
         self.register_buffer("binding_enabled", torch.tensor(False))
-        self.register_buffer("state_mean", torch.tensor(self.spec.state_mean).view(n, d))
-        self.register_buffer("state_std", torch.tensor(self.spec.state_std).view(n, d))
-        self.register_buffer("reward_mean", torch.tensor(self.spec.reward_mean))
-        self.register_buffer("reward_std", torch.tensor(self.spec.reward_std))
 
     def graphs(self) -> DAFTGraphs:
         """The hard class template graphs, with attribute and class names."""
         return self.masks.graphs(self.spec.attribute_names, self.spec.class_names)
-
-    # -- units -------------------------------------------------------------------------------------------
-    def standardize(self, states: torch.Tensor) -> torch.Tensor:
-        """``(..., n * d)`` in data units -> ``(..., n, d)`` standardised."""
-        states = rearrange(states, "... (n d) -> ... n d", d=self.spec.attribute_dim)
-        return (states - self.state_mean) / self.state_std
-
-    def destandardize(self, states: torch.Tensor) -> torch.Tensor:
-        """Inverse of ``standardize``."""
-        return rearrange(states * self.state_std + self.state_mean, "... n d -> ... (n d)")
 
     # -- one step ----------------------------------------------------------------------------------------
     def initial_hidden(self, batch: int, objects: int) -> Hidden:

@@ -11,10 +11,11 @@ import torch
 from worldmodel.datamodule import TrajectoryBatch
 from worldmodel.graphs import DAFTGraphs
 from worldmodel.metrics import binding_accuracy, graphs_recovery, open_loop_error
-from worldmodel.model import FactoredWorldModel, Unroll
+from worldmodel.model import FactoredWorldModel, Unroll, WorldModelCore
 from worldmodel.spec import SPREAD_WARNING, DataSpec
 
-CORE_KEY = "daft_core"  # checkpoint entry holding the FactoredWorldModel constructor arguments
+CORE_KEY = "daft_core"  # checkpoint entry holding the core's constructor arguments
+CORE_CLASS_KEY = "daft_core_class"  # checkpoint entry naming the core's class (absent: FactoredWorldModel)
 LIKELIHOODS = ("gaussian", "mse")
 LOG_VAR_MIN = -9.0  # floor of the learned log-variance, standardised units (an std of about 0.01)
 
@@ -33,14 +34,20 @@ def read_core_checkpoint(path: str, step: str) -> dict[str, Any]:
         raise ValueError(f"init_from: cannot read the {step} checkpoint {path}: {error}") from None
     if CORE_KEY not in checkpoint:
         raise ValueError(f"init_from: {path} is not a world-model checkpoint (no {CORE_KEY!r} entry)")
+    kind = checkpoint.get(CORE_CLASS_KEY, "FactoredWorldModel")
+    if kind == "InteractionWorldModel":
+        raise ValueError(f"init_from: {path} is already a step-2.2 checkpoint; resume it with --ckpt_path instead")
+    if kind != "FactoredWorldModel":
+        raise ValueError(f"init_from: {path} holds a {kind}, not the {step} DAFT model this step starts from")
     return checkpoint
 
 
 class WorldModelModule(L.LightningModule):
     """Shared loss, evaluation and logging of the training steps; subclasses build ``self.core``."""
 
-    core: FactoredWorldModel
+    core: WorldModelCore
     core_config: dict[str, Any]
+    binds_actions = True  # the model has an action binding whose accuracy validation reports
 
     def __init__(self, reward_weight: float, lr: float, likelihood: str) -> None:
         super().__init__()
@@ -108,7 +115,7 @@ class WorldModelModule(L.LightningModule):
             f"{stage}/reward_loss": reward_loss,
             f"{stage}/open_loop_mse": open_loop[-1],
         }
-        if batch.valid.shape[-1] > 1 and (batch.action_targets >= 0).any():
+        if self.binds_actions and batch.valid.shape[-1] > 1 and (batch.action_targets >= 0).any():
             logs[f"{stage}/binding_acc"] = binding_accuracy(out.alpha, batch.action_targets)
         self.log_dict(logs, batch_size=len(batch.rewards))
 
@@ -133,6 +140,7 @@ class WorldModelModule(L.LightningModule):
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         checkpoint[CORE_KEY] = self.core_config
+        checkpoint[CORE_CLASS_KEY] = type(self.core).__name__
 
     def configure_optimizers(self) -> torch.optim.Optimizer:
         masks = self.mask_parameters()

@@ -11,7 +11,6 @@ from worldmodel.interaction_model import InteractionUnroll, InteractionWorldMode
 from worldmodel.spec import DataSpec
 from worldmodel.training import CORE_KEY, WorldModelModule, read_core_checkpoint
 
-CORE_CLASS_KEY = "daft_core_class"  # checkpoint entry naming the core class when it is not FactoredWorldModel
 FIRST_DYNAMICS_LAYER = "dynamics.encode.0.weight"  # (n, inputs, hidden): grows by the context inputs
 NEW_MODULES = ("patterns.", "edge_encoder.", "theta_encoder.")
 
@@ -27,8 +26,6 @@ def interaction_f1(edges: torch.Tensor, contacts: torch.Tensor, mask: torch.Tens
 def load_step21(path: str) -> dict[str, Any]:
     """The checkpoint dict of a step-2.1 world model; a clear ValueError for anything else."""
     checkpoint = read_core_checkpoint(path, "step-2.1")
-    if CORE_CLASS_KEY in checkpoint:
-        raise ValueError(f"init_from: {path} is already a step-2.2 checkpoint; resume it with --ckpt_path instead")
     if not bool(checkpoint["state_dict"].get("core.binding_enabled", torch.tensor(False))):
         raise ValueError(f"init_from: {path} has no action binding (a step-1 checkpoint?); train step 2.1 first")
     return checkpoint
@@ -183,7 +180,3 @@ class InteractionLearning(WorldModelModule):
     def on_validation_epoch_end(self) -> None:
         super().on_validation_epoch_end()
         self.log("graph/pattern_edges", self.core.patterns.hard().sum())
-
-    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
-        super().on_save_checkpoint(checkpoint)
-        checkpoint[CORE_CLASS_KEY] = "InteractionWorldModel"

@@ -1,0 +1,164 @@
+"""Baselines with the DAFT data interface: a fully connected graph network and an MLP over all objects.
+
+Both read the same standardised states, classes and action features as the DAFT model, return the same
+``Unroll`` and train with the same losses (``BaselineLearning``), so that one table compares them. Neither has
+class templates, action binding, interaction graphs or latent parameters: every object receives the action,
+and the graph network lets every pair of objects interact at every step. Both predict the change of the state.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any
+
+import torch
+from einops import rearrange, repeat
+from torch import nn
+
+from worldmodel.graphs import DAFTGraphs
+from worldmodel.model import Unroll, WorldModelCore
+from worldmodel.training import WorldModelModule
+
+ARCHITECTURES = ("gnn", "mlp")
+
+
+def _mlp(in_features: int, hidden: int, out_features: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(in_features, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
+                         nn.Linear(hidden, out_features))
+
+
+class BaselineCore(WorldModelCore, ABC):
+    """The shared unroll of the baselines; subclasses implement ``step``."""
+
+    @abstractmethod
+    def step(
+        self, states: torch.Tensor, onehot: torch.Tensor, valid: torch.Tensor, action: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """states (B, K, n, d), onehot (B, K, k), valid (B, K), action (B, A) -> (next states, reward (B,))."""
+
+    def unroll(
+        self,
+        states: torch.Tensor,  # (B, T + 1, K, n, d) with teacher forcing, else (B, S, K, n, d), S >= 1
+        classes: torch.Tensor,  # (B, K)
+        valid: torch.Tensor,  # (B, T + 1, K) or (B, K)
+        actions: torch.Tensor,  # (B, T, A) features
+        teacher_forcing: bool = True,
+    ) -> Unroll:
+        """Predict ``T`` steps like ``FactoredWorldModel.unroll``; ``alpha`` is 1 on every valid object."""
+        B, T = actions.shape[:2]
+        K = states.shape[2]
+        if valid.dim() == 2:
+            valid = repeat(valid, "b k -> b t k", t=T + 1)
+        if teacher_forcing and states.shape[1] < T + 1:
+            raise ValueError(f"teacher forcing needs {T + 1} states, got {states.shape[1]}")
+        onehot = nn.functional.one_hot(classes.clamp_min(0), self.spec.num_classes).to(states.dtype)
+        current, predicted, rewards = states[:, 0], [], []
+        for t in range(T):
+            mask = valid[:, t]
+            current, reward = self.step(current, onehot * mask[..., None], mask, actions[:, t])
+            current = current * mask[..., None, None]
+            predicted.append(current)
+            rewards.append(reward)
+            if teacher_forcing:
+                current = states[:, t + 1]
+        out = Unroll(torch.stack(predicted, 1), torch.stack(rewards, 1), valid[:, :T].to(states.dtype))
+        out.check_shapes(B, T, K)
+        return out
+
+    def graphs(self) -> DAFTGraphs:
+        """None: a baseline learns no graphs."""
+        return DAFTGraphs(())
+
+
+class GNNWorldModel(BaselineCore):
+    """Fully connected graph network: node encoder, one round of messages between every ordered pair of valid
+    objects (summed), node decoder to the state change and the object's share of the reward.
+
+    Args:
+        spec: ``DataSpec`` dict.
+        hidden: width of the node and edge MLPs (256: about as many weights as the DAFT model with 4 attributes,
+            0.6M).
+    """
+
+    def __init__(self, spec: dict, hidden: int = 256) -> None:
+        super().__init__(spec)
+        n, d, k, a = self.spec.num_attributes, self.spec.attribute_dim, self.spec.num_classes, self.spec.action_size
+        self.encode = _mlp(n * d + k + a, hidden, hidden)
+        self.message = _mlp(2 * hidden, hidden, hidden)
+        self.decode = _mlp(2 * hidden, hidden, n * d + 1)
+
+    def step(
+        self, states: torch.Tensor, onehot: torch.Tensor, valid: torch.Tensor, action: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        K, d = states.shape[1], self.spec.attribute_dim
+        flat = rearrange(states, "b k n d -> b k (n d)")
+        h = self.encode(torch.cat([flat, onehot, repeat(action, "b a -> b k a", k=K)], -1))  # (B, K, H)
+        pairs = torch.cat([repeat(h, "b j h -> b j i h", i=K), repeat(h, "b i h -> b j i h", j=K)], -1)
+        eye = torch.eye(K, dtype=torch.bool, device=states.device)
+        weight = (valid[:, :, None] & valid[:, None, :] & ~eye).to(h.dtype)[..., None]  # (B, K, K, 1) [sender, receiver]
+        incoming = (self.message(pairs) * weight).sum(1)  # (B, K, H)
+        out = self.decode(torch.cat([h, incoming], -1))  # (B, K, n d + 1)
+        delta = rearrange(out[..., :-1], "b k (n d) -> b k n d", d=d)
+        return states + delta, (out[..., -1] * valid).sum(-1)
+
+
+class MLPWorldModel(BaselineCore):
+    """One MLP from every object slot (state, class one-hot, validity) and the action to every slot's state
+    change and the reward. It has a fixed number of slots, so scenes with more objects are refused.
+
+    Args:
+        spec: ``DataSpec`` dict.
+        max_objects: number of slots; fewer objects are padded.
+        hidden: width of the MLP (700: about 0.5M weights with 4 attributes and 4 slots, as the DAFT model).
+    """
+
+    def __init__(self, spec: dict, max_objects: int = 4, hidden: int = 700) -> None:
+        super().__init__(spec)
+        n, d, k, a = self.spec.num_attributes, self.spec.attribute_dim, self.spec.num_classes, self.spec.action_size
+        self.max_objects = max_objects
+        self.net = _mlp(max_objects * (n * d + k + 1) + a, hidden, max_objects * n * d + 1)
+
+    def step(
+        self, states: torch.Tensor, onehot: torch.Tensor, valid: torch.Tensor, action: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        B, K, n, d = states.shape
+        if K > self.max_objects:
+            raise ValueError(f"this MLP baseline has {self.max_objects} object slots, the scene has {K}")
+        slots = torch.cat([rearrange(states, "b k n d -> b k (n d)"), onehot, valid[..., None].to(states.dtype)], -1)
+        slots = nn.functional.pad(slots, (0, 0, 0, self.max_objects - K))  # (B, max_objects, F)
+        out = self.net(torch.cat([rearrange(slots, "b k f -> b (k f)"), action], -1))
+        delta = rearrange(out[:, :-1], "b (k n d) -> b k n d", k=self.max_objects, n=n)[:, :K]
+        return states + delta, out[:, -1]
+
+
+class BaselineLearning(WorldModelModule):
+    """Train a baseline on multi-object data with the DAFT prediction losses (no sparsity or KL terms).
+
+    Args:
+        data_spec: ``DataSpec`` dict of the training data (linked by the CLI).
+        architecture: ``"gnn"`` (``GNNWorldModel``) or ``"mlp"`` (``MLPWorldModel``).
+        hidden: width of the networks (default: the architecture's, sized like the DAFT model).
+        max_objects: object slots of the MLP baseline.
+        reward_weight, likelihood, lr: as in the DAFT steps.
+    """
+
+    binds_actions = False  # every object gets the action: no binding accuracy to report
+
+    def __init__(
+        self,
+        data_spec: dict,
+        architecture: str = "gnn",
+        hidden: int | None = None,
+        max_objects: int = 4,
+        reward_weight: float = 1.0,
+        likelihood: str = "gaussian",
+        lr: float = 1e-3,
+    ) -> None:
+        super().__init__(reward_weight, lr, likelihood)
+        self.save_hyperparameters()
+        if architecture not in ARCHITECTURES:
+            raise ValueError(f"architecture must be one of {ARCHITECTURES}, got {architecture!r}")
+        self.core_config: dict[str, Any] = {"spec": data_spec, **({} if hidden is None else {"hidden": hidden})}
+        if architecture == "mlp":
+            self.core_config["max_objects"] = max_objects
+        self.core = (GNNWorldModel if architecture == "gnn" else MLPWorldModel)(**self.core_config)
