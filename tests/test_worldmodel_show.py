@@ -1,4 +1,5 @@
-"""``daft-worldmodel show`` writes class template graphs and the action binding to a Rerun recording."""
+"""``daft-worldmodel show`` writes class template graphs, the action binding and (step 2.2) the interaction graphs
+and theta to a Rerun recording."""
 
 import pytest
 import torch
@@ -6,8 +7,9 @@ from rerun.chunk import RrdReader
 
 from worldmodel import ClassLearning, SymbolicTrajectoryData, SyntheticWorld
 from worldmodel.cli import main
+from worldmodel.interaction_model import InteractionWorldModel
 from worldmodel.synthetic import write_hdf5
-from worldmodel.training import CORE_KEY
+from worldmodel.training import CORE_CLASS_KEY, CORE_KEY
 
 
 def test_show_writes_graphs_frames_and_binding(tmp_path):
@@ -29,3 +31,22 @@ def test_show_writes_graphs_frames_and_binding(tmp_path):
     assert not any(path.startswith("/episodes/2") for path in paths)
     with pytest.raises(ValueError, match="selects no episode"):
         main(["show", "--ckpt", str(ckpt), "--data", str(data), "--episodes", "5:7", "--out", str(out)])
+
+
+def test_show_adds_patterns_interactions_and_theta_of_a_step22_model(tmp_path):
+    world = SyntheticWorld.sample(0, num_classes=2, num_attributes=3, theta=True, interactions=True)
+    data = tmp_path / "multi.h5"
+    write_hdf5(data, world, world.generate(2, 5, (2, 3), seed=0), 0)
+    spec = SymbolicTrajectoryData(str(data), window=2).data_spec
+    config = {"spec": spec, "mlp_hidden": 8, "gru_hidden": 8, "encoder_hidden": 8, "encoder_gru_hidden": 8, "theta_hidden": 8}
+    core = InteractionWorldModel(**config)
+    ckpt = tmp_path / "step22.ckpt"
+    torch.save({CORE_KEY: config, CORE_CLASS_KEY: "InteractionWorldModel",
+                "state_dict": {f"core.{k}": v for k, v in core.state_dict().items()}}, ckpt)
+    out = tmp_path / "graphs.rrd"
+    main(["show", "--ckpt", str(ckpt), "--data", str(data), "--episodes", "1", "--out", str(out)])
+    paths = {}
+    for chunk in RrdReader(str(out)).stream():
+        paths.setdefault(str(chunk.entity_path), set()).update(chunk.timeline_names)
+    assert {"/patterns/class0_to_class1", "/patterns/class1_to_class1", "/episodes/1/theta"} <= set(paths)
+    assert "step" in paths["/episodes/1/interactions"]

@@ -1,4 +1,6 @@
-"""``daft-worldmodel show``: class template graphs and the action binding of episodes, as a Rerun recording."""
+"""``daft-worldmodel show``: class template graphs and the action binding of episodes, as a Rerun recording; for a
+step-2.2 model also the interaction pattern graphs and, per episode, the inferred interaction graph at every step
+and each object's inferred latent parameters."""
 
 from __future__ import annotations
 
@@ -12,7 +14,7 @@ import rerun.blueprint as rrb
 from data.datasets import open_checked
 from worldmodel.api import DAFTWorldModel
 from worldmodel.datamodule import read_arrays
-from worldmodel.graphs import ClassTemplateGraph, DAFTGraphs
+from worldmodel.graphs import ClassTemplateGraph, DAFTGraphs, InteractionPatternGraph
 
 APP_ID = "daft-worldmodel"
 COLUMN_GAP = 300.0  # horizontal distance between the t and t+1 node columns, graph view units
@@ -39,6 +41,44 @@ def log_class_graphs(stream: rr.RecordingStream, graphs: DAFTGraphs, static: boo
         ids, labels, positions = graph_nodes(graph)
         stream.log(f"graphs/{graph.class_name}", rr.GraphNodes(ids, labels=labels, positions=positions, show_labels=True), static=static)
         stream.log(f"graphs/{graph.class_name}", rr.GraphEdges(graph.edges(), graph_type="directed"), static=static)
+
+
+def pattern_path(graph: InteractionPatternGraph) -> str:
+    """Entity path of a pattern graph (entity paths take no spaces)."""
+    return f"patterns/{graph.source_class}_to_{graph.target_class}"
+
+
+def log_pattern_graphs(stream: rr.RecordingStream, graphs: DAFTGraphs) -> None:
+    """Log every interaction pattern graph under ``patterns/<sender>_to_<receiver>``, statically: the sender's
+    attributes at ``t`` in the left column, the receiver's at ``t + 1`` in the right one."""
+    for graph in graphs.interaction_patterns:
+        names, n = graph.attribute_names, len(graph.attribute_names)
+        ids = [f"sender {a}@t" for a in names] + [f"receiver {a}@t+1" for a in names]
+        rows = np.arange(n) * ROW_GAP
+        positions = np.concatenate([np.stack([np.zeros(n), rows], 1), np.stack([np.full(n, COLUMN_GAP), rows], 1)])
+        edges = [(ids[source], ids[n + target]) for target, source in zip(*np.nonzero(graph.state))]
+        path = pattern_path(graph)
+        stream.log(path, rr.GraphNodes(ids, labels=ids, positions=positions, show_labels=True), static=True)
+        stream.log(path, rr.GraphEdges(edges, graph_type="directed"), static=True)
+
+
+def log_interactions(
+    stream: rr.RecordingStream, base: str, model: DAFTWorldModel, objects, classes, valid, class_names
+) -> None:
+    """Infer the episode's interaction graph and theta; log the graph at every step (objects placed at their
+    first two attributes, scaled) and theta per object as a bar chart."""
+    found = model.infer(objects[None], classes, valid[None])
+    edges = found.edges[0].cpu().numpy()  # (T, K, K)
+    stream.log(f"{base}/theta", rr.BarChart(found.theta[:, 0].cpu().numpy()), static=True)
+    for t in range(len(edges)):
+        stream.set_time("step", sequence=t)
+        present = np.flatnonzero(valid[t].numpy())
+        ids = [f"object {k}" for k in present]
+        labels = [f"{k}: {class_names[int(classes[k])]}" for k in present]
+        positions = objects[t, present, :2].numpy() * [COLUMN_GAP, -COLUMN_GAP]
+        stream.log(f"{base}/interactions", rr.GraphNodes(ids, labels=labels, positions=positions, show_labels=True))
+        pairs = [(f"object {j}", f"object {i}") for j, i in zip(*np.nonzero(edges[t]))]
+        stream.log(f"{base}/interactions", rr.GraphEdges(pairs, graph_type="directed"))
 
 
 def parse_episodes(text: str, num_episodes: int) -> list[int]:
@@ -71,14 +111,22 @@ def record(ckpt: str, data: str, episodes: str, out: str) -> Path:
         starts = np.concatenate([[0], ends[:-1]])
         images = {e: f["images"][starts[e] : ends[e]] for e in chosen}
     graphs = model.graphs()
+    interaction_views = [  # a step-2.2 model's views of an episode
+        lambda e: rrb.GraphView(origin=f"episodes/{e}/interactions", name="interaction graph"),
+        lambda e: rrb.BarChartView(origin=f"episodes/{e}/theta", name="theta per object"),
+    ] if model.has_interactions else []
     blueprint = rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Tabs(*(rrb.GraphView(origin=f"graphs/{g.class_name}", name=g.class_name) for g in graphs.class_templates)),
+            rrb.Tabs(
+                *(rrb.GraphView(origin=f"graphs/{g.class_name}", name=g.class_name) for g in graphs.class_templates),
+                *(rrb.GraphView(origin=pattern_path(g), name=f"{g.source_class} -> {g.target_class}") for g in graphs.interaction_patterns),
+            ),
             rrb.Tabs(*(
                 rrb.Vertical(
                     rrb.Spatial2DView(origin=f"episodes/{e}/frame", name="frame"),
                     rrb.BarChartView(origin=f"episodes/{e}/binding", name="alpha over objects"),
                     rrb.TimeSeriesView(origin=f"episodes/{e}/alpha", name="alpha per object"),
+                    *(view(e) for view in interaction_views),
                     name=f"episode {e}",
                 )
                 for e in chosen
@@ -91,10 +139,13 @@ def record(ckpt: str, data: str, episodes: str, out: str) -> Path:
     stream = rr.RecordingStream(APP_ID)
     stream.save(path, default_blueprint=blueprint)
     log_class_graphs(stream, graphs, static=True)
+    log_pattern_graphs(stream, graphs)
     for e in chosen:
         rows = slice(int(starts[e]), int(ends[e]))
-        objects, valid = arrays["objects"][rows], arrays["valid"][rows]
-        alpha = model.action_binding(objects, arrays["classes"][rows.start], arrays["actions"][rows][:-1], valid).cpu().numpy()
+        objects, valid, classes = arrays["objects"][rows], arrays["valid"][rows], arrays["classes"][rows.start]
+        if model.has_interactions:
+            log_interactions(stream, f"episodes/{e}", model, objects, classes, valid, spec.class_names)
+        alpha = model.action_binding(objects, classes, arrays["actions"][rows][:-1], valid).cpu().numpy()
         targets = arrays["action_targets"][rows].numpy()
         for t in range(len(objects)):
             stream.set_time("step", sequence=t)
