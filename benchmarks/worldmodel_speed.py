@@ -1,4 +1,6 @@
-"""World-model speed: training steps per second (step 1 and step 2.1) and rollout time against objects and batch.
+"""World-model speed: training steps per second (steps 1, 2.1 and 2.2), rollout time against objects and batch
+(step 2.1 and step 2.2 models; the latter predicts the interaction edges of all m^2 pairs at every step) and the
+time of ``infer`` on a few trajectories of a new scene.
 
     python benchmarks/worldmodel_speed.py [--device cuda] [--threads 1] [--horizon 10]
 
@@ -19,9 +21,12 @@ from worldmodel.api import DAFTWorldModel
 from worldmodel.datamodule import SymbolicTrajectoryData
 from worldmodel.synthetic import SyntheticWorld, write_hdf5
 from worldmodel.training import CORE_KEY, ActionBindingLearning, ClassLearning
+from worldmodel.training_interactions import InteractionLearning
 
 OBJECTS = (2, 4, 8, 16)
 BATCHES = (1, 256, 4096)
+INTERACTION_BATCHES = (1, 256)  # step-2.2 rollouts: the m^2 pair GRUs make B=4096 at m=16 take minutes on a CPU
+INFER_TRAJECTORIES, INFER_STEPS = 4, 30
 
 
 class StepTimer(L.Callback):
@@ -53,22 +58,34 @@ def training_rate(module: L.LightningModule, data: SymbolicTrajectoryData, steps
     return timer.rate()
 
 
+def median_seconds(call, device: torch.device, repeats: int) -> float:
+    """Median wall time of ``call()`` over ``repeats`` calls (synchronised on a GPU)."""
+    times = []
+    for _ in range(repeats):
+        if device.type == "cuda":
+            torch.cuda.synchronize()
+        start = time.perf_counter()
+        call()
+        if device.type == "cuda":
+            torch.cuda.synchronize()
+        times.append(time.perf_counter() - start)
+    return sorted(times)[len(times) // 2]
+
+
 def rollout_seconds(model: DAFTWorldModel, objects: int, batch: int, horizon: int, repeats: int = 3) -> float:
     device = model.device
     states = torch.randn(objects, model.spec.state_size, device=device)
     classes = torch.randint(0, model.spec.num_classes, (objects,), device=device)
     actions = torch.rand(batch, horizon, model.spec.action_size, device=device)
     model.rollout(states, classes, actions[: min(batch, 8)])  # warm-up
-    times = []
-    for _ in range(repeats):
-        if device.type == "cuda":
-            torch.cuda.synchronize()
-        start = time.perf_counter()
-        model.rollout(states, classes, actions)
-        if device.type == "cuda":
-            torch.cuda.synchronize()
-        times.append(time.perf_counter() - start)
-    return sorted(times)[len(times) // 2]
+    return median_seconds(lambda: model.rollout(states, classes, actions), device, repeats)
+
+
+def infer_seconds(model: DAFTWorldModel, objects: int, repeats: int) -> float:
+    device = model.device
+    trajectories = torch.randn(INFER_TRAJECTORIES, INFER_STEPS + 1, objects, model.spec.state_size, device=device)
+    classes = torch.randint(0, model.spec.num_classes, (objects,), device=device)
+    return median_seconds(lambda: model.infer(trajectories, classes), device, repeats)
 
 
 def main() -> None:
@@ -91,18 +108,29 @@ def main() -> None:
         ckpt = Path(tmp) / "step1.ckpt"
         torch.save({CORE_KEY: step1.core_config, "state_dict": step1.state_dict()}, ckpt)
         data2 = SymbolicTrajectoryData(str(multi), window=8, batch_size=64)
-        rate2 = training_rate(ActionBindingLearning(data2.data_spec, str(ckpt)), data2, args.train_steps, args.device)
-        model = DAFTWorldModel.load(ckpt, map_location=args.device)
-        model.core.binding_enabled.fill_(True)
+        step2 = ActionBindingLearning(data2.data_spec, str(ckpt))
+        rate2 = training_rate(step2, data2, args.train_steps, args.device)
+        ckpt2 = Path(tmp) / "step2.ckpt"
+        torch.save({CORE_KEY: step2.core_config, "state_dict": step2.state_dict()}, ckpt2)
+        step22 = InteractionLearning(data2.data_spec, str(ckpt2))
+        rate22 = training_rate(step22, data2, args.train_steps, args.device)
+        model = DAFTWorldModel(step2.core.to(args.device))
+        model22 = DAFTWorldModel(step22.core.to(args.device))
     print(f"device {args.device}, {args.threads} CPU thread(s); batch 64 windows of 8 steps")
     print(f"| training step | steps/s |\n|---|---|\n| 1 (class learning, 1 object) | {rate1:.1f} |")
-    print(f"| 2.1 (action binding, 2-4 objects) | {rate2:.1f} |\n")
-    print(f"rollout of horizon {args.horizon}, seconds per call (median of {args.repeats})\n")
-    print("| objects m | " + " | ".join(f"B={b}" for b in BATCHES) + " |")
-    print("|---|" + "---|" * len(BATCHES))
+    print(f"| 2.1 (action binding, 2-4 objects) | {rate2:.1f} |")
+    print(f"| 2.2 (interactions and theta, 2-4 objects) | {rate22:.1f} |\n")
+    for name, world_model, batches in (("step 2.1", model, BATCHES), ("step 2.2", model22, INTERACTION_BATCHES)):
+        print(f"{name} rollout of horizon {args.horizon}, seconds per call (median of {args.repeats})\n")
+        print("| objects m | " + " | ".join(f"B={b}" for b in batches) + " |")
+        print("|---|" + "---|" * len(batches))
+        for m in OBJECTS:
+            row = [rollout_seconds(world_model, m, b, args.horizon, args.repeats) for b in batches]
+            print(f"| {m} | " + " | ".join(f"{t:.4f}" for t in row) + " |", flush=True)
+        print()
+    print(f"infer on {INFER_TRAJECTORIES} trajectories of {INFER_STEPS} steps, seconds\n\n| objects m | seconds |\n|---|---|")
     for m in OBJECTS:
-        row = [rollout_seconds(model, m, b, args.horizon, args.repeats) for b in BATCHES]
-        print(f"| {m} | " + " | ".join(f"{t:.4f}" for t in row) + " |", flush=True)
+        print(f"| {m} | {infer_seconds(model22, m, args.repeats):.4f} |", flush=True)
 
 
 if __name__ == "__main__":
