@@ -44,8 +44,8 @@ def test_without_dynamic_edges_every_pair_interacts_in_training_and_rollouts():
             core.edge_encoder.prior_head[-1].bias.fill_(-20.0)
         out = core.train().unroll(states, classes, valid, actions)
         open_loop = core.eval().unroll(states[:, :1], classes, valid, actions, teacher_forcing=False)
-        if dynamic_edges:
-            assert (out.edges < 1e-3).all() and (open_loop.edges == 0).all()
+        if dynamic_edges:  # hard edges in evaluation (training samples bounded logits, so never exactly 0)
+            assert (core.unroll(states, classes, valid, actions).edges == 0).all() and (open_loop.edges == 0).all()
         else:  # the encoder is not used: every pair that exists at t and t + 1 interacts
             assert torch.allclose(out.edges, pairs, atol=1e-3) and (out.edge_kl == 0).all()
             assert torch.equal(open_loop.edges, pairs)

@@ -25,6 +25,10 @@ EDGE_TAU = 0.5  # Gumbel-sigmoid temperature of the interaction edges (dNRI)
 # edges start on, as the step-1 masks do: the predictors first learn to use the messages, then the posterior
 # learns to switch off the edges whose message does not help (started off, no message ever got a gradient)
 EDGE_INIT_LOGIT = 1.0  # not higher: the relaxed sample saturates at logit / EDGE_TAU and its gradient vanishes
+# edge logits are squashed into (-EDGE_LOGIT_BOUND, EDGE_LOGIT_BOUND): an unbounded posterior saturated within tens
+# of steps (every edge on or off for good, since a saturated relaxed sample has no gradient) and its KL swung
+# between 0 and 9 nats per object-step
+EDGE_LOGIT_BOUND = 3.0
 
 
 def _mlp(in_features: int, hidden: int, out_features: int) -> nn.Sequential:
@@ -50,6 +54,11 @@ def bernoulli_kl(posterior_logits: torch.Tensor, prior_logits: torch.Tensor) -> 
     log_q, log_not_q = F.logsigmoid(posterior_logits), F.logsigmoid(-posterior_logits)
     log_p, log_not_p = F.logsigmoid(prior_logits), F.logsigmoid(-prior_logits)
     return q * (log_q - log_p) + (1 - q) * (log_not_q - log_not_p)
+
+
+def bound_logits(logits: torch.Tensor) -> torch.Tensor:
+    """Squash raw edge logits smoothly into ``(-EDGE_LOGIT_BOUND, EDGE_LOGIT_BOUND)``."""
+    return EDGE_LOGIT_BOUND * torch.tanh(logits / EDGE_LOGIT_BOUND)
 
 
 def sample_edges(logits: torch.Tensor, mask: torch.Tensor, training: bool) -> torch.Tensor:
@@ -140,7 +149,7 @@ class DynamicGraphEncoder(nn.Module):
         """Prior of one transition from the frame at ``t``: objects (B, K, F), valid (B, K) bool, the forward GRU
         state (B, K, K, G) or None at ``t = 0`` -> ``(logits (B, K, K), new state)``. Used for rollouts."""
         h = self._gru(self.forward_gru, self.embed(objects, pair_mask(valid)), h)
-        return rearrange(self.prior_head(h), "b j i 1 -> b j i"), h
+        return bound_logits(rearrange(self.prior_head(h), "b j i 1 -> b j i")), h
 
     def forward(self, objects: torch.Tensor, valid: torch.Tensor) -> EdgeEncoding:
         """``objects`` (B, T + 1, K, F) and ``valid`` (B, T + 1, K) bool over a window -> edges of its ``T`` steps."""
@@ -158,8 +167,8 @@ class DynamicGraphEncoder(nn.Module):
             backward_states.append(b)
         forward_h = torch.stack(forward_states, 1)  # (B, T, K, K, G)
         backward_h = torch.stack(backward_states[::-1][:T], 1)  # (B, T, K, K, G)
-        prior = rearrange(self.prior_head(forward_h), "b t j i 1 -> b t j i")
-        posterior = rearrange(self.posterior_head(torch.cat([forward_h, backward_h], -1)), "b t j i 1 -> b t j i")
+        prior = bound_logits(rearrange(self.prior_head(forward_h), "b t j i 1 -> b t j i"))
+        posterior = bound_logits(rearrange(self.posterior_head(torch.cat([forward_h, backward_h], -1)), "b t j i 1 -> b t j i"))
         mask = transition_pairs(valid)
         kl = (bernoulli_kl(posterior, prior) * mask).sum(-2)  # (B, T, K) into each receiver
         out = EdgeEncoding(prior, posterior, mask, kl)
