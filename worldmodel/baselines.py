@@ -45,12 +45,7 @@ class BaselineCore(WorldModelCore, ABC):
         teacher_forcing: bool = True,
     ) -> Unroll:
         """Predict ``T`` steps like ``FactoredWorldModel.unroll``; ``alpha`` is 1 on every valid object."""
-        B, T = actions.shape[:2]
-        K = states.shape[2]
-        if valid.dim() == 2:
-            valid = repeat(valid, "b k -> b t k", t=T + 1)
-        if teacher_forcing and states.shape[1] < T + 1:
-            raise ValueError(f"teacher forcing needs {T + 1} states, got {states.shape[1]}")
+        B, T, K, valid = self.check_unroll(states, valid, actions, teacher_forcing)
         onehot = nn.functional.one_hot(classes.clamp_min(0), self.spec.num_classes).to(states.dtype)
         current, predicted, rewards = states[:, 0], [], []
         for t in range(T):

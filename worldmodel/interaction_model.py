@@ -173,12 +173,7 @@ class InteractionWorldModel(FactoredWorldModel):
         states); else the prior, run on the model's own predictions. Theta: the given one; else inferred from
         the observed states when there are at least two frames; else zero (the prior mean).
         """
-        B, T = actions.shape[:2]
-        K = states.shape[2]
-        if valid.dim() == 2:
-            valid = repeat(valid, "b k -> b t k", t=T + 1)
-        if teacher_forcing and states.shape[1] < T + 1:
-            raise ValueError(f"teacher forcing needs {T + 1} states, got {states.shape[1]}")
+        B, T, K, valid = self.check_unroll(states, valid, actions, teacher_forcing)
         if edges is not None and edges.shape != (B, T, K, K):
             raise ValueError(f"edges must have shape {(B, T, K, K)}, got {tuple(edges.shape)}")
         observed = states.shape[1]

@@ -68,6 +68,18 @@ class WorldModelCore(nn.Module):
         """Inverse of ``standardize``."""
         return rearrange(states * self.state_std + self.state_mean, "... n d -> ... (n d)")
 
+    @staticmethod
+    def check_unroll(
+        states: torch.Tensor, valid: torch.Tensor, actions: torch.Tensor, teacher_forcing: bool
+    ) -> tuple[int, int, int, torch.Tensor]:
+        """``(B, T, K, valid (B, T + 1, K))`` of an unroll's inputs; a constant ``valid`` (B, K) is repeated."""
+        B, T = actions.shape[:2]
+        if valid.dim() == 2:
+            valid = repeat(valid, "b k -> b t k", t=T + 1)
+        if teacher_forcing and states.shape[1] < T + 1:
+            raise ValueError(f"teacher forcing needs {T + 1} states, got {states.shape[1]}")
+        return B, T, states.shape[2], valid
+
 
 class FactoredWorldModel(WorldModelCore):
     """Dynamics and reward of every object, factored by its class template graph.
@@ -192,12 +204,7 @@ class FactoredWorldModel(WorldModelCore):
 
         The masks are sampled once per sequence (independently for each of the ``B`` sequences).
         """
-        B, T = actions.shape[:2]
-        K = states.shape[2]
-        if valid.dim() == 2:
-            valid = repeat(valid, "b k -> b t k", t=T + 1)
-        if teacher_forcing and states.shape[1] < T + 1:
-            raise ValueError(f"teacher forcing needs {T + 1} states, got {states.shape[1]}")
+        B, T, K, valid = self.check_unroll(states, valid, actions, teacher_forcing)
         masks, current = self.masks(B).per_object(classes.clamp_min(0)), states[:, 0]
         hidden = self.initial_hidden(B, K) if self.recurrent else None
         predicted, rewards, alphas = [], [], []
