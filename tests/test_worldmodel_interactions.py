@@ -186,7 +186,7 @@ def test_cli_fits_step22_from_a_step21_checkpoint_and_resumes(tmp_path):
         InteractionLearning(step2.core_config["spec"], str(last))
 
 
-@pytest.mark.slow  # about a minute on two loaded cores
+@pytest.mark.slow  # about two minutes on two loaded cores
 def test_latent_parameters_are_inferred_from_unseen_trajectories(tmp_path):
     torch.manual_seed(0)
     world = SyntheticWorld.sample(3, num_classes=1, num_attributes=3, theta=True, interactions=True)
@@ -207,7 +207,7 @@ def test_latent_parameters_are_inferred_from_unseen_trajectories(tmp_path):
         data.data_spec, str(path2), lr=3e-3, mask_lr=3e-3, encoder_hidden=16, encoder_gru_hidden=16, theta_hidden=32,
         sparsity_warmup=200, kl_warmup=100,
     )
-    train(step22, data, 400)
+    train(step22, data, 1000)
     unseen = world.generate(20, 20, 2, seed=7)  # new episodes: new objects and parameter values
     objects = torch.from_numpy(unseen["objects"]).view(20, 21, 2, 3)
     valid = torch.from_numpy(unseen["valid"]).view(20, 21, 2)
@@ -217,4 +217,6 @@ def test_latent_parameters_are_inferred_from_unseen_trajectories(tmp_path):
         theta, _ = step22.core.infer_theta(step22.core.standardize(objects), classes, valid)
     truth = unseen["theta"].reshape(20, 21, 2)[:, 0]
     correlation = abs(np.corrcoef(theta[..., 0].numpy().ravel(), truth.ravel())[0, 1])
-    assert correlation > 0.7, correlation  # 0.85 seen; theta weight -0.86 on py against transition noise 0.2
+    # 0.75 seen (0.85 in 400 steps before the interactions became 4x stronger; 0.60 now in 400 steps); theta
+    # weight -0.86 on py against transition noise 0.2
+    assert correlation > 0.7, correlation
