@@ -8,7 +8,7 @@ episode a new scene: new objects and parameter values) of 2 to 3 objects and of 
 ``DAFTWorldModel.infer`` gives each scene's theta and interaction edges from its own trajectory:
 
 - interaction-edge F1 of the posterior edges against the true contacts, pooled over pairs and steps (the
-  prior's F1 beside it: the edges a rollout would predict);
+  prior's F1 beside it: the edges a rollout would predict; and the all-ones graph's, the score of no inference);
 - SHD of the learned interaction pattern graphs against the true ones (all ordered class pairs);
 - |correlation| of the inferred theta with the true one (its sign is not identifiable).
 
@@ -61,9 +61,11 @@ def scene_scores(model: DAFTWorldModel, arrays: dict[str, np.ndarray], episodes:
         edges.append(found.edges[0])
         contacts.append(torch.from_numpy(per_episode["contacts"][e, :-1]))
         masks.append((valid[:-1, :, None] & valid[:-1, None, :]) & ~torch.eye(K, dtype=torch.bool))
-    f1 = interaction_f1(torch.stack(edges), torch.stack(contacts), torch.stack(masks))
+    contacts, masks = torch.stack(contacts), torch.stack(masks)
+    f1 = interaction_f1(torch.stack(edges), contacts, masks)
     theta, truth = torch.cat(thetas).numpy(), torch.cat(truths).numpy()
-    return {"edge_f1": float(f1), "theta_corr": float(abs(np.corrcoef(theta, truth)[0, 1]))}
+    return {"edge_f1": float(f1), "edge_f1_all_ones": float(interaction_f1(masks, contacts, masks)),
+            "theta_corr": float(abs(np.corrcoef(theta, truth)[0, 1]))}
 
 
 def prior_f1(ckpt: Path, test: str) -> float:
@@ -115,13 +117,13 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    print("| seed | pattern SHD | edge F1 (posterior / prior) | theta corr | edge F1, 4 objects | theta corr, 4 objects |")
+    print("| seed | pattern SHD | edge F1 (posterior / prior / all ones) | theta corr | edge F1, 4 objects | theta corr, 4 objects |")
     print("|---|---|---|---|---|---|")
     results = []
     for seed in args.seeds:
         r = run_seed(seed, args)
         results.append(r)
-        print(f"| {seed} | {r['pattern_shd']} | {r['test']['edge_f1']:.3f} / {r['prior_f1']:.3f} | "
+        print(f"| {seed} | {r['pattern_shd']} | {r['test']['edge_f1']:.3f} / {r['prior_f1']:.3f} / {r['test']['edge_f1_all_ones']:.3f} | "
               f"{r['test']['theta_corr']:.3f} | {r['test4']['edge_f1']:.3f} | {r['test4']['theta_corr']:.3f} |", flush=True)
     exact = sum(r["pattern_shd"] == 0 for r in results)
     print(f"\npatterns exact (SHD 0): {exact} of {len(results)} seeds")
