@@ -7,12 +7,12 @@ on single-object data, step 2.1 and step 2.2 on scenes of 2 to 3 objects. Then, 
 episode a new scene: new objects and parameter values) of 2 to 3 objects and of 4 (a count never trained on),
 ``DAFTWorldModel.infer`` gives each scene's theta and interaction edges from its own trajectory:
 
-- interaction-edge F1 of the posterior edges against the true contacts, pooled over pairs and steps (the
-  prior's F1 beside it: the edges a rollout would predict; and the all-ones graph's, the score of no inference);
+- interaction-edge F1 of the posterior edges against the true contacts, pooled over pairs and steps (beside it
+  the prior's F1, on the observed states, and the all-ones graph's, the score of no inference);
 - SHD of the learned interaction pattern graphs against the true ones (all ordered class pairs);
 - |correlation| of the inferred theta with the true one (its sign is not identifiable).
 
-Prints a markdown table and writes ``results.json``.
+Prints a markdown table and writes ``results_<seeds>.json``.
 """
 
 from __future__ import annotations
@@ -31,6 +31,7 @@ from worldmodel.datamodule import SymbolicTrajectoryData
 from worldmodel.metrics import structural_hamming_distance
 from worldmodel.synthetic import SyntheticWorld, write_hdf5
 from worldmodel.training import ActionBindingLearning, ClassLearning
+from worldmodel.interactions import transition_pairs
 from worldmodel.training_interactions import InteractionLearning, interaction_f1
 
 CLASSES, ATTRIBUTES, STEPS = 2, 4, 20  # per world; steps per episode
@@ -49,7 +50,6 @@ def pattern_shd(model: DAFTWorldModel, world: SyntheticWorld) -> int:
 
 def scene_scores(model: DAFTWorldModel, arrays: dict[str, np.ndarray], episodes: int) -> dict[str, float]:
     """Infer every held-out episode as its own scene; edge F1 and theta correlation against the truth."""
-    K = arrays["valid"].shape[-1]
     per_episode = {key: rearrange(arrays[key], "(e t) ... -> e t ...", e=episodes) for key in ("objects", "valid", "contacts", "theta", "classes")}
     thetas, truths, edges, contacts, masks = [], [], [], [], []
     for e in range(episodes):
@@ -60,7 +60,7 @@ def scene_scores(model: DAFTWorldModel, arrays: dict[str, np.ndarray], episodes:
         truths.append(torch.from_numpy(per_episode["theta"][e, 0])[present])
         edges.append(found.edges[0])
         contacts.append(torch.from_numpy(per_episode["contacts"][e, :-1]))
-        masks.append((valid[:-1, :, None] & valid[:-1, None, :]) & ~torch.eye(K, dtype=torch.bool))
+        masks.append(transition_pairs(valid[None])[0])
     contacts, masks = torch.stack(contacts), torch.stack(masks)
     f1 = interaction_f1(torch.stack(edges), contacts, masks)
     theta, truth = torch.cat(thetas).numpy(), torch.cat(truths).numpy()
@@ -69,7 +69,7 @@ def scene_scores(model: DAFTWorldModel, arrays: dict[str, np.ndarray], episodes:
 
 
 def prior_f1(ckpt: Path, test: str) -> float:
-    """Interaction-edge F1 of the prior (causal: what a rollout predicts) on a held-out file."""
+    """Interaction-edge F1 of the prior (causal, on the observed states) on a held-out file."""
     module = InteractionLearning.load_from_checkpoint(ckpt, weights_only=True).eval()
     data = SymbolicTrajectoryData(test, window=STEPS, batch_size=1024, val_fraction=0.0, contacts=True, test_path=test)
     return float(module.edge_scores(next(iter(data.test_dataloader())))["edge_f1_prior"])
@@ -117,14 +117,16 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    print("| seed | pattern SHD | edge F1 (posterior / prior / all ones) | theta corr | edge F1, 4 objects | theta corr, 4 objects |")
+    print("| seed | pattern SHD | edge F1 (posterior / prior / all ones) | theta corr | 4 objects: edge F1 / all ones |"
+          " 4 objects: theta corr |")
     print("|---|---|---|---|---|---|")
     results = []
     for seed in args.seeds:
         r = run_seed(seed, args)
         results.append(r)
         print(f"| {seed} | {r['pattern_shd']} | {r['test']['edge_f1']:.3f} / {r['prior_f1']:.3f} / {r['test']['edge_f1_all_ones']:.3f} | "
-              f"{r['test']['theta_corr']:.3f} | {r['test4']['edge_f1']:.3f} | {r['test4']['theta_corr']:.3f} |", flush=True)
+              f"{r['test']['theta_corr']:.3f} | {r['test4']['edge_f1']:.3f} / {r['test4']['edge_f1_all_ones']:.3f} | "
+              f"{r['test4']['theta_corr']:.3f} |", flush=True)
     exact = sum(r["pattern_shd"] == 0 for r in results)
     print(f"\npatterns exact (SHD 0): {exact} of {len(results)} seeds")
     args.out.mkdir(parents=True, exist_ok=True)

@@ -2,10 +2,11 @@
 
 import torch
 
-from worldmodel import DataSpec
+from worldmodel import ActionBindingLearning, ClassLearning, DataSpec, InteractionLearning
 from worldmodel.interaction_model import InteractionWorldModel
 from worldmodel.interactions import transition_pairs
 from worldmodel.model import FactoredWorldModel
+from worldmodel.training import CORE_KEY
 
 N_ATTR = 3
 SIZES = {"mlp_hidden": 8, "gru_hidden": 8, "encoder_hidden": 8, "encoder_gru_hidden": 8, "theta_hidden": 8}
@@ -65,3 +66,15 @@ def test_without_latent_parameters_theta_is_zero_and_reaches_nothing():
     assert (core.masks.theta.hard() == 0).all() and bool(core.masks.theta.frozen)
     given = core.unroll(states, classes, valid, actions, theta=torch.ones(2, 3, 2))
     assert torch.equal(given.states, out.states)  # the theta mask is off for good
+
+
+def test_the_template_ablation_is_carried_through_the_training_steps(tmp_path):
+    step1 = ClassLearning(make_spec(), mlp_hidden=8, gru_hidden=8, template_factorisation=False)
+    path1, path2 = tmp_path / "step1.ckpt", tmp_path / "step2.ckpt"
+    torch.save({CORE_KEY: step1.core_config, "state_dict": step1.state_dict()}, path1)
+    step2 = ActionBindingLearning(make_spec(), str(path1))
+    torch.save({CORE_KEY: step2.core_config, "state_dict": step2.state_dict()}, path2)
+    step22 = InteractionLearning(make_spec(), str(path2), encoder_hidden=8, encoder_gru_hidden=8, theta_hidden=8)
+    template = step22.core.graphs().class_templates[0]
+    assert template.state.all() and template.action.all() and template.theta.all()  # theta fixed on as well
+    assert not step22.core.masks.theta.logits.requires_grad

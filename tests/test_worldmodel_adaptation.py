@@ -36,10 +36,24 @@ def model(tmp_path) -> DAFTWorldModel:
     return DAFTWorldModel.load(save(core, tmp_path / "step22.ckpt", "InteractionWorldModel"))
 
 
-def test_load_keeps_the_interaction_parts(model):
-    assert model.has_interactions and isinstance(model.core, InteractionWorldModel)
-    patterns = model.graphs().interaction_patterns
-    assert len(patterns) == 4 and all(p.state.all() for p in patterns)  # fresh masks start on
+def test_load_keeps_the_interaction_parts_and_switches(tmp_path):
+    torch.manual_seed(0)
+    config = {"spec": make_spec(), "mlp_hidden": 8, "gru_hidden": 8, "encoder_hidden": 8, "encoder_gru_hidden": 8,
+              "theta_hidden": 8, "latent_parameters": False}
+    core = InteractionWorldModel(**config)
+    core.config = config
+    with torch.no_grad():
+        core.patterns.logits[0, 1] = -3.0  # class 1 no longer acts on class 0
+    loaded = DAFTWorldModel.load(save(core, tmp_path / "step22.ckpt", "InteractionWorldModel"))
+    assert loaded.has_interactions and not loaded.core.latent_parameters
+    assert len(loaded.graphs().interaction_patterns) == 3
+    assert loaded.graphs().to_dict() == core.graphs().to_dict()
+    trajectories, classes = torch.randn(2, 4, 3, N_ATTR), torch.tensor([0, 1, 1])
+    found, expected = loaded.infer(trajectories, classes), DAFTWorldModel(core).infer(trajectories, classes)
+    assert torch.equal(found.edge_probs, expected.edge_probs)  # the edge encoder's weights came back
+    assert (found.theta == 0).all()  # without latent parameters, the prior mean
+    with pytest.raises(ValueError, match="no latent parameters"):
+        loaded.rollout(torch.zeros(3, N_ATTR), classes, torch.zeros(2, 3, 2), theta=torch.ones(3, 1))
 
 
 def test_load_refuses_an_unknown_core_class(tmp_path):

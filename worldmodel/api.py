@@ -117,7 +117,8 @@ class DAFTWorldModel:
             actions: (B, H, *action_shape): int64 indices for a discrete action space, floats for a continuous one.
             valid: (B, K) or (K,) bool, which slots hold an object (default: ``classes >= 0``).
             theta: (B, K, D) or (K, D) latent parameters (step-2.2 models; from ``infer``), default the prior
-                mean 0. The interaction edges of each step come from the model's prior on its own predictions.
+                mean 0. The interaction edges of each step are the model's prior, on its own predictions,
+                thresholded.
 
         Returns:
             ``(states (B, H, K, S), rewards (B, H))``: the predicted states after each action and the rewards.
@@ -130,8 +131,8 @@ class DAFTWorldModel:
         features = self.spec.action_features(actions)
         if theta is None:
             out = self.core.unroll(start[:, None], classes, valid, features, teacher_forcing=False)
-        elif not self.has_interactions:
-            raise ValueError("theta: this model has no latent parameters (it is not a step-2.2 model)")
+        elif not (self.has_interactions and self.core.latent_parameters):
+            raise ValueError("theta: this model has no latent parameters (not a step-2.2 model, or their ablation)")
         else:
             theta = torch.as_tensor(theta, device=self.device).float()
             theta = theta.expand(batch, *theta.shape) if theta.dim() == 2 else theta
@@ -163,14 +164,19 @@ class DAFTWorldModel:
             raise ValueError(f"classes must be ({K},), got {tuple(classes.shape)}")
         self.spec.check_classes(classes)
         valid = (classes >= 0).expand(N, T1, K) if valid is None else torch.as_tensor(valid, device=self.device).bool()
+        if valid.shape != (N, T1, K):
+            raise ValueError(f"valid must be {(N, T1, K)}, got {tuple(valid.shape)}")
         states = self.core.standardize(objects)  # (N, T + 1, K, n, d)
         # one long sequence for the theta encoder, with an empty frame between trajectories so that no
         # transition spans two of them
         gap_states = torch.cat([states, states.new_zeros(N, 1, *states.shape[2:])], 1)
         gap_valid = torch.cat([valid, valid.new_zeros(N, 1, K)], 1)
-        theta, _ = self.core.infer_theta(
-            rearrange(gap_states, "n t k a d -> 1 (n t) k a d"), classes[None], rearrange(gap_valid, "n t k -> 1 (n t) k")
-        )
+        if self.core.latent_parameters:
+            theta, _ = self.core.infer_theta(
+                rearrange(gap_states, "n t k a d -> 1 (n t) k a d"), classes[None], rearrange(gap_valid, "n t k -> 1 (n t) k")
+            )
+        else:  # the ablation without latent parameters: the prior mean
+            theta = states.new_zeros(1, K, self.core.theta_dim)
         batch_classes = classes.expand(N, K)
         encoding = self.core.encode_edges(states, batch_classes, valid)
         probs = torch.sigmoid(encoding.posterior_logits) * encoding.mask

@@ -16,6 +16,7 @@ from einops import rearrange, repeat
 from torch import nn
 
 from worldmodel.graphs import DAFTGraphs
+from worldmodel.interactions import pair_mask
 from worldmodel.model import Unroll, WorldModelCore
 from worldmodel.training import WorldModelModule
 
@@ -89,8 +90,7 @@ class GNNWorldModel(BaselineCore):
         flat = rearrange(states, "b k n d -> b k (n d)")
         h = self.encode(torch.cat([flat, onehot, repeat(action, "b a -> b k a", k=K)], -1))  # (B, K, H)
         pairs = torch.cat([repeat(h, "b j h -> b j i h", i=K), repeat(h, "b i h -> b j i h", j=K)], -1)
-        eye = torch.eye(K, dtype=torch.bool, device=states.device)
-        weight = (valid[:, :, None] & valid[:, None, :] & ~eye).to(h.dtype)[..., None]  # (B, K, K, 1) [sender, receiver]
+        weight = pair_mask(valid).to(h.dtype)[..., None]  # (B, K, K, 1) [sender, receiver]
         incoming = (self.message(pairs) * weight).sum(1)  # (B, K, H)
         out = self.decode(torch.cat([h, incoming], -1))  # (B, K, n d + 1)
         delta = rearrange(out[..., :-1], "b k (n d) -> b k n d", d=d)
@@ -119,7 +119,8 @@ class MLPWorldModel(BaselineCore):
         B, K, n, d = states.shape
         if K > self.max_objects:
             raise ValueError(f"this MLP baseline has {self.max_objects} object slots, the scene has {K}")
-        slots = torch.cat([rearrange(states, "b k n d -> b k (n d)"), onehot, valid[..., None].to(states.dtype)], -1)
+        present = valid[..., None].to(states.dtype)
+        slots = torch.cat([rearrange(states, "b k n d -> b k (n d)") * present, onehot, present], -1)  # empty slots 0
         slots = nn.functional.pad(slots, (0, 0, 0, self.max_objects - K))  # (B, max_objects, F)
         out = self.net(torch.cat([rearrange(slots, "b k f -> b (k f)"), action], -1))
         delta = rearrange(out[:, :-1], "b (k n d) -> b k n d", k=self.max_objects, n=n)[:, :K]

@@ -187,7 +187,10 @@ class InteractionWorldModel(FactoredWorldModel):
         encoding = None
         if edges is None and teacher_forcing:
             encoding = self.encode_edges(states[:, : T + 1], classes, valid)
-            edges = sample_edges(encoding.posterior_logits, encoding.mask, self.training)
+            if self.dynamic_edges:
+                edges = sample_edges(encoding.posterior_logits, encoding.mask, self.training)
+            else:
+                edges = encoding.mask.to(states.dtype)
         elif edges is None and not self.dynamic_edges:
             edges = transition_pairs(valid).to(states.dtype)
         masks, patterns = self.masks(B).per_object(classes.clamp_min(0)), self.patterns(B)

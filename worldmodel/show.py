@@ -66,7 +66,7 @@ def log_interactions(
     stream: rr.RecordingStream, base: str, model: DAFTWorldModel, objects, classes, valid, class_names
 ) -> None:
     """Infer the episode's interaction graph and theta; log the graph at every step (objects placed at their
-    first two attributes, scaled) and theta per object as a bar chart."""
+    first two attributes, scaled) and the first latent parameter of every object as a bar chart."""
     found = model.infer(objects[None], classes, valid[None])
     edges = found.edges[0].cpu().numpy()  # (T, K, K)
     stream.log(f"{base}/theta", rr.BarChart(found.theta[:, 0].cpu().numpy()), static=True)

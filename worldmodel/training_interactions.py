@@ -112,7 +112,9 @@ class InteractionLearning(WorldModelModule):
         self.core.masks.freeze()
         for parameter in self.core.binding.parameters():
             parameter.requires_grad_(False)
-        if latent_parameters:
+        if latent_parameters and not previous.get("template_factorisation", True):
+            self.core.masks.theta.fix(True)  # the ablation without class templates: theta reaches every attribute
+        elif latent_parameters:
             theta = self.core.masks.theta  # learned in this step, from a dense start
             theta.frozen.fill_(False)
             with torch.no_grad():
@@ -154,13 +156,12 @@ class InteractionLearning(WorldModelModule):
         return extra, {
             "train/edge_kl": edge_kl, "train/theta_kl": theta_kl, "train/sparsity": sparsity,
             "train/expected_edges": expected_edges,
-
         }
 
     @torch.no_grad()
     def edge_scores(self, batch: TrajectoryBatch) -> dict[str, torch.Tensor]:
-        """Interaction-edge F1 of the hard posterior and prior edges against ``batch.contacts``, and that of the
-        all-ones graph for reference."""
+        """Interaction-edge F1 of the hard posterior and prior edges (both on the observed states) against
+        ``batch.contacts``, and that of the all-ones graph for reference."""
         if batch.contacts is None:
             raise ValueError("edge scores need the true contacts: build the data with contacts=True")
         states, _ = self.prepare(batch)
