@@ -75,20 +75,27 @@ def prior_f1(ckpt: Path, test: str) -> float:
     return float(module.edge_scores(next(iter(data.test_dataloader())))["edge_f1_prior"])
 
 
-def run_seed(seed: int, args: argparse.Namespace) -> dict:
-    out = args.out / f"seed{seed}"
+def make_world(seed: int, out: Path, episodes: int, test_episodes: int) -> tuple[SyntheticWorld, dict, dict]:
+    """The seed's world and its files (written once): ``(world, paths, held-out arrays)``; training files of 2 to 3
+    objects, held out ``test`` (2 to 3 objects, new scenes) and ``test4`` (4 objects, a count never trained on)."""
     out.mkdir(parents=True, exist_ok=True)
     world = SyntheticWorld.sample(seed, num_classes=CLASSES, num_attributes=ATTRIBUTES, theta=True, interactions=True)
     specs = {"single": (1, 1000), "multi": ((2, 3), 2000), "test": ((2, 3), 3000), "test4": (4, 4000)}
     files, test_arrays = {}, {}
     for name, (objects, data_seed) in specs.items():
-        episodes = args.episodes if name in ("single", "multi") else args.test_episodes
-        arrays = world.generate(episodes, STEPS, objects, data_seed + seed, max_objects=4 if name == "test4" else 3)
+        count = episodes if name in ("single", "multi") else test_episodes
+        arrays = world.generate(count, STEPS, objects, data_seed + seed, max_objects=4 if name == "test4" else 3)
         files[name] = str(out / f"{name}.h5")
         if name.startswith("test"):
             test_arrays[name] = arrays
         if not Path(files[name]).exists():
             write_hdf5(files[name], world, arrays, data_seed + seed)
+    return world, files, test_arrays
+
+
+def run_seed(seed: int, args: argparse.Namespace) -> dict:
+    out = args.out / f"seed{seed}"
+    world, files, test_arrays = make_world(seed, out, args.episodes, args.test_episodes)
     data1 = SymbolicTrajectoryData(files["single"], window=1, batch_size=256, val_fraction=0.0)
     ckpt1 = fit(ClassLearning(data1.data_spec), data1, args.steps1, out / "step1", seed)
     data2 = SymbolicTrajectoryData(files["multi"], window=1, batch_size=256, val_fraction=0.0)

@@ -1,0 +1,112 @@
+"""DAFT against its ablations and two baselines: open-loop prediction error on held-out scenes (paper Fig. 3D).
+
+    python benchmarks/worldmodel_comparison.py --seeds 0 1 2 [--out outputs/benchmarks/comparison]
+
+Per seed, on the synthetic worlds of ``worldmodel_interactions.py`` (contact-triggered interactions, one latent
+parameter per object):
+
+- DAFT: steps 1, 2.1 and 2.2;
+- the step-2.2 ablations: ``dynamic_edges=False``, ``pattern_factorisation=False``, ``latent_parameters=False``;
+- no class templates: ``template_factorisation=False`` from step 1 on, then steps 2.1 and 2.2;
+- the GNN and MLP baselines (``worldmodel.baselines``), trained on the multi-object data for as many optimiser
+  steps as steps 2.1 and 2.2 together.
+
+Each held-out episode is a new scene. A model sees its first ``--context`` steps (a step-2.2 model infers the
+objects' theta from them, ``DAFTWorldModel.infer``), then predicts the next ``--horizon`` states open loop from
+the actions; the error is the squared error of the last predicted state in standardised units (the training
+data's statistics), averaged over objects and attributes. Held out: scenes of 2 to 3 objects (the training
+counts) and of 4. Prints a markdown table and writes ``comparison_<seeds>.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+from einops import rearrange
+from worldmodel_interactions import STEPS, make_world
+from worldmodel_recovery import fit
+
+from worldmodel.api import DAFTWorldModel
+from worldmodel.baselines import BaselineLearning
+from worldmodel.datamodule import SymbolicTrajectoryData
+from worldmodel.training import ActionBindingLearning, ClassLearning
+from worldmodel.training_interactions import InteractionLearning
+
+ABLATIONS = {"DAFT": {}, "no dynamic graph": {"dynamic_edges": False},
+             "no pattern factorisation": {"pattern_factorisation": False}, "no latent parameters": {"latent_parameters": False}}
+
+
+def prediction_error(model: DAFTWorldModel, arrays: dict[str, np.ndarray], episodes: int, context: int, horizon: int) -> float:
+    """Mean squared standardised error of the state ``horizon`` steps after the first ``context`` steps."""
+    if context + horizon > STEPS:
+        raise ValueError(f"--context + --horizon must be at most {STEPS}, got {context + horizon}")
+    ep = {key: torch.from_numpy(rearrange(arrays[key], "(e t) ... -> e t ...", e=episodes))
+          for key in ("objects", "valid", "classes", "actions")}
+    classes, valid = ep["classes"][:, 0], ep["valid"][:, 0]  # (E, K): objects stay for a whole episode
+    theta = None
+    if model.has_interactions and model.core.latent_parameters:
+        theta = torch.stack([model.infer(ep["objects"][e, None, : context + 1], classes[e], ep["valid"][e, None, : context + 1]).theta
+                             for e in range(episodes)])  # (E, K, D)
+    predicted, _ = model.rollout(ep["objects"][:, context], classes, ep["actions"][:, context : context + horizon], valid, theta=theta)
+    error = (model.core.standardize(predicted[:, -1]) - model.core.standardize(ep["objects"][:, context + horizon])) ** 2
+    return float(error.mean((-1, -2))[valid].mean())
+
+
+def train_daft(files: dict, out: Path, seed: int, args: argparse.Namespace, template_factorisation: bool) -> dict[str, Path]:
+    """Step 1, 2.1 and every step-2.2 variant (only the full model without class templates); checkpoints by name."""
+    data1 = SymbolicTrajectoryData(files["single"], window=1, batch_size=256, val_fraction=0.0)
+    ckpt1 = fit(ClassLearning(data1.data_spec, template_factorisation=template_factorisation), data1, args.steps1,
+                out / "step1", seed)
+    data2 = SymbolicTrajectoryData(files["multi"], window=1, batch_size=256, val_fraction=0.0)
+    ckpt2 = fit(ActionBindingLearning(data2.data_spec, str(ckpt1)), data2, args.steps2, out / "step2", seed)
+    data3 = SymbolicTrajectoryData(files["multi"], window=8, batch_size=64, val_fraction=0.0)
+    variants = ABLATIONS if template_factorisation else {"no class templates": {}}
+    return {name: fit(InteractionLearning(data3.data_spec, str(ckpt2), **switches), data3, args.steps3,
+                      out / f"step22_{name.replace(' ', '_')}", seed)
+            for name, switches in variants.items()}
+
+
+def run_seed(seed: int, args: argparse.Namespace) -> dict[str, dict[str, float]]:
+    out = args.out / f"seed{seed}"
+    _, files, test_arrays = make_world(seed, out, args.episodes, args.test_episodes)
+    ckpts = {**train_daft(files, out / "daft", seed, args, True), **train_daft(files, out / "flat", seed, args, False)}
+    data = SymbolicTrajectoryData(files["multi"], window=1, batch_size=256, val_fraction=0.0)
+    for architecture in ("gnn", "mlp"):
+        ckpts[f"{architecture.upper()} baseline"] = fit(BaselineLearning(data.data_spec, architecture), data,
+                                                        args.steps2 + args.steps3, out / architecture, seed)
+    return {name: {split: prediction_error(DAFTWorldModel.load(ckpt), arrays, args.test_episodes, args.context, args.horizon)
+                   for split, arrays in test_arrays.items()}
+            for name, ckpt in ckpts.items()}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--out", type=Path, default=Path("outputs/benchmarks/comparison"))
+    parser.add_argument("--episodes", type=int, default=300, help="training episodes per file")
+    parser.add_argument("--test-episodes", type=int, default=60)
+    parser.add_argument("--steps1", type=int, default=2000)
+    parser.add_argument("--steps2", type=int, default=500)
+    parser.add_argument("--steps3", type=int, default=2000)
+    parser.add_argument("--context", type=int, default=10, help="observed steps before the open-loop prediction")
+    parser.add_argument("--horizon", type=int, default=10)
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    results = {seed: run_seed(seed, args) for seed in args.seeds}
+    names = list(results[args.seeds[0]])
+    print(f"{args.horizon}-step open-loop error after {args.context} observed steps (standardised MSE), seeds {args.seeds}\n")
+    print("| model | 2-3 objects (new scenes) | 4 objects |\n|---|---|---|")
+    for name in names:
+        cells = [" / ".join(f"{results[s][name][split]:.3f}" for s in args.seeds) for split in ("test", "test4")]
+        print(f"| {name} | {cells[0]} | {cells[1]} |")
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / f"comparison_{'_'.join(map(str, args.seeds))}.json").write_text(json.dumps(results, indent=1))
+
+
+if __name__ == "__main__":
+    main()
