@@ -13,7 +13,7 @@ from worldmodel.graphs import DAFTGraphs
 from worldmodel.interaction_model import InteractionWorldModel
 from worldmodel.model import FactoredWorldModel, WorldModelCore
 from worldmodel.spec import DataSpec
-from worldmodel.training import CORE_CLASS_KEY, CORE_KEY
+from worldmodel.training import CORE_CLASS_KEY, CORE_KEY, core_weights
 
 CORE_CLASSES = {
     cls.__name__: cls for cls in (FactoredWorldModel, InteractionWorldModel, GNNWorldModel, MLPWorldModel)
@@ -57,7 +57,7 @@ class DAFTWorldModel:
         if kind not in CORE_CLASSES:
             raise ValueError(f"{ckpt}: unknown world-model class {kind!r} (known: {', '.join(CORE_CLASSES)})")
         core = CORE_CLASSES[kind](**checkpoint[CORE_KEY])
-        core.load_state_dict({k.removeprefix("core."): v for k, v in checkpoint["state_dict"].items()})
+        core.load_state_dict(core_weights(checkpoint["state_dict"]))
         return cls(core.to(map_location))
 
     @property

@@ -47,7 +47,7 @@ class BaselineCore(WorldModelCore, ABC):
     ) -> Unroll:
         """Predict ``T`` steps like ``FactoredWorldModel.unroll``; ``alpha`` is 1 on every valid object."""
         B, T, K, valid = self.check_unroll(states, valid, actions, teacher_forcing)
-        onehot = nn.functional.one_hot(classes.clamp_min(0), self.spec.num_classes).to(states.dtype)
+        onehot = self.onehot(classes, states.dtype)
         current, predicted, rewards = states[:, 0], [], []
         for t in range(T):
             mask = valid[:, t]

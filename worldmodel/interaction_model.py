@@ -22,7 +22,7 @@ from torch import nn
 from worldmodel.graphs import DAFTGraphs, InteractionPatternGraph
 from worldmodel.interactions import DynamicGraphEncoder, EdgeEncoding, sample_edges, transition_pairs
 from worldmodel.masks import FIXED_LOGIT, BernoulliMask
-from worldmodel.model import FactoredWorldModel, Unroll
+from worldmodel.model import FactoredWorldModel, Unroll, object_transitions
 
 
 @dataclass(frozen=True)
@@ -55,7 +55,7 @@ class ThetaEncoder(nn.Module):
         inputs = torch.cat(
             [states[:, :-1], states[:, 1:] - states[:, :-1], repeat(onehot, "b k c -> b t k c", t=steps)], dim=-1
         )
-        weight = (valid[:, 1:] & valid[:, :-1]).to(states.dtype)[..., None]  # (B, T, K, 1)
+        weight = object_transitions(valid).to(states.dtype)[..., None]  # (B, T, K, 1)
         pooled = (self.transition(inputs) * weight).sum(1) / weight.sum(1).clamp_min(1)  # (B, K, H)
         mean, log_var = self.head(pooled).chunk(2, dim=-1)
         return mean, log_var
@@ -115,7 +115,7 @@ class InteractionWorldModel(FactoredWorldModel):
 
     def object_inputs(self, states: torch.Tensor, classes: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
         """Encoder input of every object: states (..., K, n, d), classes (B, K), valid (..., K) -> (..., K, n d + k)."""
-        onehot = nn.functional.one_hot(classes.clamp_min(0), self.spec.num_classes).to(states.dtype)
+        onehot = self.onehot(classes, states.dtype)
         if states.dim() == 5:
             onehot = repeat(onehot, "b k c -> b t k c", t=states.shape[1])
         flat = rearrange(states, "... k n d -> ... k (n d)")
@@ -134,7 +134,7 @@ class InteractionWorldModel(FactoredWorldModel):
         self, states: torch.Tensor, classes: torch.Tensor, valid: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """``(theta (B, K, D), KL (B, K))`` from a window: a sample in training, the mean in evaluation."""
-        onehot = nn.functional.one_hot(classes.clamp_min(0), self.spec.num_classes).to(states.dtype)
+        onehot = self.onehot(classes, states.dtype)
         mean, log_var = self.theta_encoder(rearrange(states, "b t k n d -> b t k (n d)"), onehot, valid)
         theta = mean + torch.randn_like(mean) * torch.exp(0.5 * log_var) if self.training else mean
         kl = 0.5 * (mean**2 + log_var.exp() - log_var - 1).sum(-1) * valid.any(1)

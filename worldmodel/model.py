@@ -20,6 +20,12 @@ from worldmodel.layers import FactoredPredictor
 from worldmodel.spec import DataSpec
 
 
+def object_transitions(valid: torch.Tensor) -> torch.Tensor:
+    """``valid`` (B, T + 1, K) -> (B, T, K) bool: the objects that exist at ``t`` and ``t + 1``, the steps a loss
+    or an encoder counts."""
+    return valid[:, 1:] & valid[:, :-1]
+
+
 @dataclass(frozen=True)
 class Hidden:
     """Recurrent state of the per-attribute dynamics and the per-object reward predictors."""
@@ -58,6 +64,10 @@ class WorldModelCore(nn.Module):
         self.register_buffer("state_std", torch.tensor(self.spec.state_std).view(n, d))
         self.register_buffer("reward_mean", torch.tensor(self.spec.reward_mean))
         self.register_buffer("reward_std", torch.tensor(self.spec.reward_std))
+
+    def onehot(self, classes: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
+        """Class one-hots (..., K, k) of ``classes`` (..., K); padding ids (-1) read as class 0 (mask them)."""
+        return nn.functional.one_hot(classes.clamp_min(0), self.spec.num_classes).to(dtype)
 
     def standardize(self, states: torch.Tensor) -> torch.Tensor:
         """``(..., n * d)`` in data units -> ``(..., n, d)`` standardised."""
@@ -164,8 +174,7 @@ class FactoredWorldModel(WorldModelCore):
         ``hidden=None`` is a zero recurrent state (and None is returned unless the model is recurrent).
         """
         n = self.spec.num_attributes
-        c = classes.clamp_min(0)
-        onehot = nn.functional.one_hot(c, self.spec.num_classes).to(states.dtype) * valid[..., None]
+        onehot = self.onehot(classes, states.dtype) * valid[..., None]
         alpha, bound = self.bind(states, onehot, valid, action)  # (B, K), (B, K, A)
         parents = torch.einsum("bkls,bksd->bklsd", masks.state, states)  # (B, K, n, n, d)
         inputs = [

@@ -11,7 +11,7 @@ import torch
 from worldmodel.datamodule import TrajectoryBatch
 from worldmodel.graphs import DAFTGraphs
 from worldmodel.metrics import binding_accuracy, graphs_recovery, open_loop_error
-from worldmodel.model import FactoredWorldModel, Unroll, WorldModelCore
+from worldmodel.model import FactoredWorldModel, Unroll, WorldModelCore, object_transitions
 from worldmodel.spec import SPREAD_WARNING, DataSpec
 
 CORE_KEY = "daft_core"  # checkpoint entry holding the core's constructor arguments
@@ -24,6 +24,11 @@ def gaussian_nll(error2: torch.Tensor, log_var: torch.Tensor) -> torch.Tensor:
     """Gaussian negative log-likelihood (without the constant) of squared errors under a log-variance."""
     log_var = log_var.clamp_min(LOG_VAR_MIN)
     return 0.5 * (error2 * torch.exp(-log_var) + log_var)
+
+
+def core_weights(state_dict: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """The core's weights in a LightningModule state dict (keys without the ``core.`` prefix)."""
+    return {k.removeprefix("core."): v for k, v in state_dict.items() if k.startswith("core.")}
 
 
 def read_core_checkpoint(path: str, step: str) -> dict[str, Any]:
@@ -72,7 +77,7 @@ class WorldModelModule(L.LightningModule):
         """
         states, actions = self.prepare(batch)
         out = self.core.unroll(states, batch.classes, batch.valid, actions, teacher_forcing)
-        weight = (batch.valid[:, 1:] & batch.valid[:, :-1]).to(states.dtype)  # (B, T, K)
+        weight = object_transitions(batch.valid).to(states.dtype)  # (B, T, K)
         error2 = (out.states - states[:, 1:]) ** 2  # (B, T, K, n, d)
         error2_reward = (out.rewards - (batch.rewards - self.core.reward_mean) / self.core.reward_std) ** 2  # (B, T)
         if self.likelihood == "gaussian":
@@ -245,7 +250,7 @@ class ActionBindingLearning(WorldModelModule):
                 "Leave them out (data.attributes) or give step 1 data in which they vary.",
                 stacklevel=2,
             )
-        weights = {k.removeprefix("core."): v for k, v in checkpoint["state_dict"].items() if k.startswith("core.")}
+        weights = core_weights(checkpoint["state_dict"])
         weights = {k: v for k, v in weights.items() if not k.startswith("binding.")}  # untrained in step 1
         missing, unexpected = self.core.load_state_dict(weights, strict=False)
         if unexpected or any(not key.startswith("binding.") for key in missing):

@@ -9,7 +9,8 @@ import torch
 from worldmodel.datamodule import TrajectoryBatch
 from worldmodel.interaction_model import InteractionUnroll, InteractionWorldModel
 from worldmodel.spec import DataSpec
-from worldmodel.training import CORE_KEY, WorldModelModule, read_core_checkpoint
+from worldmodel.model import object_transitions
+from worldmodel.training import CORE_KEY, WorldModelModule, core_weights, read_core_checkpoint
 
 FIRST_DYNAMICS_LAYER = "dynamics.encode.0.weight"  # (n, inputs, hidden): grows by the context inputs
 NEW_MODULES = ("patterns.", "edge_encoder.", "theta_encoder.")
@@ -125,7 +126,7 @@ class InteractionLearning(WorldModelModule):
         """Step-2.1 weights; the first dynamics layer keeps its step-2.1 weights for the old inputs and its fresh
         random ones for the new context inputs (zeros there would give the pattern masks no gradient at first,
         and the sparsity penalty would close them before the predictors learn to use the messages)."""
-        weights = {k.removeprefix("core."): v for k, v in state_dict.items() if k.startswith("core.")}
+        weights = core_weights(state_dict)
         old = weights.get(FIRST_DYNAMICS_LAYER)
         new = self.core.state_dict()[FIRST_DYNAMICS_LAYER]
         if old is None or old.shape[0] != new.shape[0] or old.shape[2] != new.shape[2] or old.shape[1] >= new.shape[1]:
@@ -141,7 +142,7 @@ class InteractionLearning(WorldModelModule):
         return self.core.patterns.logits, self.core.masks.theta.logits
 
     def extra_loss(self, batch: TrajectoryBatch, out: InteractionUnroll) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        steps = (batch.valid[:, 1:] & batch.valid[:, :-1]).to(out.states.dtype)  # (B, T, K)
+        steps = object_transitions(batch.valid).to(out.states.dtype)  # (B, T, K)
         count = steps.sum().clamp_min(1)
         edge_kl = (out.edge_kl * steps).sum() / count
         theta_kl = out.theta_kl.sum() / count
