@@ -184,39 +184,26 @@ class InteractionWorldModel(FactoredWorldModel):
             theta = states.new_zeros(B, K, self.theta_dim)
         elif theta.shape != (B, K, self.theta_dim):
             raise ValueError(f"theta must have shape {(B, K, self.theta_dim)}, got {tuple(theta.shape)}")
-        encoding = None
-        if edges is None and teacher_forcing:
-            encoding = self.encode_edges(states[:, : T + 1], classes, valid)
-            if self.dynamic_edges:
-                edges = sample_edges(encoding.posterior_logits, encoding.mask, self.training)
-            else:
-                edges = encoding.mask.to(states.dtype)
-        elif edges is None and not self.dynamic_edges:
+        encoding = self.encode_edges(states[:, : T + 1], classes, valid) if edges is None and teacher_forcing else None
+        if edges is None and not self.dynamic_edges:  # ablation: every pair that can interact does
             edges = transition_pairs(valid).to(states.dtype)
+        elif edges is None and encoding is not None:
+            edges = sample_edges(encoding.posterior_logits, encoding.mask, self.training)
         masks, patterns = self.masks(B).per_object(classes.clamp_min(0)), self.patterns(B)
-        theta_mask = masks.theta  # (B, K, n)
-        hidden = self.initial_hidden(B, K) if self.recurrent else None
-        current, prior_h = states[:, 0], None
-        predicted, rewards, alphas, used = [], [], [], []
-        for t in range(T):
-            if edges is None:
+        used, prior_h = [], None
+
+        def context_at(t: int, current: torch.Tensor) -> torch.Tensor:
+            nonlocal prior_h
+            if edges is None:  # open loop: the prior, on the model's own predictions
                 logits, prior_h = self.edge_encoder.prior_step(self.object_inputs(current, classes, valid[:, t]), valid[:, t], prior_h)
-                step_edges = sample_edges(logits, transition_pairs(valid[:, t : t + 2])[:, 0], self.training)
+                used.append(sample_edges(logits, transition_pairs(valid[:, t : t + 2])[:, 0], self.training))
             else:
-                step_edges = edges[:, t]
-            context = self.context(current, classes, step_edges, theta, patterns, theta_mask)
-            current, reward, alpha, hidden = self.step(current, classes, valid[:, t], actions[:, t], hidden, masks, context)
-            predicted.append(current)
-            rewards.append(reward)
-            alphas.append(alpha)
-            used.append(step_edges)
-            if teacher_forcing:
-                current = states[:, t + 1]
+                used.append(edges[:, t])
+            return self.context(current, classes, used[-1], theta, patterns, masks.theta)
+
+        predicted = self.roll(states, classes, valid, actions, teacher_forcing, masks, context_at)
         edge_kl = states.new_zeros(B, T, K) if encoding is None else encoding.kl
-        out = InteractionUnroll(
-            torch.stack(predicted, 1), torch.stack(rewards, 1), torch.stack(alphas, 1),
-            torch.stack(used, 1), edge_kl, theta, theta_kl, encoding,
-        )
+        out = InteractionUnroll(*predicted, torch.stack(used, 1), edge_kl, theta, theta_kl, encoding)
         out.check_shapes(B, T, K)
         return out
 

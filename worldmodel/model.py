@@ -7,6 +7,7 @@ the cost is one batched pass per time step whatever the number of objects.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -214,16 +215,31 @@ class FactoredWorldModel(WorldModelCore):
         The masks are sampled once per sequence (independently for each of the ``B`` sequences).
         """
         B, T, K, valid = self.check_unroll(states, valid, actions, teacher_forcing)
-        masks, current = self.masks(B).per_object(classes.clamp_min(0)), states[:, 0]
-        hidden = self.initial_hidden(B, K) if self.recurrent else None
-        predicted, rewards, alphas = [], [], []
-        for t in range(T):
-            current, reward, alpha, hidden = self.step(current, classes, valid[:, t], actions[:, t], hidden, masks)
+        masks = self.masks(B).per_object(classes.clamp_min(0))
+        out = Unroll(*self.roll(states, classes, valid, actions, teacher_forcing, masks))
+        out.check_shapes(B, T, K)
+        return out
+
+    def roll(
+        self,
+        states: torch.Tensor,  # (B, S, K, n, d), S = T + 1 with teacher forcing
+        classes: torch.Tensor,  # (B, K)
+        valid: torch.Tensor,  # (B, T + 1, K)
+        actions: torch.Tensor,  # (B, T, A)
+        teacher_forcing: bool,
+        masks: TemplateSample,  # per object
+        context_at: Callable[[int, torch.Tensor], torch.Tensor] | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The step loop of every unroll: ``(states (B, T, K, n, d), rewards (B, T), alpha (B, T, K))``.
+        ``context_at(t, current states)`` gives step ``t``'s context input, for models that have one."""
+        hidden = self.initial_hidden(valid.shape[0], valid.shape[2]) if self.recurrent else None
+        current, predicted, rewards, alphas = states[:, 0], [], [], []
+        for t in range(actions.shape[1]):
+            context = None if context_at is None else context_at(t, current)
+            current, reward, alpha, hidden = self.step(current, classes, valid[:, t], actions[:, t], hidden, masks, context)
             predicted.append(current)
             rewards.append(reward)
             alphas.append(alpha)
             if teacher_forcing:
                 current = states[:, t + 1]
-        out = Unroll(torch.stack(predicted, 1), torch.stack(rewards, 1), torch.stack(alphas, 1))
-        out.check_shapes(B, T, K)
-        return out
+        return torch.stack(predicted, 1), torch.stack(rewards, 1), torch.stack(alphas, 1)
