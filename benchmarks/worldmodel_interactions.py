@@ -28,11 +28,11 @@ from worldmodel_recovery import fit
 
 from worldmodel.api import DAFTWorldModel
 from worldmodel.datamodule import SymbolicTrajectoryData
-from worldmodel.metrics import structural_hamming_distance
+from worldmodel.interactions import transition_pairs
+from worldmodel.metrics import interaction_f1, structural_hamming_distance
 from worldmodel.synthetic import SyntheticWorld, write_hdf5
 from worldmodel.training import ActionBindingLearning, ClassLearning
-from worldmodel.interactions import transition_pairs
-from worldmodel.training_interactions import InteractionLearning, interaction_f1
+from worldmodel.training_interactions import InteractionLearning, edge_scores
 
 CLASSES, ATTRIBUTES, STEPS = 2, 4, 20  # per world; steps per episode
 
@@ -72,7 +72,11 @@ def prior_f1(ckpt: Path, test: str) -> float:
     """Interaction-edge F1 of the prior (causal, on the observed states) on a held-out file."""
     module = InteractionLearning.load_from_checkpoint(ckpt, weights_only=True).eval()
     data = SymbolicTrajectoryData(test, window=STEPS, batch_size=1024, val_fraction=0.0, contacts=True, test_path=test)
-    return float(module.edge_scores(next(iter(data.test_dataloader())))["edge_f1_prior"])
+    batch = next(iter(data.test_dataloader()))
+    states, _ = module.prepare(batch)
+    with torch.no_grad():
+        encoding = module.core.encode_edges(states, batch.classes, batch.valid)
+    return float(edge_scores(encoding, batch.contacts)["edge_f1_prior"])
 
 
 def make_world(seed: int, out: Path, episodes: int, test_episodes: int) -> tuple[SyntheticWorld, dict, dict]:

@@ -12,7 +12,8 @@ from worldmodel.interaction_model import InteractionWorldModel
 from worldmodel.interactions import DynamicGraphEncoder, bernoulli_kl, pair_mask, sample_edges
 from worldmodel.synthetic import write_hdf5
 from worldmodel.training import CORE_KEY
-from worldmodel.training_interactions import InteractionLearning, interaction_f1
+from worldmodel.metrics import interaction_f1
+from worldmodel.training_interactions import InteractionLearning
 
 N_ATTR = 3
 

@@ -128,15 +128,13 @@ class DAFTWorldModel:
             raise ValueError(f"actions must be (B, H, *action_shape), got {tuple(actions.shape)}")
         batch = actions.shape[0]
         start, classes, valid = self._scenes(states, classes, valid, batch)
-        features = self.spec.action_features(actions)
-        if theta is None:
-            out = self.core.unroll(start[:, None], classes, valid, features, teacher_forcing=False)
-        elif not (self.has_interactions and self.core.latent_parameters):
-            raise ValueError("theta: this model has no latent parameters (not a step-2.2 model, or their ablation)")
-        else:
+        given = {}  # the factored core's unroll takes no theta
+        if theta is not None:
+            if not (self.has_interactions and self.core.latent_parameters):
+                raise ValueError("theta: this model has no latent parameters (not a step-2.2 model, or their ablation)")
             theta = torch.as_tensor(theta, device=self.device).float()
-            theta = theta.expand(batch, *theta.shape) if theta.dim() == 2 else theta
-            out = self.core.unroll(start[:, None], classes, valid, features, teacher_forcing=False, theta=theta)
+            given["theta"] = theta.expand(batch, *theta.shape) if theta.dim() == 2 else theta
+        out = self.core.unroll(start[:, None], classes, valid, self.spec.action_features(actions), False, **given)
         predicted = self.core.destandardize(out.states) * valid[:, None, :, None]
         return predicted, out.rewards * self.core.reward_std + self.core.reward_mean
 

@@ -29,6 +29,14 @@ def edge_f1(learned: np.ndarray, true: np.ndarray) -> float:
     return 2 * tp / (int(learned.sum()) + int(true.sum()))
 
 
+def interaction_f1(edges: torch.Tensor, contacts: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """F1 of binary edges (..., K, K) against true contacts over the pairs in ``mask``; 1 when both are empty."""
+    predicted, true = edges.bool() & mask, contacts.bool() & mask
+    hits = (predicted & true).sum()
+    total = predicted.sum() + true.sum()
+    return torch.where(total > 0, 2 * hits / total.clamp_min(1), torch.ones((), device=edges.device))
+
+
 def template_recovery(
     learned: ClassTemplateGraph, true: ClassTemplateGraph, with_theta: bool = False
 ) -> dict[str, float]:

@@ -110,8 +110,9 @@ class WorldModelModule(L.LightningModule):
         self.log_dict({"train/loss": loss, "train/state_loss": state_loss, "train/reward_loss": reward_loss, **logs})
         return loss
 
-    def evaluate(self, batch: TrajectoryBatch, stage: str) -> None:
-        """Log one-step (teacher-forced) and open-loop errors, and the binding accuracy where targets exist."""
+    def evaluate(self, batch: TrajectoryBatch, stage: str) -> Unroll:
+        """Log one-step (teacher-forced) and open-loop errors, and the binding accuracy where targets exist;
+        return the teacher-forced predictions (a step may score more of them)."""
         state_loss, reward_loss, one_step, out = self.prediction_losses(batch)
         _, _, open_loop, _ = self.prediction_losses(batch, teacher_forcing=False)
         logs = {
@@ -123,6 +124,7 @@ class WorldModelModule(L.LightningModule):
         if self.binds_actions and batch.valid.shape[-1] > 1 and (batch.action_targets >= 0).any():
             logs[f"{stage}/binding_acc"] = binding_accuracy(out.alpha, batch.action_targets)
         self.log_dict(logs, batch_size=len(batch.rewards))
+        return out
 
     def validation_step(self, batch: TrajectoryBatch, batch_idx: int) -> None:
         self.evaluate(batch, "val")

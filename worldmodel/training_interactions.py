@@ -8,20 +8,24 @@ import torch
 
 from worldmodel.datamodule import TrajectoryBatch
 from worldmodel.interaction_model import InteractionUnroll, InteractionWorldModel
-from worldmodel.spec import DataSpec
+from worldmodel.interactions import EdgeEncoding
+from worldmodel.metrics import interaction_f1
 from worldmodel.model import object_transitions
+from worldmodel.spec import DataSpec
 from worldmodel.training import CORE_KEY, WorldModelModule, core_weights, read_core_checkpoint
 
 FIRST_DYNAMICS_LAYER = "dynamics.encode.0.weight"  # (n, inputs, hidden): grows by the context inputs
 NEW_MODULES = ("patterns.", "edge_encoder.", "theta_encoder.")
 
 
-def interaction_f1(edges: torch.Tensor, contacts: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """F1 of binary edges (..., K, K) against true contacts over the pairs in ``mask``; 1 when both are empty."""
-    predicted, true = edges.bool() & mask, contacts.bool() & mask
-    hits = (predicted & true).sum()
-    total = predicted.sum() + true.sum()
-    return torch.where(total > 0, 2 * hits / total.clamp_min(1), torch.ones((), device=edges.device))
+def edge_scores(encoding: EdgeEncoding, contacts: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Interaction-edge F1 of the hard posterior and prior edges of a window (both on the observed states)
+    against the true ``contacts`` (B, T, K, K), and that of the all-ones graph for reference."""
+    return {
+        "edge_f1": interaction_f1(encoding.posterior_logits > 0, contacts, encoding.mask),
+        "edge_f1_prior": interaction_f1(encoding.prior_logits > 0, contacts, encoding.mask),
+        "edge_f1_all_ones": interaction_f1(encoding.mask, contacts, encoding.mask),
+    }
 
 
 def load_step21(path: str) -> dict[str, Any]:
@@ -101,7 +105,7 @@ class InteractionLearning(WorldModelModule):
         self.edge_weight = edge_weight
         self.sparsity_weight, self.sparsity_warmup, self.mask_lr = sparsity_weight, sparsity_warmup, mask_lr
         checkpoint = load_step21(init_from)
-        previous = {k: v for k, v in checkpoint[CORE_KEY].items() if k != "context_dim"}
+        previous = checkpoint[CORE_KEY]
         self.core_config = {
             **previous, "theta_dim": theta_dim, "encoder_hidden": encoder_hidden,
             "encoder_gru_hidden": encoder_gru_hidden, "theta_hidden": theta_hidden, "dynamic_edges": dynamic_edges,
@@ -159,25 +163,12 @@ class InteractionLearning(WorldModelModule):
             "train/expected_edges": expected_edges,
         }
 
-    @torch.no_grad()
-    def edge_scores(self, batch: TrajectoryBatch) -> dict[str, torch.Tensor]:
-        """Interaction-edge F1 of the hard posterior and prior edges (both on the observed states) against
-        ``batch.contacts``, and that of the all-ones graph for reference."""
-        if batch.contacts is None:
-            raise ValueError("edge scores need the true contacts: build the data with contacts=True")
-        states, _ = self.prepare(batch)
-        encoding = self.core.encode_edges(states, batch.classes, batch.valid)
-        return {
-            "edge_f1": interaction_f1(encoding.posterior_logits > 0, batch.contacts, encoding.mask),
-            "edge_f1_prior": interaction_f1(encoding.prior_logits > 0, batch.contacts, encoding.mask),
-            "edge_f1_all_ones": interaction_f1(encoding.mask, batch.contacts, encoding.mask),
-        }
-
-    def evaluate(self, batch: TrajectoryBatch, stage: str) -> None:
-        super().evaluate(batch, stage)
+    def evaluate(self, batch: TrajectoryBatch, stage: str) -> InteractionUnroll:
+        out = super().evaluate(batch, stage)
         if batch.contacts is not None:
-            scores = self.edge_scores(batch)
+            scores = edge_scores(out.encoding, batch.contacts)
             self.log_dict({f"{stage}/{k}": v for k, v in scores.items()}, batch_size=len(batch.rewards))
+        return out
 
     def on_validation_epoch_end(self) -> None:
         super().on_validation_epoch_end()
