@@ -21,15 +21,20 @@ COLUMN_GAP = 300.0  # horizontal distance between the t and t+1 node columns, gr
 ROW_GAP = 60.0  # vertical distance between attribute nodes, graph view units
 
 
+def two_columns(n: int) -> np.ndarray:
+    """Positions (2n, 2) of ``n`` nodes at ``t`` in a left column and ``n`` at ``t + 1`` in a right one."""
+    rows = np.arange(n) * ROW_GAP
+    return np.concatenate([np.stack([np.zeros(n), rows], 1), np.stack([np.full(n, COLUMN_GAP), rows], 1)])
+
+
 def graph_nodes(graph: ClassTemplateGraph) -> tuple[list[str], list[str], np.ndarray]:
     """``(node ids, labels, positions (N, 2))`` of a class template graph laid out in two time columns."""
     names = graph.attribute_names
     ids = [f"{a}@t" for a in names] + [f"{a}@t+1" for a in names] + ["action", "theta", "reward"]
     labels = [f"{a} (t)" for a in names] + [f"{a} (t+1)" for a in names] + ["action", "theta", "reward"]
     n = len(names)
-    rows = np.arange(n) * ROW_GAP
     positions = np.concatenate([
-        np.stack([np.zeros(n), rows], 1), np.stack([np.full(n, COLUMN_GAP), rows], 1),
+        two_columns(n),
         [[COLUMN_GAP / 2, -ROW_GAP * 1.5], [COLUMN_GAP / 2, n * ROW_GAP + ROW_GAP * 0.5], [-COLUMN_GAP / 2, (n - 1) * ROW_GAP / 2]],
     ])
     return ids, labels, positions
@@ -54,11 +59,9 @@ def log_pattern_graphs(stream: rr.RecordingStream, graphs: DAFTGraphs) -> None:
     for graph in graphs.interaction_patterns:
         names, n = graph.attribute_names, len(graph.attribute_names)
         ids = [f"sender {a}@t" for a in names] + [f"receiver {a}@t+1" for a in names]
-        rows = np.arange(n) * ROW_GAP
-        positions = np.concatenate([np.stack([np.zeros(n), rows], 1), np.stack([np.full(n, COLUMN_GAP), rows], 1)])
         edges = [(ids[source], ids[n + target]) for target, source in zip(*np.nonzero(graph.state))]
         path = pattern_path(graph)
-        stream.log(path, rr.GraphNodes(ids, labels=ids, positions=positions, show_labels=True), static=True)
+        stream.log(path, rr.GraphNodes(ids, labels=ids, positions=two_columns(n), show_labels=True), static=True)
         stream.log(path, rr.GraphEdges(edges, graph_type="directed"), static=True)
 
 
