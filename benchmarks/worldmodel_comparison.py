@@ -13,17 +13,20 @@ parameter per object):
 
 Each held-out episode is a new scene. A model sees its first ``--context`` steps (a step-2.2 model infers the
 objects' theta from them, ``DAFTWorldModel.infer``), then predicts the next ``--horizon`` states open loop from
-the actions; the error is the squared error of the last predicted state in standardised units (the training
-data's statistics), averaged over objects and attributes. Held out: scenes of 2 to 3 objects (the training
-counts) and of 4. Prints a markdown table and writes ``comparison_<seeds>.json``.
+the actions; the error is the squared error of the last predicted state in units of the multi-object training
+data's standard deviations (one scale for every model), averaged over objects and attributes. Held out: scenes
+of 2 to 3 objects (the training counts) and of 4. Prints a markdown table and writes ``comparison_<seeds>.json``.
+``--resume`` reuses the checkpoints of an earlier run (after a kill, or to score again).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Callable
 from pathlib import Path
 
+import lightning as L
 import numpy as np
 import torch
 from einops import rearrange
@@ -33,6 +36,7 @@ from worldmodel_recovery import fit
 from worldmodel.api import DAFTWorldModel
 from worldmodel.baselines import BaselineLearning
 from worldmodel.datamodule import SymbolicTrajectoryData
+from worldmodel.spec import DataSpec
 from worldmodel.training import ActionBindingLearning, ClassLearning
 from worldmodel.training_interactions import InteractionLearning
 
@@ -40,8 +44,11 @@ ABLATIONS = {"DAFT": {}, "no dynamic graph": {"dynamic_edges": False},
              "no pattern factorisation": {"pattern_factorisation": False}, "no latent parameters": {"latent_parameters": False}}
 
 
-def prediction_error(model: DAFTWorldModel, arrays: dict[str, np.ndarray], episodes: int, context: int, horizon: int) -> float:
-    """Mean squared standardised error of the state ``horizon`` steps after the first ``context`` steps."""
+def prediction_error(
+    model: DAFTWorldModel, arrays: dict[str, np.ndarray], episodes: int, context: int, horizon: int, spec: DataSpec
+) -> float:
+    """Mean squared error of the state ``horizon`` steps after the first ``context`` steps, standardised with
+    ``spec``'s statistics (one scale for every model: the DAFT cores keep the step-1 data's own)."""
     if context + horizon > STEPS:
         raise ValueError(f"--context + --horizon must be at most {STEPS}, got {context + horizon}")
     ep = {key: torch.from_numpy(rearrange(arrays[key], "(e t) ... -> e t ...", e=episodes))
@@ -52,21 +59,28 @@ def prediction_error(model: DAFTWorldModel, arrays: dict[str, np.ndarray], episo
         theta = torch.stack([model.infer(ep["objects"][e, None, : context + 1], classes[e], ep["valid"][e, None, : context + 1]).theta
                              for e in range(episodes)])  # (E, K, D)
     predicted, _ = model.rollout(ep["objects"][:, context], classes, ep["actions"][:, context : context + horizon], valid, theta=theta)
-    error = (model.core.standardize(predicted[:, -1]) - model.core.standardize(ep["objects"][:, context + horizon])) ** 2
-    return float(error.mean((-1, -2))[valid].mean())
+    error = ((predicted[:, -1] - ep["objects"][:, context + horizon]) / torch.tensor(spec.state_std)) ** 2  # (E, K, S)
+    return float(error.mean(-1)[valid].mean())
+
+
+def trained(make_module: Callable[[], L.LightningModule], data, steps: int, ckpt_dir: Path, seed: int, resume: bool) -> Path:
+    """The last checkpoint in ``ckpt_dir`` when resuming and it exists, else that of a new fit."""
+    last = ckpt_dir / "last.ckpt"
+    return last if resume and last.exists() else fit(make_module(), data, steps, ckpt_dir, seed)
 
 
 def train_daft(files: dict, out: Path, seed: int, args: argparse.Namespace, template_factorisation: bool) -> dict[str, Path]:
     """Step 1, 2.1 and every step-2.2 variant (only the full model without class templates); checkpoints by name."""
     data1 = SymbolicTrajectoryData(files["single"], window=1, batch_size=256, val_fraction=0.0)
-    ckpt1 = fit(ClassLearning(data1.data_spec, template_factorisation=template_factorisation), data1, args.steps1,
-                out / "step1", seed)
+    ckpt1 = trained(lambda: ClassLearning(data1.data_spec, template_factorisation=template_factorisation), data1,
+                    args.steps1, out / "step1", seed, args.resume)
     data2 = SymbolicTrajectoryData(files["multi"], window=1, batch_size=256, val_fraction=0.0)
-    ckpt2 = fit(ActionBindingLearning(data2.data_spec, str(ckpt1)), data2, args.steps2, out / "step2", seed)
+    ckpt2 = trained(lambda: ActionBindingLearning(data2.data_spec, str(ckpt1)), data2, args.steps2, out / "step2", seed,
+                    args.resume)
     data3 = SymbolicTrajectoryData(files["multi"], window=8, batch_size=64, val_fraction=0.0)
     variants = ABLATIONS if template_factorisation else {"no class templates": {}}
-    return {name: fit(InteractionLearning(data3.data_spec, str(ckpt2), **switches), data3, args.steps3,
-                      out / f"step22_{name.replace(' ', '_')}", seed)
+    return {name: trained(lambda: InteractionLearning(data3.data_spec, str(ckpt2), **switches), data3, args.steps3,
+                          out / f"step22_{name.replace(' ', '_')}", seed, args.resume)
             for name, switches in variants.items()}
 
 
@@ -76,9 +90,10 @@ def run_seed(seed: int, args: argparse.Namespace) -> dict[str, dict[str, float]]
     ckpts = {**train_daft(files, out / "daft", seed, args, True), **train_daft(files, out / "flat", seed, args, False)}
     data = SymbolicTrajectoryData(files["multi"], window=1, batch_size=256, val_fraction=0.0)
     for architecture in ("gnn", "mlp"):
-        ckpts[f"{architecture.upper()} baseline"] = fit(BaselineLearning(data.data_spec, architecture), data,
-                                                        args.steps2 + args.steps3, out / architecture, seed)
-    return {name: {split: prediction_error(DAFTWorldModel.load(ckpt), arrays, args.test_episodes, args.context, args.horizon)
+        ckpts[f"{architecture.upper()} baseline"] = trained(lambda: BaselineLearning(data.data_spec, architecture), data,
+                                                            args.steps2 + args.steps3, out / architecture, seed, args.resume)
+    return {name: {split: prediction_error(DAFTWorldModel.load(ckpt), arrays, args.test_episodes, args.context,
+                                           args.horizon, data.spec)
                    for split, arrays in test_arrays.items()}
             for name, ckpt in ckpts.items()}
 
@@ -95,6 +110,7 @@ def main() -> None:
     parser.add_argument("--context", type=int, default=10, help="observed steps before the open-loop prediction")
     parser.add_argument("--horizon", type=int, default=10)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--resume", action="store_true", help="reuse the finished checkpoints already in --out")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     results = {seed: run_seed(seed, args) for seed in args.seeds}
