@@ -1,11 +1,15 @@
 """Dynamic interaction graph encoder after dNRI (Graber & Schwing 2020), with Bernoulli edges.
 
 Per frame a GNN over the objects turns every ordered pair ``(sender j, receiver i)`` into an embedding (node MLP,
-edge MLP on ``[h_j, h_i, x_j - x_i]``, mean over the senders into each receiver, edge MLP again with a skip of
-the first edge embedding); the raw difference ``x_j - x_i`` is our addition to dNRI, since contacts are
-decided by relative positions, which an MLP on ``[h_j, h_i]`` learns only slowly. A GRU over the past of each pair's embeddings gives the prior of the edge ``j -> i`` for the
-transition ``t -> t + 1``; a GRU run backwards over the whole window, joined with the forward state, gives the
-posterior. Edges are Bernoulli: relaxed samples in training, thresholded logits in evaluation.
+edge MLP on ``[h_j, h_i, g, g^2]`` with ``g = x_j - x_i``, mean over the senders into each receiver, edge MLP
+again with a skip of the first edge embedding). ``g`` and ``g^2`` are our addition to dNRI: contacts are
+decided by distances, which an MLP on ``[h_j, h_i]`` learns only slowly (trained on the true contacts of a
+synthetic world with a linear head, F1 0.94 after 250 steps with ``g`` alone, 0.96 after 150 with ``g^2``). A GRU over the
+past of each pair's embeddings gives the prior of the edge ``j -> i`` for the transition ``t -> t + 1``; a GRU
+run backwards over the whole window, joined with the forward state, gives the posterior; both heads also see
+the frame's pair embedding, so a contact at ``t`` need not pass through a GRU. Logits are not bounded: squashed
+into (-3, 3) by a tanh, the same encoder never learned those contacts (F1 0.0 after 200 steps, 0.97 without),
+since the negatives push the raw logits into the tanh's flat tails.
 
 Pair tensors are indexed ``[..., sender, receiver]`` like ``DynamicInteractionGraph.edges``.
 """
@@ -25,10 +29,6 @@ EDGE_TAU = 0.5  # Gumbel-sigmoid temperature of the interaction edges (dNRI)
 # edges start on, as the step-1 masks do: the predictors first learn to use the messages, then the posterior
 # learns to switch off the edges whose message does not help (started off, no message ever got a gradient)
 EDGE_INIT_LOGIT = 1.0  # not higher: the relaxed sample saturates at logit / EDGE_TAU and its gradient vanishes
-# edge logits are squashed into (-EDGE_LOGIT_BOUND, EDGE_LOGIT_BOUND): an unbounded posterior saturated within tens
-# of steps (every edge on or off for good, since a saturated relaxed sample has no gradient) and its KL swung
-# between 0 and 9 nats per object-step
-EDGE_LOGIT_BOUND = 3.0
 
 
 def _mlp(in_features: int, hidden: int, out_features: int) -> nn.Sequential:
@@ -54,11 +54,6 @@ def bernoulli_kl(posterior_logits: torch.Tensor, prior_logits: torch.Tensor) -> 
     log_q, log_not_q = F.logsigmoid(posterior_logits), F.logsigmoid(-posterior_logits)
     log_p, log_not_p = F.logsigmoid(prior_logits), F.logsigmoid(-prior_logits)
     return q * (log_q - log_p) + (1 - q) * (log_not_q - log_not_p)
-
-
-def bound_logits(logits: torch.Tensor) -> torch.Tensor:
-    """Squash raw edge logits smoothly into ``(-EDGE_LOGIT_BOUND, EDGE_LOGIT_BOUND)``."""
-    return EDGE_LOGIT_BOUND * torch.tanh(logits / EDGE_LOGIT_BOUND)
 
 
 def sample_edges(logits: torch.Tensor, mask: torch.Tensor, training: bool) -> torch.Tensor:
@@ -91,7 +86,7 @@ class PairEmbedding(nn.Module):
     def __init__(self, object_features: int, hidden: int) -> None:
         super().__init__()
         self.node = _mlp(object_features, hidden, hidden)
-        self.edge = _mlp(2 * hidden + object_features, hidden, hidden)
+        self.edge = _mlp(2 * hidden + 2 * object_features, hidden, hidden)
         self.aggregate = _mlp(hidden, hidden, hidden)
         self.edge_out = _mlp(3 * hidden, hidden, hidden)
 
@@ -109,7 +104,8 @@ class PairEmbedding(nn.Module):
     def forward(self, objects: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """``objects`` (..., K, F), ``mask`` (..., K, K) bool -> (..., K, K, H)."""
         senders, receivers = self.ends(objects)
-        first = self.edge(torch.cat([self.pairs(self.node(objects)), senders - receivers], dim=-1))  # (..., K, K, H)
+        gap = senders - receivers
+        first = self.edge(torch.cat([self.pairs(self.node(objects)), gap, gap**2], dim=-1))  # (..., K, K, H)
         weight = mask[..., None].to(first.dtype)
         incoming = (first * weight).sum(-3) / weight.sum(-3).clamp_min(1)  # (..., K, H) mean over senders
         nodes = self.aggregate(incoming)
@@ -130,8 +126,8 @@ class DynamicGraphEncoder(nn.Module):
         self.embed = PairEmbedding(object_features, hidden)
         self.forward_gru = nn.GRUCell(hidden, gru_hidden)
         self.backward_gru = nn.GRUCell(hidden, gru_hidden)
-        self.prior_head = nn.Sequential(nn.Linear(gru_hidden, hidden), nn.ELU(), nn.Linear(hidden, 1))
-        self.posterior_head = nn.Sequential(nn.Linear(2 * gru_hidden, hidden), nn.ELU(), nn.Linear(hidden, 1))
+        self.prior_head = nn.Sequential(nn.Linear(gru_hidden + hidden, hidden), nn.ELU(), nn.Linear(hidden, 1))
+        self.posterior_head = nn.Sequential(nn.Linear(2 * gru_hidden + hidden, hidden), nn.ELU(), nn.Linear(hidden, 1))
         for head in (self.prior_head, self.posterior_head):
             nn.init.constant_(head[-1].bias, EDGE_INIT_LOGIT)
         self.gru_hidden = gru_hidden
@@ -148,8 +144,9 @@ class DynamicGraphEncoder(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Prior of one transition from the frame at ``t``: objects (B, K, F), valid (B, K) bool, the forward GRU
         state (B, K, K, G) or None at ``t = 0`` -> ``(logits (B, K, K), new state)``. Used for rollouts."""
-        h = self._gru(self.forward_gru, self.embed(objects, pair_mask(valid)), h)
-        return bound_logits(rearrange(self.prior_head(h), "b j i 1 -> b j i")), h
+        embedding = self.embed(objects, pair_mask(valid))
+        h = self._gru(self.forward_gru, embedding, h)
+        return rearrange(self.prior_head(torch.cat([h, embedding], -1)), "b j i 1 -> b j i"), h
 
     def forward(self, objects: torch.Tensor, valid: torch.Tensor) -> EdgeEncoding:
         """``objects`` (B, T + 1, K, F) and ``valid`` (B, T + 1, K) bool over a window -> edges of its ``T`` steps."""
@@ -167,8 +164,9 @@ class DynamicGraphEncoder(nn.Module):
             backward_states.append(b)
         forward_h = torch.stack(forward_states, 1)  # (B, T, K, K, G)
         backward_h = torch.stack(backward_states[::-1][:T], 1)  # (B, T, K, K, G)
-        prior = bound_logits(rearrange(self.prior_head(forward_h), "b t j i 1 -> b t j i"))
-        posterior = bound_logits(rearrange(self.posterior_head(torch.cat([forward_h, backward_h], -1)), "b t j i 1 -> b t j i"))
+        now = embedding[:, :T]  # (B, T, K, K, H) the frame each transition starts from
+        prior = rearrange(self.prior_head(torch.cat([forward_h, now], -1)), "b t j i 1 -> b t j i")
+        posterior = rearrange(self.posterior_head(torch.cat([forward_h, backward_h, now], -1)), "b t j i 1 -> b t j i")
         mask = transition_pairs(valid)
         kl = (bernoulli_kl(posterior, prior) * mask).sum(-2)  # (B, T, K) into each receiver
         out = EdgeEncoding(prior, posterior, mask, kl)
