@@ -2,8 +2,12 @@
 
 Attribute ``l`` of object ``i`` additionally receives, through the ``context`` input of ``FactoredWorldModel``:
 
-- the messages ``sum_j e^t_{j->i} G_{C(i),C(j)}[l, :] * o_j^t`` of the objects with an active edge into ``i``
-  (the interaction pattern masks ``G``, one ``n x n`` matrix per ordered pair of classes), and
+- the messages ``sum_{j in class c} e^t_{j->i} G_{C(i),c}[l, :] * o_j^t`` of the objects with an active edge
+  into ``i``, one slot per sender class ``c`` (the interaction pattern masks ``G``, one ``n x n`` matrix per
+  ordered pair of classes). An edge of the pattern graph of ``c -> C(i)`` is a parent of its own, so a sum over
+  the senders of every class would hide which class's pattern and weights a message came through (on the
+  seed-0 benchmark world, validation edge F1 stayed near 0.6 for 1500 steps with one slot; with a slot per
+  class it reached 0.68 by step 500, and held-out F1 0.77 after 1500), and
 - ``C(i).G_{theta -> s_l} * theta_i``, the object's latent parameters behind its class's theta mask.
 
 The edges ``e^t`` come from ``DynamicGraphEncoder`` (posterior with the true future, prior on the fly in open
@@ -94,12 +98,12 @@ class InteractionWorldModel(FactoredWorldModel):
         pattern_factorisation: bool = True,
         latent_parameters: bool = True,
     ) -> None:
-        n, d = len(spec["attribute_names"]), spec["attribute_dim"]
+        n, d, k = len(spec["attribute_names"]), spec["attribute_dim"], len(spec["class_names"])
         if theta_dim < 1:
             raise ValueError(f"theta_dim must be at least 1, got {theta_dim}")
         super().__init__(
             spec, mlp_hidden, gru_hidden, binding_hidden, key_dim, init_logit, tau, straight_through,
-            context_dim=n * d + theta_dim, recurrent=recurrent, template_factorisation=template_factorisation,
+            context_dim=k * n * d + theta_dim, recurrent=recurrent, template_factorisation=template_factorisation,
         )
         k = self.spec.num_classes
         self.theta_dim = theta_dim
@@ -149,13 +153,14 @@ class InteractionWorldModel(FactoredWorldModel):
         patterns: torch.Tensor,  # (B, k, k, n, n) sampled pattern masks
         theta_mask: torch.Tensor,  # (B, K, n) theta mask of each object's class
     ) -> torch.Tensor:
-        """The ``context`` input of ``step``: interaction messages and gated theta, (B, K, n, n d + D)."""
+        """The ``context`` input of ``step``: interaction messages per sender class and gated theta, (B, K, n, k n d + D)."""
         c = classes.clamp_min(0)
         rows = torch.arange(c.shape[0], device=c.device)[:, None, None]
         pattern = patterns[rows, c[:, :, None], c[:, None, :]]  # (B, K receiver, K sender, n, n)
-        messages = torch.einsum("bji,bijls,bjsd->bilsd", edges, pattern, states)  # (B, K, n, n, d)
+        senders = self.onehot(classes, states.dtype)  # (B, K, k)
+        messages = torch.einsum("bji,bijls,bjsd,bjc->bilcsd", edges, pattern, states, senders)  # (B, K, n, k, n, d)
         gated_theta = theta_mask[..., None] * theta[:, :, None, :]  # (B, K, n, D)
-        return torch.cat([rearrange(messages, "b i l s d -> b i l (s d)"), gated_theta], dim=-1)
+        return torch.cat([rearrange(messages, "b i l c s d -> b i l (c s d)"), gated_theta], dim=-1)
 
     def unroll(
         self,
