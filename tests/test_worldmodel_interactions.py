@@ -9,13 +9,14 @@ import yaml
 from worldmodel import ActionBindingLearning, ClassLearning, DataSpec, SymbolicTrajectoryData, SyntheticWorld
 from worldmodel.cli import main
 from worldmodel.interaction_model import InteractionWorldModel
-from worldmodel.interactions import DynamicGraphEncoder, bernoulli_kl, pair_mask, sample_edges
+from worldmodel.interactions import DynamicGraphEncoder, bernoulli_kl, pair_mask, sample_edges, transition_pairs
 from worldmodel.synthetic import write_hdf5
 from worldmodel.training import CORE_KEY
 from worldmodel.metrics import interaction_f1
 from worldmodel.training_interactions import InteractionLearning
 
 N_ATTR = 3
+EDGE_F1_BAR = 0.8  # posterior edges against the true contacts on unseen episodes, slow test
 
 
 def train(module, data, steps):
@@ -145,16 +146,61 @@ def test_init_from_must_be_a_step21_checkpoint(tmp_path):
         InteractionLearning(make_spec(), str(path))
 
 
-def test_cli_fits_step22_from_a_step21_checkpoint_and_resumes(tmp_path):
+def untrained_step21(tmp_path, objects=2):
+    """Files of a tiny world and an (untrained) step-2.1 checkpoint on them: ``(multi path, step-2.1 path, module)``."""
     world = SyntheticWorld.sample(0, num_classes=1, num_attributes=3, theta=True, interactions=True)
     single, multi = tmp_path / "single.h5", tmp_path / "multi.h5"
     write_hdf5(single, world, world.generate(4, 8, 1, seed=0), 0)
-    write_hdf5(multi, world, world.generate(6, 8, 2, seed=1), 1)
+    write_hdf5(multi, world, world.generate(6, 8, objects, seed=1), 1)
     step1 = ClassLearning(SymbolicTrajectoryData(str(single), window=1, val_fraction=0.0).data_spec, mlp_hidden=8, gru_hidden=8)
     path1, path2 = tmp_path / "step1.ckpt", tmp_path / "step2.ckpt"
     torch.save({CORE_KEY: step1.core_config, "state_dict": step1.state_dict()}, path1)
     step2 = ActionBindingLearning(SymbolicTrajectoryData(str(multi), window=1, val_fraction=0.0).data_spec, str(path1))
     torch.save({CORE_KEY: step2.core_config, "state_dict": step2.state_dict()}, path2)
+    return multi, path2, step2
+
+
+def test_edge_effects_equal_switching_each_edge_by_hand(tmp_path):
+    multi, path2, _ = untrained_step21(tmp_path, objects=3)
+    data = SymbolicTrajectoryData(str(multi), window=4, batch_size=4, val_fraction=0.0)
+    module = InteractionLearning(data.data_spec, str(path2), encoder_hidden=8, encoder_gru_hidden=8, theta_hidden=8)
+    data.setup("fit")
+    batch = next(iter(data.train_dataloader()))
+    torch.manual_seed(0)
+    mask = transition_pairs(batch.valid)
+    edges = ((torch.rand(mask.shape) < 0.5) & mask).float()
+    theta = torch.randn(len(batch.classes), 3, 1)
+    module.train()
+    effects = module.edge_effects(batch, edges, theta, mask)
+    assert effects.shape == mask.shape and (effects[~mask] == 0).all() and module.core.training
+    assert effects[mask].abs().min() > 1e-4  # every edge's message changes its receiver's prediction
+
+    def receiver_loss(b, t, j, i, value):
+        switched = edges.clone()
+        switched[b, t, j, i] = value
+        states, actions = module.prepare(batch)
+        module.core.eval()
+        with torch.no_grad():
+            out = module.core.unroll(states, batch.classes, batch.valid, actions, True, theta=theta, edges=switched)
+        return module.state_terms(out.states, states, batch.classes)[b, t, i]
+
+    for b, t, j, i in mask.nonzero()[::5].tolist():
+        by_hand = receiver_loss(b, t, j, i, 1.0) - receiver_loss(b, t, j, i, 0.0)
+        assert torch.isclose(effects[b, t, j, i], by_hand, atol=1e-5), (b, t, j, i)
+
+
+def test_edge_estimator_options_are_checked(tmp_path):
+    multi, path2, _ = untrained_step21(tmp_path)
+    spec = SymbolicTrajectoryData(str(multi), window=4, val_fraction=0.0).data_spec
+    with pytest.raises(ValueError, match="edge_estimator must be one of"):
+        InteractionLearning(spec, str(path2), edge_estimator="reinforce")
+    with pytest.raises(ValueError, match="edge_tau must be positive"):
+        InteractionLearning(spec, str(path2), edge_tau=0.0)
+
+
+@pytest.mark.parametrize("estimator", ["counterfactual", "relaxed"])
+def test_cli_fits_step22_from_a_step21_checkpoint_and_resumes(tmp_path, estimator):
+    multi, path2, step2 = untrained_step21(tmp_path)
     config = tmp_path / "step22.yaml"
     config.write_text(yaml.safe_dump({
         "seed_everything": 0,
@@ -169,7 +215,8 @@ def test_cli_fits_step22_from_a_step21_checkpoint_and_resumes(tmp_path):
         },
         "model": {
             "class_path": "worldmodel.training_interactions.InteractionLearning",
-            "init_args": {"init_from": str(path2), "encoder_hidden": 8, "encoder_gru_hidden": 8, "theta_hidden": 8},
+            "init_args": {"init_from": str(path2), "encoder_hidden": 8, "encoder_gru_hidden": 8, "theta_hidden": 8,
+                          "edge_estimator": estimator, "edge_warmup": 2},
         },
         "data": {"train_path": str(multi), "window": 3, "batch_size": 8, "val_fraction": 0.3, "contacts": True},
     }))
@@ -187,8 +234,8 @@ def test_cli_fits_step22_from_a_step21_checkpoint_and_resumes(tmp_path):
         InteractionLearning(step2.core_config["spec"], str(last))
 
 
-@pytest.mark.slow  # about two minutes on two loaded cores
-def test_latent_parameters_are_inferred_from_unseen_trajectories(tmp_path):
+@pytest.mark.slow  # about four minutes on two loaded cores
+def test_contacts_and_latent_parameters_are_inferred_from_unseen_trajectories(tmp_path):
     torch.manual_seed(0)
     world = SyntheticWorld.sample(3, num_classes=1, num_attributes=3, theta=True, interactions=True)
     single, multi = tmp_path / "single.h5", tmp_path / "multi.h5"
@@ -216,6 +263,10 @@ def test_latent_parameters_are_inferred_from_unseen_trajectories(tmp_path):
     step22.eval()
     with torch.no_grad():
         theta, _ = step22.core.infer_theta(step22.core.standardize(objects), classes, valid)
+        encoding = step22.core.encode_edges(step22.core.standardize(objects), classes, valid)
+    contacts = torch.from_numpy(unseen["contacts"]).view(20, 21, 2, 2)[:, :-1]
+    f1 = interaction_f1(encoding.posterior_logits > 0, contacts, encoding.mask)
+    assert f1 > EDGE_F1_BAR, f1
     truth = unseen["theta"].reshape(20, 21, 2)[:, 0]
     correlation = abs(np.corrcoef(theta[..., 0].numpy().ravel(), truth.ravel())[0, 1])
     # 0.75 seen (0.85 in 400 steps before the interactions became 4x stronger; 0.60 now in 400 steps); theta

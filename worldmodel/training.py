@@ -65,10 +65,18 @@ class WorldModelModule(L.LightningModule):
         self.core.spec.check_classes(batch.classes)
         return self.core.standardize(batch.objects), self.core.spec.action_features(batch.actions)
 
+    def state_terms(self, predicted: torch.Tensor, states: torch.Tensor, classes: torch.Tensor) -> torch.Tensor:
+        """Per-object state loss of each step, summed over attributes: predicted (B, T, K, n, d), standardised
+        states (B, T + 1, K, n, d), classes (B, K) -> (B, T, K)."""
+        error2 = (predicted - states[:, 1:]) ** 2  # (B, T, K, n, d)
+        if self.likelihood == "gaussian":
+            error2 = gaussian_nll(error2, self.core.state_log_var[classes.clamp_min(0)][:, None])
+        return error2.sum((-1, -2))
+
     def prediction_losses(
-        self, batch: TrajectoryBatch, teacher_forcing: bool = True
+        self, batch: TrajectoryBatch, teacher_forcing: bool = True, **given: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, Unroll]:
-        """``(state loss, reward loss, per-step state MSE (T,), predictions)``.
+        """``(state loss, reward loss, per-step state MSE (T,), predictions)``; ``given`` goes to the core's unroll.
 
         The state loss (Gaussian NLL or squared error, by ``likelihood``) is summed over attributes and
         averaged over the valid object-steps (an object counts when it exists at ``t`` and ``t + 1``); all in
@@ -76,18 +84,17 @@ class WorldModelModule(L.LightningModule):
         of the attribute, so one sparsity weight suits every attribute.
         """
         states, actions = self.prepare(batch)
-        out = self.core.unroll(states, batch.classes, batch.valid, actions, teacher_forcing)
+        out = self.core.unroll(states, batch.classes, batch.valid, actions, teacher_forcing, **given)
         weight = object_transitions(batch.valid).to(states.dtype)  # (B, T, K)
-        error2 = (out.states - states[:, 1:]) ** 2  # (B, T, K, n, d)
         error2_reward = (out.rewards - (batch.rewards - self.core.reward_mean) / self.core.reward_std) ** 2  # (B, T)
-        if self.likelihood == "gaussian":
-            log_var = self.core.state_log_var[batch.classes.clamp_min(0)][:, None]  # (B, 1, K, n, d)
-            state_terms, reward_terms = gaussian_nll(error2, log_var), gaussian_nll(error2_reward, self.core.reward_log_var)
-        else:
-            state_terms, reward_terms = error2, error2_reward
-        state_loss = (state_terms.sum((-1, -2)) * weight).sum() / weight.sum().clamp_min(1)
+        reward_terms = gaussian_nll(error2_reward, self.core.reward_log_var) if self.likelihood == "gaussian" else error2_reward
+        state_loss = (self.state_terms(out.states, states, batch.classes) * weight).sum() / weight.sum().clamp_min(1)
         per_step = open_loop_error(out.states.flatten(-2), states[:, 1:].flatten(-2), weight.bool())
         return state_loss, reward_terms.mean(), per_step, out
+
+    def training_unroll(self, batch: TrajectoryBatch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, Unroll]:
+        """The ``prediction_losses`` a training step optimises (a step may choose what the unroll is given)."""
+        return self.prediction_losses(batch)
 
     def extra_loss(self, batch: TrajectoryBatch, out: Unroll) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """Step-specific regulariser (e.g. sparsity, KL) of a batch and its predictions, and its logs."""
@@ -102,7 +109,7 @@ class WorldModelModule(L.LightningModule):
         return ()
 
     def training_step(self, batch: TrajectoryBatch, batch_idx: int) -> torch.Tensor:
-        state_loss, reward_loss, _, out = self.prediction_losses(batch)
+        state_loss, reward_loss, _, out = self.training_unroll(batch)
         extra, logs = self.extra_loss(batch, out)
         loss = state_loss + self.reward_weight * reward_loss + extra
         if not torch.isfinite(loss):

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import torch
+from einops import rearrange, repeat
 
 from worldmodel.datamodule import TrajectoryBatch
 from worldmodel.interaction_model import InteractionUnroll, InteractionWorldModel
@@ -16,6 +18,7 @@ from worldmodel.training import CORE_KEY, WorldModelModule, core_weights, read_c
 
 FIRST_DYNAMICS_LAYER = "dynamics.encode.0.weight"  # (n, inputs, hidden): grows by the context inputs
 NEW_MODULES = ("patterns.", "edge_encoder.", "theta_encoder.")
+EDGE_ESTIMATORS = ("counterfactual", "relaxed")
 
 
 def edge_scores(encoding: EdgeEncoding, contacts: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -40,27 +43,43 @@ class InteractionLearning(WorldModelModule):
     """Step 2.2: learn the dynamic interaction graph (dNRI encoder), the interaction patterns, the latent parameter
     encoder and the theta masks; fine-tune the dynamics and reward predictors.
 
-    Loss: state and reward prediction + ``kl_weight`` KL(posterior || prior) of the edges + ``theta_kl_weight``
-    KL of the latent parameters to N(0, I) + ``edge_weight`` times the expected number of interaction edges +
-    ``sparsity_weight`` times the expected edge count of the pattern and theta masks. Every term is per valid
-    object-step (KLs and edges summed over an object's incoming edges, its theta KL spread over the steps of the
-    window), so the KL weight keeps the paper's balance with the prediction loss, while the sparsity weight, a
-    per-edge price, is in the units of the step-1 one.
-    The class template graphs and the action binding stay frozen.
+    Loss: state and reward prediction + ``theta_kl_weight`` KL of the latent parameters to N(0, I) +
+    ``sparsity_weight`` times the expected edge count of the pattern and theta masks, plus the edge terms of the
+    ``edge_estimator``:
+
+    - ``"counterfactual"`` (default): the decoder learns from hard edges drawn from the posterior (uniform
+      ones for the first ``edge_warmup`` steps). For every pair, ``edge_effects`` measures what switching the
+      edge on rather than off changes in the receiver's loss, the other edges as drawn. The prior logits are
+      regressed onto ``-(effect + edge_weight) / edge_tau`` (the prior sees only the past, so it learns the
+      edges that pay on average, not the noise of one step) and the posterior logits onto the prior's plus
+      ``-(effect + edge_weight)``, the exact per-edge optimum of the ELBO given the prior (so the posterior
+      cannot turn its view of the future into a code for the receiver's next state).
+    - ``"relaxed"``: dNRI's Gumbel-sigmoid edges with the ELBO's ``kl_weight`` KL(posterior || prior) and a
+      price of ``edge_weight`` per expected edge. On our benchmark worlds (contacts in 5-11% of the pairs)
+      its edges all switch off (edge F1 0.0 in 2 of 3 seeds): a relaxed sample's gradient tells an edge
+      only the local slope of the loss, and the fresh interaction inputs first add noise.
+
+    Every term is per valid object-step (the edge fits per valid pair), so the KL weight keeps the paper's
+    balance with the prediction loss, while the sparsity weight, a per-edge price, is in the units of the
+    step-1 one. The class template graphs and the action binding stay frozen.
 
     Args:
         data_spec: ``DataSpec`` dict of the multi-object data (linked by the CLI).
         init_from: step-2.1 checkpoint.
-        kl_weight: weight of the edge KL (paper: 0.9).
+        edge_estimator: ``"counterfactual"`` or ``"relaxed"`` (above).
+        edge_weight: price of an interaction edge in nats per object-step (with ``"relaxed"``: per expected
+            active edge, ramped up with the KL). Our addition to the paper's loss: with a learned prior the KL
+            puts no price on edges, and a decoder that reads the sender's position through the pattern masks
+            can tell contacts apart by itself, so with every edge on it predicts as well and the edges mean
+            nothing (F1 of the all-ones graph in every synthetic run without it).
+        edge_tau: nats per unit of prior logit (``"counterfactual"``); smaller makes the prior's edges surer.
+        edge_warmup: optimiser steps of uniform random edges (``"counterfactual"``), so that the predictors learn
+            to read the interaction inputs before any edge is judged by them.
+        kl_weight: weight of the edge KL (paper: 0.9; ``"relaxed"`` only, the counterfactual fits log it).
         kl_warmup: optimiser steps over which the KL weights ramp up from 0. At full weight an informative
             posterior costs about the entropy of the contact rate in KL until the prior has learned to predict
             the contacts, more than the prediction gain of a weak interaction, so the edges would never start.
         theta_kl_weight: weight of the latent parameter KL.
-        edge_weight: price of an interaction edge, per expected active edge (posterior probability) into an
-            object at a step, ramped up with the KL. Our addition to the paper's loss: with a learned prior the
-            KL puts no price on edges, and a decoder that reads the sender's position through the pattern
-            masks can tell contacts apart by itself, so with every edge on it predicts as well and the edges
-            mean nothing (F1 of the all-ones graph in every synthetic run without it).
         sparsity_weight: per-edge weight of the pattern and theta mask L1 (the paper's 0.2 is for a loss summed over
             a batch; per object-step it would price every interaction edge out of the model).
         sparsity_warmup: optimiser steps over which the sparsity weight ramps up from 0.
@@ -77,10 +96,13 @@ class InteractionLearning(WorldModelModule):
         self,
         data_spec: dict,
         init_from: str,
+        edge_estimator: str = "counterfactual",
+        edge_weight: float = 0.03,
+        edge_tau: float = 0.1,
+        edge_warmup: int = 300,
         kl_weight: float = 0.9,
         kl_warmup: int = 500,
         theta_kl_weight: float = 1.0,
-        edge_weight: float = 0.03,
         sparsity_weight: float = 0.005,
         sparsity_warmup: int = 500,
         reward_weight: float = 1.0,
@@ -101,8 +123,12 @@ class InteractionLearning(WorldModelModule):
             raise ValueError(
                 f"loss weights must be non-negative, got {kl_weight}, {theta_kl_weight}, {edge_weight}, {sparsity_weight}"
             )
+        if edge_estimator not in EDGE_ESTIMATORS:
+            raise ValueError(f"edge_estimator must be one of {EDGE_ESTIMATORS}, got {edge_estimator!r}")
+        if edge_tau <= 0:
+            raise ValueError(f"edge_tau must be positive, got {edge_tau}")
         self.kl_weight, self.kl_warmup, self.theta_kl_weight = kl_weight, kl_warmup, theta_kl_weight
-        self.edge_weight = edge_weight
+        self.edge_estimator, self.edge_weight, self.edge_tau, self.edge_warmup = edge_estimator, edge_weight, edge_tau, edge_warmup
         self.sparsity_weight, self.sparsity_warmup, self.mask_lr = sparsity_weight, sparsity_warmup, mask_lr
         checkpoint = load_step21(init_from)
         previous = checkpoint[CORE_KEY]
@@ -145,23 +171,64 @@ class InteractionLearning(WorldModelModule):
     def mask_parameters(self) -> tuple[torch.nn.Parameter, ...]:
         return self.core.patterns.logits, self.core.masks.theta.logits
 
-    def extra_loss(self, batch: TrajectoryBatch, out: InteractionUnroll) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        steps = object_transitions(batch.valid).to(out.states.dtype)  # (B, T, K)
-        count = steps.sum().clamp_min(1)
-        edge_kl = (out.edge_kl * steps).sum() / count
-        theta_kl = out.theta_kl.sum() / count
-        probs = torch.sigmoid(out.encoding.posterior_logits) * out.encoding.mask  # (B, T, K, K)
+    def training_unroll(self, batch: TrajectoryBatch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, InteractionUnroll]:
+        if self.edge_estimator == "relaxed":
+            return self.prediction_losses(batch)
+        states, _ = self.prepare(batch)
+        encoding = self.core.encode_edges(states, batch.classes, batch.valid)
+        odds = torch.sigmoid(encoding.posterior_logits.detach()) if self.global_step >= self.edge_warmup else 0.5
+        edges = (torch.rand_like(encoding.posterior_logits) < odds) & encoding.mask  # (B, T, K, K)
+        state_loss, reward_loss, per_step, out = self.prediction_losses(batch, edges=edges.to(states.dtype))
+        return state_loss, reward_loss, per_step, dataclasses.replace(out, encoding=encoding, edge_kl=encoding.kl)
+
+    @torch.no_grad()
+    def edge_effects(self, batch: TrajectoryBatch, edges: torch.Tensor, theta: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """(B, T, K, K) [sender, receiver]: the receiver's one-step loss (nats) with the edge ``j -> i`` on minus
+        with it off, the other edges as in ``edges`` (B, T, K, K), under ``theta`` (B, K, D), in evaluation mode;
+        zero outside ``mask``. A receiver's loss depends on its own incoming edges only, so one teacher-forced
+        unroll per sender slot, with that slot's outgoing edges flipped, scores all its pairs at once."""
+        states, actions = self.prepare(batch)
+        K = edges.shape[-1]
+        flip = torch.eye(K, dtype=torch.bool, device=edges.device)[:, None, None, :, None]  # (K variants, 1, 1, K, 1)
+        variants = torch.cat([edges[None], torch.where(flip, 1 - edges, edges) * mask])  # (K + 1, B, T, K, K)
+        tile = lambda x: repeat(x, "b ... -> (v b) ...", v=K + 1)  # noqa: E731
+        training = self.core.training
+        self.core.eval()
+        try:
+            out = self.core.unroll(tile(states), tile(batch.classes), tile(batch.valid), tile(actions), True,
+                                   theta=tile(theta), edges=rearrange(variants, "v b ... -> (v b) ..."))
+        finally:
+            self.core.train(training)
+        terms = rearrange(self.state_terms(out.states, tile(states), tile(batch.classes)), "(v b) t i -> v b t i", v=K + 1)
+        change = rearrange(terms[1:] - terms[:1], "j b t i -> b t j i")  # flipped minus as drawn
+        return change * (1 - 2 * edges) * mask
+
+    def edge_loss(self, batch: TrajectoryBatch, out: InteractionUnroll, count: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """The edge terms of the loss (see the class docstring) and their logs."""
+        encoding, steps = out.encoding, object_transitions(batch.valid).to(out.states.dtype)
+        probs = torch.sigmoid(encoding.posterior_logits) * encoding.mask  # (B, T, K, K)
         expected_edges = (probs.sum(-2) * steps).sum() / count  # into an object at a step
+        edge_kl = (out.edge_kl * steps).sum() / count
+        logs = {"train/edge_kl": edge_kl, "train/expected_edges": expected_edges}
+        if self.edge_estimator == "relaxed":
+            return self.ramp(self.kl_warmup) * (self.kl_weight * edge_kl + self.edge_weight * expected_edges), logs
+        cost = self.edge_effects(batch, out.edges, out.theta.detach(), encoding.mask) + self.edge_weight  # (B, T, K, K)
+        prior_goal = -cost / self.edge_tau
+        posterior_goal = encoding.prior_logits.detach() - cost
+        fit = (encoding.prior_logits - prior_goal) ** 2 + (encoding.posterior_logits - posterior_goal) ** 2
+        logs["train/edge_fit"] = (fit * encoding.mask).sum() / encoding.mask.sum().clamp_min(1)
+        return logs["train/edge_fit"], logs
+
+    def extra_loss(self, batch: TrajectoryBatch, out: InteractionUnroll) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        count = object_transitions(batch.valid).sum().clamp_min(1)
+        edge_terms, logs = self.edge_loss(batch, out, count)
+        theta_kl = out.theta_kl.sum() / count
         sparsity = self.core.patterns.l1() + self.core.masks.theta.l1()
-        kl_ramp = self.ramp(self.kl_warmup)
         extra = (
-            kl_ramp * (self.kl_weight * edge_kl + self.theta_kl_weight * theta_kl + self.edge_weight * expected_edges)
+            edge_terms + self.ramp(self.kl_warmup) * self.theta_kl_weight * theta_kl
             + self.ramp(self.sparsity_warmup) * self.sparsity_weight * sparsity
         )
-        return extra, {
-            "train/edge_kl": edge_kl, "train/theta_kl": theta_kl, "train/sparsity": sparsity,
-            "train/expected_edges": expected_edges,
-        }
+        return extra, {**logs, "train/theta_kl": theta_kl, "train/sparsity": sparsity}
 
     def evaluate(self, batch: TrajectoryBatch, stage: str) -> InteractionUnroll:
         out = super().evaluate(batch, stage)

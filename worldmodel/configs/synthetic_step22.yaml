@@ -19,7 +19,9 @@ model:
   class_path: worldmodel.training_interactions.InteractionLearning
   init_args:
     init_from: outputs/worldmodel/synthetic_step2/checkpoints/last.ckpt
-    kl_weight: 0.9         # paper
+    edge_estimator: counterfactual  # or relaxed: dNRI's Gumbel-sigmoid edges (their edges die on sparse contacts)
+    edge_weight: 0.03      # nats an interaction edge must save its receiver per step
+    kl_weight: 0.9         # paper (relaxed only)
     sparsity_weight: 0.005 # per edge, per object-step (the paper's 0.2 is for a loss summed over a batch)
 data:
   train_path: datasets/synthetic_inter_multi.h5
