@@ -23,15 +23,13 @@ from __future__ import annotations
 
 import argparse
 import json
-from collections.abc import Callable
 from pathlib import Path
 
-import lightning as L
 import numpy as np
 import torch
 from einops import rearrange
 from worldmodel_interactions import STEPS, make_world
-from worldmodel_recovery import fit
+from worldmodel_recovery import trained
 
 from worldmodel.api import DAFTWorldModel
 from worldmodel.baselines import BaselineLearning
@@ -61,12 +59,6 @@ def prediction_error(
     predicted, _ = model.rollout(ep["objects"][:, context], classes, ep["actions"][:, context : context + horizon], valid, theta=theta)
     error = ((predicted[:, -1] - ep["objects"][:, context + horizon]) / torch.tensor(spec.state_std)) ** 2  # (E, K, S)
     return float(error.mean(-1)[valid].mean())
-
-
-def trained(make_module: Callable[[], L.LightningModule], data, steps: int, ckpt_dir: Path, seed: int, resume: bool) -> Path:
-    """The last checkpoint in ``ckpt_dir`` when resuming and it exists, else that of a new fit."""
-    last = ckpt_dir / "last.ckpt"
-    return last if resume and last.exists() else fit(make_module(), data, steps, ckpt_dir, seed)
 
 
 def train_daft(files: dict, out: Path, seed: int, args: argparse.Namespace, template_factorisation: bool) -> dict[str, Path]:

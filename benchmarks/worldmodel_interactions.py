@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from einops import rearrange
-from worldmodel_recovery import fit
+from worldmodel_recovery import trained
 
 from worldmodel.api import DAFTWorldModel
 from worldmodel.datamodule import SymbolicTrajectoryData
@@ -32,7 +32,7 @@ from worldmodel.interactions import transition_pairs
 from worldmodel.metrics import interaction_f1, structural_hamming_distance
 from worldmodel.synthetic import SyntheticWorld, write_hdf5
 from worldmodel.training import ActionBindingLearning, ClassLearning
-from worldmodel.training_interactions import InteractionLearning, edge_scores
+from worldmodel.training_interactions import EDGE_ESTIMATORS, InteractionLearning, edge_scores
 
 CLASSES, ATTRIBUTES, STEPS = 2, 4, 20  # per world; steps per episode
 
@@ -101,12 +101,14 @@ def run_seed(seed: int, args: argparse.Namespace) -> dict:
     out = args.out / f"seed{seed}"
     world, files, test_arrays = make_world(seed, out, args.episodes, args.test_episodes)
     data1 = SymbolicTrajectoryData(files["single"], window=1, batch_size=256, val_fraction=0.0)
-    ckpt1 = fit(ClassLearning(data1.data_spec), data1, args.steps1, out / "step1", seed)
+    ckpt1 = trained(lambda: ClassLearning(data1.data_spec), data1, args.steps1, out / "step1", seed, args.resume)
     data2 = SymbolicTrajectoryData(files["multi"], window=1, batch_size=256, val_fraction=0.0)
-    ckpt2 = fit(ActionBindingLearning(data2.data_spec, str(ckpt1)), data2, args.steps2, out / "step2", seed)
+    ckpt2 = trained(lambda: ActionBindingLearning(data2.data_spec, str(ckpt1)), data2, args.steps2, out / "step2", seed, args.resume)
     data3 = SymbolicTrajectoryData(files["multi"], window=8, batch_size=64, val_fraction=0.0)
-    module = InteractionLearning(data3.data_spec, str(ckpt2), edge_weight=args.edge_weight)
-    ckpt3 = fit(module, data3, args.steps3, out / "step22", seed)
+    options = {"edge_estimator": args.edge_estimator, "edge_weight": args.edge_weight, "mask_lr": args.mask_lr,
+               "sparsity_weight": args.sparsity_weight}
+    ckpt3 = trained(lambda: InteractionLearning(data3.data_spec, str(ckpt2), **options),
+                    data3, args.steps3, out / f"step22_{args.edge_estimator}", seed, args.resume)
     model = DAFTWorldModel.load(ckpt3)
     model.graphs().save(out / "learned_graphs.json")
     result = {"seed": seed, "pattern_shd": pattern_shd(model, world), "prior_f1": prior_f1(ckpt3, files["test"])}
@@ -124,7 +126,11 @@ def main() -> None:
     parser.add_argument("--steps1", type=int, default=2000, help="optimiser steps of step 1")
     parser.add_argument("--steps2", type=int, default=500, help="optimiser steps of step 2.1")
     parser.add_argument("--steps3", type=int, default=2000, help="optimiser steps of step 2.2")
+    parser.add_argument("--edge-estimator", choices=EDGE_ESTIMATORS, default="counterfactual")
     parser.add_argument("--edge-weight", type=float, default=0.03)
+    parser.add_argument("--mask-lr", type=float, default=3e-3, help="learning rate of the pattern and theta masks")
+    parser.add_argument("--sparsity-weight", type=float, default=0.005, help="price of a pattern or theta mask edge")
+    parser.add_argument("--resume", action="store_true", help="reuse the finished checkpoints already in --out")
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import lightning as L
@@ -71,6 +72,12 @@ def fit(module: L.LightningModule, data: SymbolicTrajectoryData, steps: int, ckp
     )
     trainer.fit(module, data)
     return Path(checkpoint.last_model_path)  # not always last.ckpt: an older one gets a version suffix
+
+
+def trained(make_module: Callable[[], L.LightningModule], data, steps: int, ckpt_dir: Path, seed: int, resume: bool) -> Path:
+    """The last checkpoint in ``ckpt_dir`` when resuming and it exists, else that of a new fit."""
+    last = ckpt_dir / "last.ckpt"
+    return last if resume and last.exists() else fit(make_module(), data, steps, ckpt_dir, seed)
 
 
 def held_out(ckpt: Path, test_path: str, attributes: list[str] | None, window: int) -> dict[str, float]:
