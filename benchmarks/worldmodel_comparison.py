@@ -40,6 +40,7 @@ from worldmodel.training_interactions import InteractionLearning
 
 ABLATIONS = {"DAFT": {}, "no dynamic graph": {"dynamic_edges": False},
              "no pattern factorisation": {"pattern_factorisation": False}, "no latent parameters": {"latent_parameters": False}}
+MODELS = (*ABLATIONS, "no class templates", "GNN baseline", "MLP baseline")
 
 
 def prediction_error(
@@ -70,7 +71,9 @@ def train_daft(files: dict, out: Path, seed: int, args: argparse.Namespace, temp
     ckpt2 = trained(lambda: ActionBindingLearning(data2.data_spec, str(ckpt1)), data2, args.steps2, out / "step2", seed,
                     args.resume)
     data3 = SymbolicTrajectoryData(files["multi"], window=8, batch_size=64, val_fraction=0.0)
-    variants = ABLATIONS if template_factorisation else {"no class templates": {}}
+    variants = {name: switches for name, switches in ABLATIONS.items() if name in args.models}
+    if not template_factorisation:
+        variants = {"no class templates": {}}
     return {name: trained(lambda: InteractionLearning(data3.data_spec, str(ckpt2), **switches), data3, args.steps3,
                           out / f"step22_{name.replace(' ', '_')}", seed, args.resume)
             for name, switches in variants.items()}
@@ -79,9 +82,13 @@ def train_daft(files: dict, out: Path, seed: int, args: argparse.Namespace, temp
 def run_seed(seed: int, args: argparse.Namespace) -> dict[str, dict[str, float]]:
     out = args.out / f"seed{seed}"
     _, files, test_arrays = make_world(seed, out, args.episodes, args.test_episodes)
-    ckpts = {**train_daft(files, out / "daft", seed, args, True), **train_daft(files, out / "flat", seed, args, False)}
+    ckpts = train_daft(files, out / "daft", seed, args, True) if set(ABLATIONS) & set(args.models) else {}
+    if "no class templates" in args.models:
+        ckpts.update(train_daft(files, out / "flat", seed, args, False))
     data = SymbolicTrajectoryData(files["multi"], window=1, batch_size=256, val_fraction=0.0)
     for architecture in ("gnn", "mlp"):
+        if f"{architecture.upper()} baseline" not in args.models:
+            continue
         ckpts[f"{architecture.upper()} baseline"] = trained(lambda: BaselineLearning(data.data_spec, architecture), data,
                                                             args.steps2 + args.steps3, out / architecture, seed, args.resume)
     return {name: {split: prediction_error(DAFTWorldModel.load(ckpt), arrays, args.test_episodes, args.context,
@@ -103,10 +110,12 @@ def main() -> None:
     parser.add_argument("--horizon", type=int, default=10)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--resume", action="store_true", help="reuse the finished checkpoints already in --out")
+    parser.add_argument("--models", nargs="+", choices=MODELS, default=list(MODELS), metavar="NAME",
+                        help=f"the models to train and score, of {MODELS}")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     results = {seed: run_seed(seed, args) for seed in args.seeds}
-    names = list(results[args.seeds[0]])
+    names = [name for name in MODELS if name in results[args.seeds[0]]]
     print(f"{args.horizon}-step open-loop error after {args.context} observed steps (standardised MSE), seeds {args.seeds}\n")
     print("| model | 2-3 objects (new scenes) | 4 objects |\n|---|---|---|")
     for name in names:

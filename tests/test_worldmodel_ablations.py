@@ -45,7 +45,7 @@ def test_without_dynamic_edges_every_pair_interacts_in_training_and_rollouts():
             core.edge_encoder.prior_head[-1].bias.fill_(-20.0)
         out = core.train().unroll(states, classes, valid, actions)
         open_loop = core.eval().unroll(states[:, :1], classes, valid, actions, teacher_forcing=False)
-        if dynamic_edges:  # hard edges in evaluation (training samples bounded logits, so never exactly 0)
+        if dynamic_edges:  # hard edges in evaluation (relaxed training samples are never exactly 0)
             assert (core.unroll(states, classes, valid, actions).edges == 0).all() and (open_loop.edges == 0).all()
         else:  # the encoder is not used: every pair that exists at t and t + 1 interacts
             assert torch.allclose(out.edges, pairs, atol=1e-3) and (out.edge_kl == 0).all()

@@ -189,6 +189,20 @@ def test_edge_effects_equal_switching_each_edge_by_hand(tmp_path):
         assert torch.isclose(effects[b, t, j, i], by_hand, atol=1e-5), (b, t, j, i)
 
 
+def test_counterfactual_training_draws_hard_edges_and_keeps_the_ablation_all_on(tmp_path):
+    multi, path2, _ = untrained_step21(tmp_path, objects=3)
+    data = SymbolicTrajectoryData(str(multi), window=4, batch_size=4, val_fraction=0.0)
+    data.setup("fit")
+    batch = next(iter(data.train_dataloader()))
+    mask = transition_pairs(batch.valid)
+    for dynamic_edges in (True, False):
+        module = InteractionLearning(data.data_spec, str(path2), encoder_hidden=8, encoder_gru_hidden=8,
+                                     theta_hidden=8, dynamic_edges=dynamic_edges).train()
+        *_, out = module.training_unroll(batch)
+        assert set(out.edges.unique().tolist()) <= {0.0, 1.0} and (out.edges[~mask] == 0).all()
+        assert torch.equal(out.edges.bool(), mask) == (not dynamic_edges)  # uniform draws while warming up
+
+
 def test_edge_estimator_options_are_checked(tmp_path):
     multi, path2, _ = untrained_step21(tmp_path)
     spec = SymbolicTrajectoryData(str(multi), window=4, val_fraction=0.0).data_spec

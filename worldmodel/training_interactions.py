@@ -171,8 +171,13 @@ class InteractionLearning(WorldModelModule):
     def mask_parameters(self) -> tuple[torch.nn.Parameter, ...]:
         return self.core.patterns.logits, self.core.masks.theta.logits
 
+    @property
+    def counterfactual(self) -> bool:
+        """Whether this step trains its edges by their counterfactual effects (not without dynamic edges)."""
+        return self.edge_estimator == "counterfactual" and self.core.dynamic_edges
+
     def training_unroll(self, batch: TrajectoryBatch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, InteractionUnroll]:
-        if self.edge_estimator == "relaxed":
+        if not self.counterfactual:
             return self.prediction_losses(batch)
         states, _ = self.prepare(batch)
         encoding = self.core.encode_edges(states, batch.classes, batch.valid)
@@ -210,7 +215,7 @@ class InteractionLearning(WorldModelModule):
         expected_edges = (probs.sum(-2) * steps).sum() / count  # into an object at a step
         edge_kl = (out.edge_kl * steps).sum() / count
         logs = {"train/edge_kl": edge_kl, "train/expected_edges": expected_edges}
-        if self.edge_estimator == "relaxed":
+        if not self.counterfactual:
             return self.ramp(self.kl_warmup) * (self.kl_weight * edge_kl + self.edge_weight * expected_edges), logs
         cost = self.edge_effects(batch, out.edges, out.theta.detach(), encoding.mask) + self.edge_weight  # (B, T, K, K)
         prior_goal = -cost / self.edge_tau
