@@ -28,6 +28,7 @@ from worldmodel_recovery import trained
 
 from worldmodel.api import DAFTWorldModel
 from worldmodel.datamodule import SymbolicTrajectoryData
+from worldmodel.figure import save_edges_over_time
 from worldmodel.interactions import transition_pairs
 from worldmodel.metrics import interaction_f1, structural_hamming_distance
 from worldmodel.synthetic import SyntheticWorld, write_hdf5
@@ -66,6 +67,16 @@ def scene_scores(model: DAFTWorldModel, arrays: dict[str, np.ndarray], episodes:
     theta, truth = torch.cat(thetas).numpy(), torch.cat(truths).numpy()
     return {"edge_f1": float(f1), "edge_f1_all_ones": float(interaction_f1(masks, contacts, masks)),
             "theta_corr": float(abs(np.corrcoef(theta, truth)[0, 1]))}
+
+
+def edge_picture(model: DAFTWorldModel, arrays: dict[str, np.ndarray], episodes: int, path: Path) -> None:
+    """The inferred edges over time of the held-out episode with the most objects and contacts, as a PNG."""
+    per_episode = {key: rearrange(arrays[key], "(e t) ... -> e t ...", e=episodes) for key in ("objects", "valid", "contacts", "classes")}
+    e = int(np.argmax([per_episode["valid"][e, 0].sum() * 1000 + per_episode["contacts"][e].sum() for e in range(episodes)]))
+    valid = torch.from_numpy(per_episode["valid"][e])
+    found = model.infer(torch.from_numpy(per_episode["objects"][e])[None], torch.from_numpy(per_episode["classes"][e, 0]), valid[None])
+    save_edges_over_time(per_episode["objects"][e, :-1, :, :2], found.edges[0].bool().numpy(),
+                         per_episode["contacts"][e, :-1], per_episode["valid"][e, :-1], path)
 
 
 def prior_f1(ckpt: Path, test: str) -> float:
@@ -111,6 +122,7 @@ def run_seed(seed: int, args: argparse.Namespace) -> dict:
                     data3, args.steps3, out / f"step22_{args.edge_estimator}", seed, args.resume)
     model = DAFTWorldModel.load(ckpt3)
     model.graphs().save(out / "learned_graphs.json")
+    edge_picture(model, test_arrays["test"], args.test_episodes, out / "edges_over_time.png")
     result = {"seed": seed, "pattern_shd": pattern_shd(model, world), "prior_f1": prior_f1(ckpt3, files["test"])}
     for name, arrays in test_arrays.items():
         result[name] = scene_scores(model, arrays, args.test_episodes)

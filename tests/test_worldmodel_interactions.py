@@ -1,5 +1,6 @@
 """Step 2.2: the dNRI edge encoder, interaction messages, latent parameters and their training module."""
 
+import cv2
 import lightning as L
 import numpy as np
 import pytest
@@ -8,6 +9,7 @@ import yaml
 
 from worldmodel import ActionBindingLearning, ClassLearning, DataSpec, SymbolicTrajectoryData, SyntheticWorld
 from worldmodel.cli import main
+from worldmodel.figure import COLOURS, draw_edges_over_time, save_edges_over_time
 from worldmodel.interaction_model import InteractionWorldModel
 from worldmodel.interactions import DynamicGraphEncoder, bernoulli_kl, pair_mask, sample_edges, transition_pairs
 from worldmodel.synthetic import write_hdf5
@@ -286,3 +288,22 @@ def test_contacts_and_latent_parameters_are_inferred_from_unseen_trajectories(tm
     # 0.75 seen (0.85 in 400 steps before the interactions became 4x stronger; 0.60 now in 400 steps); theta
     # weight -0.86 on py against transition noise 0.2
     assert correlation > 0.7, correlation
+
+
+def test_edges_over_time_picture_marks_hits_extras_and_misses(tmp_path):
+    T, K = 12, 3
+    positions = np.stack([np.array([[0.0, 0.0], [3.0, 0.0], [0.0, 3.0]])] * T)
+    valid = np.ones((T, K), bool)
+    contacts, inferred = np.zeros((T, K, K), bool), np.zeros((T, K, K), bool)
+    contacts[0, 0, 1] = inferred[0, 1, 0] = True  # a hit, inferred in the other direction
+    inferred[1, 0, 2] = True  # an extra edge
+    contacts[2, 1, 2] = True  # a missed contact
+    row = draw_edges_over_time(positions[:3], inferred[:3], contacts[:3], valid[:3])
+    assert row.shape == (160, 3 * 160, 3) and row.dtype == np.uint8
+    for t, kind in enumerate(("hit", "extra", "missed")):
+        panel = row[:, 160 * t : 160 * (t + 1)]
+        colours = {tuple(int(c) for c in COLOURS[k]) for k in COLOURS}
+        found = {c for c in colours if (panel == np.array(c, np.uint8)).all(-1).any()}
+        assert found == {tuple(COLOURS[kind])}, (t, found)
+    save_edges_over_time(positions, inferred, contacts, valid, tmp_path / "edges.png", per_row=5)
+    assert cv2.imread(str(tmp_path / "edges.png")).shape == (3 * 160 + 28, 5 * 160, 3)

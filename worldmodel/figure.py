@@ -1,4 +1,5 @@
-"""A picture of class template graphs (OpenCV drawing): learned edges against the truth, side by side."""
+"""Pictures (OpenCV drawing): class template graphs, learned edges against the truth, side by side; inferred
+interaction edges of an episode over time against the true contacts."""
 
 from __future__ import annotations
 
@@ -54,4 +55,53 @@ def save_figure(learned: DAFTGraphs, path: str | Path, truth: DAFTGraphs | None 
         cv2.putText(legend, {"hit": "recovered", "extra": "extra", "missed": "missed"}[kind], (10 + 130 * i, 20),
                     cv2.FONT_HERSHEY_SIMPLEX, 0.5, colour, 2, cv2.LINE_AA)
     if not cv2.imwrite(str(path), np.concatenate([strip, legend], axis=0)):
+        raise ValueError(f"cannot write the figure to {path}")
+
+
+def draw_edges_over_time(
+    positions: np.ndarray, inferred: np.ndarray, contacts: np.ndarray, valid: np.ndarray, size: int = 160,
+    first_step: int = 0,
+) -> np.ndarray:
+    """One panel per transition of an episode, in a row (H, W, 3) uint8 BGR: the objects at their positions
+    (``positions`` (T, K, 2), one colour per slot) and, per pair, green where an inferred edge (either direction,
+    ``inferred`` (T, K, K) bool) matches a true contact, red where it has none, grey for a missed contact."""
+    T, K = valid.shape
+    present = positions[valid]
+    low, high = present.min(0), present.max(0)
+    scale = (size - 24) / max(float((high - low).max()), 1e-6)
+    pixels = ((positions - low) * scale + 12).astype(int)  # (T, K, 2)
+    palette = [tuple(int(c) for c in cv2.applyColorMap(np.uint8([[40 + 215 * k // max(K - 1, 1)]]), cv2.COLORMAP_JET)[0, 0]) for k in range(K)]
+    panels = []
+    for t in range(T):
+        panel = np.full((size, size, 3), 255, np.uint8)
+        for k in np.flatnonzero(valid[t]):
+            cv2.circle(panel, tuple(pixels[t, k]), 4, palette[k], -1, cv2.LINE_AA)
+        for i in range(K):  # over the objects: objects in contact nearly overlap
+            for j in range(i + 1, K):
+                on, touch = inferred[t, i, j] or inferred[t, j, i], contacts[t, i, j] or contacts[t, j, i]
+                kind = "hit" if on and touch else "extra" if on else "missed" if touch else None
+                if kind and valid[t, i] and valid[t, j]:
+                    cv2.line(panel, tuple(pixels[t, i]), tuple(pixels[t, j]), COLOURS[kind], 3, cv2.LINE_AA)
+        cv2.putText(panel, f"t={first_step + t}", (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+        cv2.rectangle(panel, (0, 0), (size - 1, size - 1), (200, 200, 200), 1)
+        panels.append(panel)
+    return np.concatenate(panels, axis=1)
+
+
+def save_edges_over_time(
+    positions: np.ndarray, inferred: np.ndarray, contacts: np.ndarray, valid: np.ndarray, path: str | Path,
+    per_row: int = 10,
+) -> None:
+    """Write ``draw_edges_over_time`` as a PNG, ``per_row`` steps to a row, with a legend."""
+    rows = []
+    for start in range(0, len(valid), per_row):
+        stop = start + per_row
+        row = draw_edges_over_time(positions[start:stop], inferred[start:stop], contacts[start:stop], valid[start:stop],
+                                   first_step=start)
+        rows.append(np.pad(row, ((0, 0), (0, per_row * row.shape[0] - row.shape[1]), (0, 0)), constant_values=255))
+    image = np.concatenate(rows, axis=0)
+    legend = np.full((28, image.shape[1], 3), 255, np.uint8)
+    for i, (kind, label) in enumerate((("hit", "inferred, in contact"), ("extra", "inferred, no contact"), ("missed", "missed contact"))):
+        cv2.putText(legend, label, (10 + 230 * i, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, COLOURS[kind], 2, cv2.LINE_AA)
+    if not cv2.imwrite(str(path), np.concatenate([image, legend], axis=0)):
         raise ValueError(f"cannot write the figure to {path}")
