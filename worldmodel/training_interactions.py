@@ -56,8 +56,10 @@ class InteractionLearning(WorldModelModule):
       cannot turn its view of the future into a code for the receiver's next state).
     - ``"relaxed"``: dNRI's Gumbel-sigmoid edges with the ELBO's ``kl_weight`` KL(posterior || prior) and a
       price of ``edge_weight`` per expected edge. On our benchmark worlds (contacts in 5-11% of the pairs)
-      its edges all switch off (edge F1 0.0 in 2 of 3 seeds): a relaxed sample's gradient tells an edge
-      only the local slope of the loss, and the fresh interaction inputs first add noise.
+      its edges all switched off within 50 steps (edge F1 0.0 on seed 0, and in 2 of 3 seeds with the earlier
+      bounded logits): a relaxed sample's gradient tells an edge only the local slope of the loss, and the
+      fresh interaction inputs first add noise. On a one-class world with contacts in 20% of the pairs it works
+      (F1 0.90 in the slow test).
 
     Every term is per valid object-step (the edge fits per valid pair), so the KL weight keeps the paper's
     balance with the prediction loss, while the sparsity weight, a per-edge price, is in the units of the
@@ -223,6 +225,23 @@ class InteractionLearning(WorldModelModule):
         fit = (encoding.prior_logits - prior_goal) ** 2 + (encoding.posterior_logits - posterior_goal) ** 2
         logs["train/edge_fit"] = (fit * encoding.mask).sum() / encoding.mask.sum().clamp_min(1)
         return logs["train/edge_fit"], logs
+
+    def configure_gradient_clipping(
+        self, optimizer: torch.optim.Optimizer, gradient_clip_val: float | None = None, gradient_clip_algorithm: str | None = None
+    ) -> None:
+        """With counterfactual edges, clip the edge encoder's gradient norm apart from the rest's: the edge fits
+        alone train the encoder, and their gradient, in logit units, took over the one clipped norm and starved
+        the pattern masks (pattern SHD 57 / 60 / 60 of 64 on the benchmark worlds, 2 / 5 / 0 clipped apart)."""
+        if not self.counterfactual or not gradient_clip_val or gradient_clip_algorithm not in (None, "norm"):
+            return super().configure_gradient_clipping(optimizer, gradient_clip_val, gradient_clip_algorithm)
+        encoder = {id(p) for p in self.core.edge_encoder.parameters()}
+        groups = [[], []]
+        for group in optimizer.param_groups:
+            for p in group["params"]:
+                if p.grad is not None:
+                    groups[id(p) in encoder].append(p)
+        for params in groups:
+            torch.nn.utils.clip_grad_norm_(params, gradient_clip_val)
 
     def extra_loss(self, batch: TrajectoryBatch, out: InteractionUnroll) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         count = object_transitions(batch.valid).sum().clamp_min(1)
