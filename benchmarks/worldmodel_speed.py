@@ -112,6 +112,8 @@ def main() -> None:
         rate2 = training_rate(step2, data2, args.train_steps, args.device)
         ckpt2 = Path(tmp) / "step2.ckpt"
         torch.save({CORE_KEY: step2.core_config, "state_dict": step2.state_dict()}, ckpt2)
+        rate22_relaxed = training_rate(InteractionLearning(data2.data_spec, str(ckpt2), edge_estimator="relaxed"), data2,
+                                       args.train_steps, args.device)
         step22 = InteractionLearning(data2.data_spec, str(ckpt2))
         rate22 = training_rate(step22, data2, args.train_steps, args.device)
         model = DAFTWorldModel(step2.core.to(args.device))
@@ -119,7 +121,8 @@ def main() -> None:
     print(f"device {args.device}, {args.threads} CPU thread(s); batch 64 windows of 8 steps")
     print(f"| training step | steps/s |\n|---|---|\n| 1 (class learning, 1 object) | {rate1:.1f} |")
     print(f"| 2.1 (action binding, 2-4 objects) | {rate2:.1f} |")
-    print(f"| 2.2 (interactions and theta, 2-4 objects) | {rate22:.1f} |\n")
+    print(f"| 2.2 (interactions and theta, 2-4 objects; counterfactual edges) | {rate22:.1f} |")
+    print(f"| 2.2 with relaxed edges | {rate22_relaxed:.1f} |\n")
     for name, world_model, batches in (("step 2.1", model, BATCHES), ("step 2.2", model22, INTERACTION_BATCHES)):
         print(f"{name} rollout of horizon {args.horizon}, seconds per call (median of {args.repeats})\n")
         print("| objects m | " + " | ".join(f"B={b}" for b in batches) + " |")
