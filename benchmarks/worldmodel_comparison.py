@@ -27,8 +27,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from einops import rearrange
-from worldmodel_interactions import STEPS, make_world
+from worldmodel_interactions import STEPS, by_episode, make_world
 from worldmodel_recovery import trained
 
 from worldmodel.api import DAFTWorldModel
@@ -50,8 +49,7 @@ def prediction_error(
     ``spec``'s statistics (one scale for every model: the DAFT cores keep the step-1 data's own)."""
     if context + horizon > STEPS:
         raise ValueError(f"--context + --horizon must be at most {STEPS}, got {context + horizon}")
-    ep = {key: torch.from_numpy(rearrange(arrays[key], "(e t) ... -> e t ...", e=episodes))
-          for key in ("objects", "valid", "classes", "actions")}
+    ep = {key: torch.from_numpy(v) for key, v in by_episode(arrays, episodes, ("objects", "valid", "classes", "actions")).items()}
     classes, valid = ep["classes"][:, 0], ep["valid"][:, 0]  # (E, K): objects stay for a whole episode
     theta = None
     if model.has_interactions and model.core.latent_parameters:

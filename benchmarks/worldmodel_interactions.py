@@ -49,9 +49,14 @@ def pattern_shd(model: DAFTWorldModel, world: SyntheticWorld) -> int:
     return structural_hamming_distance(dense(model.graphs()), dense(world.graphs()))
 
 
+def by_episode(arrays: dict[str, np.ndarray], episodes: int, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """The generator's flat per-frame ``arrays`` of ``keys``, split into ``episodes`` equal episodes (E, T + 1, ...)."""
+    return {key: rearrange(arrays[key], "(e t) ... -> e t ...", e=episodes) for key in keys}
+
+
 def scene_scores(model: DAFTWorldModel, arrays: dict[str, np.ndarray], episodes: int) -> dict[str, float]:
     """Infer every held-out episode as its own scene; edge F1 and theta correlation against the truth."""
-    per_episode = {key: rearrange(arrays[key], "(e t) ... -> e t ...", e=episodes) for key in ("objects", "valid", "contacts", "theta", "classes")}
+    per_episode = by_episode(arrays, episodes, ("objects", "valid", "contacts", "theta", "classes"))
     thetas, truths, edges, contacts, masks = [], [], [], [], []
     for e in range(episodes):
         valid = torch.from_numpy(per_episode["valid"][e])
@@ -71,7 +76,7 @@ def scene_scores(model: DAFTWorldModel, arrays: dict[str, np.ndarray], episodes:
 
 def edge_picture(model: DAFTWorldModel, arrays: dict[str, np.ndarray], episodes: int, path: Path) -> None:
     """The inferred edges over time of the held-out episode with the most objects and contacts, as a PNG."""
-    per_episode = {key: rearrange(arrays[key], "(e t) ... -> e t ...", e=episodes) for key in ("objects", "valid", "contacts", "classes")}
+    per_episode = by_episode(arrays, episodes, ("objects", "valid", "contacts", "classes"))
     e = int(np.argmax([per_episode["valid"][e, 0].sum() * 1000 + per_episode["contacts"][e].sum() for e in range(episodes)]))
     valid = torch.from_numpy(per_episode["valid"][e])
     found = model.infer(torch.from_numpy(per_episode["objects"][e])[None], torch.from_numpy(per_episode["classes"][e, 0]), valid[None])
