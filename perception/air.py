@@ -30,6 +30,10 @@ from perception.classifier import ObjectClassifier
 from perception.outputs import ObjectsOutput
 
 
+#: Ways to start the background image (see ``AIR(background_init=...)``).
+BACKGROUND_INITS = ("median", "black")
+
+
 def presence_prior(step: int, start: float, end: float, steps: int) -> float:
     """z_pres prior probability at a training step: geometric interpolation from ``start`` to ``end``."""
     frac = min(1.0, step / steps) if steps > 0 else 1.0
@@ -51,6 +55,10 @@ class AIR(ObjectCentricModule):
         residual: feed the image minus the reconstruction so far to each step (DAIR) rather than the image.
         squash_shift: pass the window shift through tanh so windows stay on the image (see
             :func:`perception.air_inference.squash_shift`).
+        propose_windows: centre each step's window posterior on the peak of the (blurred) residual, the core
+            learning an offset from it (:func:`perception.air_inference.residual_peak`); AIR's own inference
+            network finds tiny objects on a large empty image too rarely to learn where they are.
+        proposal_sigma: blur of that peak search, in pixels (about a quarter of an object's side or more).
         likelihood_std: standard deviation of the Gaussian pixel likelihood.
         scale_prior_mean: prior mean of the window scale (window side / image side): the object-size prior.
         scale_prior_std: prior standard deviation of the window scale.
@@ -66,7 +74,10 @@ class AIR(ObjectCentricModule):
         classifier_weight: weight of the classifier loss.
         lr: Adam learning rate of the model.
         baseline_lr: Adam learning rate of the baseline.
-        background_lr: Adam learning rate of the background image's logits (fast: it starts black, and objects
+        background_init: ``"median"`` starts the background image at the per-pixel median of the first training
+            batch (a fixed camera sees the table in most frames; started black, AIR's first window grows to
+            paint the table and never counts); ``"black"`` starts it black.
+        background_lr: Adam learning rate of the background image's logits (fast: however it starts, objects
             would otherwise be spent on painting the table).
         grad_clip_norm: clip the global gradient norm to this value (``None`` disables).
         track_miss_cost: cost of starting or ending a track in ``encode_sequence`` (normalised image units).
@@ -84,6 +95,8 @@ class AIR(ObjectCentricModule):
         hidden_dim: int = 256,
         residual: bool = True,
         squash_shift: bool = True,
+        propose_windows: bool = False,
+        proposal_sigma: float = 1.5,
         likelihood_std: float = 0.2,
         scale_prior_mean: float = 0.3,
         scale_prior_std: float = 0.1,
@@ -99,6 +112,7 @@ class AIR(ObjectCentricModule):
         classifier_weight: float = 1.0,
         lr: float = 1e-3,
         baseline_lr: float = 1e-3,
+        background_init: str = "median",
         background_lr: float = 0.05,
         grad_clip_norm: float | None = 10.0,
         track_miss_cost: float = 1.0,
@@ -112,16 +126,19 @@ class AIR(ObjectCentricModule):
                 raise ValueError(f"{name} must be at least 1, got {value}")
         for name, value in (("likelihood_std", likelihood_std), ("scale_prior_mean", scale_prior_mean),
                             ("scale_prior_std", scale_prior_std), ("shift_prior_std", shift_prior_std),
+                            ("proposal_sigma", proposal_sigma),
                             ("lr", lr), ("baseline_lr", baseline_lr), ("background_lr", background_lr)):
             if value <= 0:
                 raise ValueError(f"{name} must be positive, got {value}")
+        if background_init not in BACKGROUND_INITS:
+            raise ValueError(f"unknown background_init {background_init!r}; choose one of {', '.join(BACKGROUND_INITS)}")
         if grad_clip_norm is not None and grad_clip_norm <= 0:
             raise ValueError(f"grad_clip_norm must be positive or None, got {grad_clip_norm}")
         self.save_hyperparameters()
         resolution = (int(resolution[0]), int(resolution[1]))
         self.inference = AIRInference(resolution, in_channels, max_objects, glimpse_size, z_what_dim, encoder_channels,
                                       code_dim, hidden_dim, scale_prior_mean, pres_logit_bias, residual,
-                                      squash_shift)
+                                      squash_shift, propose_windows, proposal_sigma)
         self.objective = AIRObjective(max_objects, hidden_dim, baseline_width, likelihood_std,
                                       (scale_prior_mean, 0.0, 0.0), (scale_prior_std, shift_prior_std, shift_prior_std),
                                       normalise_signal=normalise_signal)
@@ -197,6 +214,8 @@ class AIR(ObjectCentricModule):
 
     def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
         image = batch["image"]
+        if self.global_step == 0 and self.hparams.background_init == "median":  # a fresh run (resumed ones are past 0)
+            self.inference.start_background(image)
         terms, s = self.elbo(image, self.global_step)
         loss = terms.loss
         if self.has_masks(batch, "train"):

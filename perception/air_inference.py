@@ -4,17 +4,22 @@ Per step ``i`` the inference core sees a code of the image minus the reconstruct
 input of DAIR, Eslami et al. 2016, Sec. 3.1; ``residual=False`` gives AIR's plain image) and the previous
 step's latents, and proposes ``z_pres`` (Bernoulli), ``z_where`` (Gaussian over scale and shift) and
 ``z_what`` (Gaussian, read from the glimpse under ``z_where``). Once a step says "absent", every later step
-is absent. Objects are composed over a learned static background: colours add up (premultiplied by the
-decoded opacity, as AIR adds its glimpses) and the background shows where the summed opacity leaves room.
+is absent. With ``propose=True`` the window posterior is centred on the peak of the residual (what the steps
+so far leave unexplained) and the core learns an offset from it: the posterior stays a Gaussian conditioned on
+the image and the earlier steps, so the ELBO and the generative model are AIR's. Objects are composed over a
+learned static background: colours add up (premultiplied by the decoded opacity, as AIR adds its glimpses)
+and the background shows where the summed opacity leaves room.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
 from torch import Tensor, nn
+from torchvision.transforms.v2.functional import gaussian_blur
 
 from perception.air_networks import GlimpseDecoder, GlimpseEncoder, ImageEncoder, InferenceCore
 from perception.air_transform import extract, render
@@ -61,6 +66,23 @@ def squash_shift(raw_where: Tensor) -> Tensor:
     return torch.cat([raw_where[..., :1], torch.tanh(raw_where[..., 1:])], dim=-1)
 
 
+def residual_peak(residual: Tensor, sigma: float) -> tuple[Tensor, Tensor]:
+    """Where the most unexplained signal is: residual images (B, C, H, W) -> ((B, 2) normalised (x, y) centre,
+    (B,) height) of the maximum of their absolute residual, summed over channels and blurred with a Gaussian of
+    ``sigma`` pixels (about an object's size, so that the peak is a blob's centre rather than its brightest pixel).
+
+    The argmax is not differentiable; it only conditions the window posterior, whose gradients still reach the
+    networks that refine it."""
+    energy = residual.abs().sum(1, keepdim=True)  # (B, 1, H, W)
+    if sigma > 0:
+        side = 2 * math.ceil(2.5 * sigma) + 1
+        energy = gaussian_blur(energy, [side, side], [sigma, sigma])
+    h, w = energy.shape[-2:]
+    height, index = energy.flatten(1).max(1)
+    row, col = (index // w).to(residual.dtype), (index % w).to(residual.dtype)
+    return torch.stack([(2 * col + 1) / w - 1, (2 * row + 1) / h - 1], -1), height
+
+
 class AIRInference(nn.Module):
     """The networks of AIR and the sequential attend-infer-repeat pass.
 
@@ -77,19 +99,32 @@ class AIRInference(nn.Module):
         pres_logit_bias: initial z_pres logit.
         residual: feed the image minus the reconstruction so far (DAIR) instead of the image.
         squash: map the window shift through tanh (:func:`squash_shift`); otherwise z_where is the Gaussian latent.
+        propose: centre each step's window posterior on the :func:`residual_peak` of what is not yet explained
+            (the core learns an offset from it, and sees the peak's place and height); otherwise the core alone
+            places the window, as in AIR.
+        proposal_sigma: blur of the residual peak (pixels).
     """
 
     def __init__(self, resolution: tuple[int, int], in_channels: int, max_objects: int, glimpse_size: int,
                  z_what_dim: int, encoder_channels: Sequence[int], code_dim: int, hidden_dim: int,
-                 scale_prior_mean: float, pres_logit_bias: float, residual: bool, squash: bool = True) -> None:
+                 scale_prior_mean: float, pres_logit_bias: float, residual: bool, squash: bool = True,
+                 propose: bool = False, proposal_sigma: float = 1.0) -> None:
         super().__init__()
         self.resolution, self.max_objects, self.glimpse_size = tuple(resolution), max_objects, glimpse_size
         self.z_what_dim, self.residual, self.squash = z_what_dim, residual, squash
+        self.propose, self.proposal_sigma = propose, proposal_sigma
         self.image_encoder = ImageEncoder(self.resolution, in_channels, encoder_channels, code_dim)
-        self.core = InferenceCore(code_dim, z_what_dim, hidden_dim, scale_prior_mean, pres_logit_bias)
+        self.core = InferenceCore(code_dim + (3 if propose else 0), z_what_dim, hidden_dim, scale_prior_mean,
+                                  pres_logit_bias)
         self.glimpse_encoder = GlimpseEncoder(in_channels, glimpse_size, hidden_dim, z_what_dim)
         self.decoder = GlimpseDecoder(z_what_dim, hidden_dim, in_channels, glimpse_size)
         self.background_logits = nn.Parameter(torch.full((in_channels, *self.resolution), -4.0))  # starts ~black
+
+    @torch.no_grad()
+    def start_background(self, image: Tensor) -> None:
+        """Set the background image to the per-pixel median of images (B, C, H, W) in [0, 1]."""
+        median = image.median(dim=0).values.clamp(0.01, 0.99)
+        self.background_logits.copy_(torch.logit(median))
 
     def decode(self, z_what: Tensor, z_where: Tensor) -> tuple[Tensor, Tensor]:
         """Decode and place objects: z_what (M, D), z_where (M, 3) -> colour (M, C, H, W), opacity (M, 1, H, W)."""
@@ -109,8 +144,15 @@ class AIRInference(nn.Module):
                                                           "where_std", "z_what", "what_mean", "what_std", "rgb",
                                                           "alpha", "state")}
         for _ in range(self.max_objects):
-            seen = image - (canvas + (1 - coverage.clamp(max=1.0)) * background) if self.residual else image
-            logit, (where_mean, where_std), state = self.core(self.image_encoder(seen), previous, state)
+            unexplained = image - (canvas + (1 - coverage.clamp(max=1.0)) * background)
+            code = self.image_encoder(unexplained if self.residual else image)
+            if self.propose:
+                centre, height = residual_peak(unexplained.detach(), self.proposal_sigma)
+                code = torch.cat([code, centre, height[:, None]], dim=-1)
+            logit, (where_mean, where_std), state = self.core(code, previous, state)
+            if self.propose:  # the core's shift is an offset from the peak, in the latent's units
+                shift = torch.atanh(centre.clamp(-0.99, 0.99)) if self.squash else centre
+                where_mean = torch.cat([where_mean[:, :1], where_mean[:, 1:] + shift], dim=-1)
             pres_prob = torch.sigmoid(logit)
             if sample and not torch.isfinite(pres_prob).all():  # torch.bernoulli would fail obscurely
                 raise FloatingPointError("non-finite loss: the z_pres probabilities are NaN; lower the learning rate or "

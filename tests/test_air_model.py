@@ -7,8 +7,10 @@ import pytest
 import torch
 
 from perception.air import AIR, presence_prior
+from perception.air_inference import residual_peak
 from perception.air_metrics import count_accuracy, position_errors
 from perception.air_tracking import track_order
+from perception.air_transform import centres_to_pixels
 
 TINY = dict(resolution=(24, 24), max_objects=3, glimpse_size=8, z_what_dim=8, encoder_channels=(16, 32), code_dim=64,
             hidden_dim=64, baseline_width=32, classifier_hidden=16, likelihood_std=0.4, scale_prior_mean=0.3,
@@ -74,12 +76,27 @@ def test_bad_input_and_options_are_clear_errors():
         AIR(**{**TINY, "max_objects": 0})
     with pytest.raises(ValueError, match="scale_prior_mean must be positive"):
         AIR(**{**TINY, "scale_prior_mean": -0.1})
+    with pytest.raises(ValueError, match="unknown background_init 'mean'; choose one of median, black"):
+        AIR(**{**TINY, "background_init": "mean"})
     with pytest.raises(ValueError, match="NaN or infinite"):
         model(torch.full((2, 3, 24, 24), float("nan")))
     with torch.no_grad():
         model.inference.decoder.net[-1].weight.fill_(float("nan"))
     with pytest.raises(FloatingPointError, match="non-finite loss"):
         model.training_step({"image": white_squares(2, seed=0)[0]}, 0)
+
+
+@pytest.mark.filterwarnings("ignore:You are trying to `self.log\\(\\)`")  # a step outside a Trainer
+@pytest.mark.filterwarnings("ignore:train data has no ground-truth masks")
+def test_a_fresh_run_starts_the_background_at_the_median_frame():
+    image = white_squares(5, seed=0)[0]
+    image[:, 1] = 0.6  # a green table
+    median, black = AIR(**TINY), AIR(**{**TINY, "background_init": "black"})
+    for model in (median, black):
+        model.training_step({"image": image}, 0)
+    expected = image.median(dim=0).values.clamp(0.01, 0.99)
+    assert torch.allclose(torch.sigmoid(median.inference.background_logits), expected, atol=1e-5)
+    assert torch.allclose(torch.sigmoid(black.inference.background_logits), torch.sigmoid(torch.tensor(-4.0)))
 
 
 def test_presence_prior_schedule():
@@ -132,3 +149,39 @@ def test_tiny_air_learns_to_count():
     accuracy = count_accuracy(s.z_pres, test_masks, 2).mean().item()
     assert accuracy > 0.9, accuracy  # always guessing one count scores about 0.5
     assert position_errors(s.z_where, s.z_pres, test_masks, 2).nanmean() < 1.5  # pixels
+
+
+def test_residual_peak_finds_the_strongest_blob():
+    residual = torch.zeros(2, 3, 32, 32)
+    residual[0, 0, 4:9, 20:25] = 1.0  # a 5-px square centred on pixel (col 22, row 6)
+    residual[0, 1, 25:27, 2:4] = -0.3  # a weaker blob elsewhere: a negative residual counts by its size
+    centre, height = residual_peak(residual, sigma=1.5)
+    assert torch.allclose(centres_to_pixels(centre, (32, 32))[0], torch.tensor([22.0, 6.0]))
+    assert height[0] > 0 and height[1] == 0  # nothing left to explain: height zero
+
+
+def count_small_squares(propose: bool, steps: int) -> float:
+    """Held-out count accuracy of a tiny AIR trained ``steps`` steps on 1 to 3 white 3-px squares at 32x32."""
+    torch.manual_seed(0)
+    model = AIR(**{**TINY, "resolution": (32, 32), "scale_prior_mean": 0.15, "scale_prior_std": 0.05,
+                   "pres_prior_steps": steps // 2, "propose_windows": propose, "squash_shift": True})
+    optimiser = model.configure_optimizers()
+    train, _ = white_squares(1000, seed=0, size=32, side=3, max_count=3)
+    test, test_masks = white_squares(200, seed=100, size=32, side=3, max_count=3)
+    for step in range(steps):
+        terms, _ = model.elbo(train[torch.randint(0, len(train), (32,))], step)
+        optimiser.zero_grad()
+        terms.loss.backward()
+        optimiser.step()
+    model.eval()
+    with torch.no_grad():
+        return count_accuracy(model.infer(test).z_pres, test_masks, 3).mean().item()
+
+
+def test_window_proposals_let_air_count_objects_it_cannot_find_alone():
+    """3-px objects on a 32x32 image: AIR's core rarely lands a window on one by chance; centred on the residual
+    peak, the windows start on the objects (then REINFORCE needs ~400 steps to stop at the right count)."""
+    steps = 500
+    proposed, plain = count_small_squares(True, steps), count_small_squares(False, steps)
+    assert proposed > 0.9, proposed
+    assert plain < proposed - 0.3, (plain, proposed)

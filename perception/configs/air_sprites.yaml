@@ -13,6 +13,8 @@ model:
     hidden_dim: 256
     residual: true
     squash_shift: true        # windows stay on the image (a run without it stuck at one object)
+    propose_windows: true     # windows start on the residual's peak (see the CPU config)
+    proposal_sigma: 3.0       # pixels, about a third of an object's side at 64x64
     likelihood_std: 0.2
     scale_prior_mean: 0.25    # window side / image side; sprites are ~0.15 of the side
     scale_prior_std: 0.1

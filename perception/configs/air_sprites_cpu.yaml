@@ -14,6 +14,8 @@ model:
     hidden_dim: 256
     residual: true
     squash_shift: true        # windows stay on the image (a run without it stuck at one object)
+    propose_windows: true     # windows start on the residual's peak (without: stuck at 5 objects, or at 0)
+    proposal_sigma: 1.5       # pixels, about a third of an object's side at 32x32
     likelihood_std: 0.2      # sharper than the toy tests: a missed 5-px sprite must outweigh its KL
     scale_prior_mean: 0.25    # window side / image side; sprites are ~0.15 of the side
     scale_prior_std: 0.1

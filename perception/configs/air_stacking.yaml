@@ -13,7 +13,9 @@ model:
     hidden_dim: 256
     residual: true
     squash_shift: true        # windows stay on the image (a run without it stuck at one object)
-    likelihood_std: 0.2
+    propose_windows: true     # windows start on the residual's peak (see the CPU config)
+    proposal_sigma: 3.0       # pixels, about a third of an object's side at 64x64
+    likelihood_std: 0.1       # see air_stacking_cpu.yaml
     scale_prior_mean: 0.25    # window side / image side; blocks are ~0.12 of the side
     scale_prior_std: 0.1
     pres_prior_start: 0.3

@@ -14,7 +14,9 @@ model:
     hidden_dim: 256
     residual: true
     squash_shift: true        # windows stay on the image (a run without it stuck at one object)
-    likelihood_std: 0.2      # sharper than the toy tests: a missed 5-px sprite must outweigh its KL
+    propose_windows: true     # windows start on the residual's peak (without: stuck at 5 objects, or at 0)
+    proposal_sigma: 1.5       # pixels, about a third of an object's side at 32x32
+    likelihood_std: 0.1       # 0.2 undercounts: val count accuracy 0.20 vs 0.65 after 15 min (seed 0); white blocks on the table are faint
     scale_prior_mean: 0.25    # window side / image side; blocks are ~0.12 of the side
     scale_prior_std: 0.1
     pres_prior_start: 0.3
