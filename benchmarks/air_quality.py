@@ -2,13 +2,14 @@
 
     daft-perception fit --config perception/configs/air_sprites_cpu.yaml --seed_everything S ...   # one per seed
     python benchmarks/air_quality.py --data datasets/air_sprites_test.h5 --ckpt RUN0/last.ckpt RUN1/last.ckpt ...
-    python benchmarks/air_quality.py --speed perception/configs/air_sprites_cpu.yaml     # training images/s
+    python benchmarks/air_quality.py --data FILE.h5 --ckpt RUN0/last.ckpt --picture boxes.png  # + a picture
 
 Per checkpoint, on every frame of ``--data`` (a file no run trained on), resized to the model's resolution:
 ``count_acc`` (predicted number of present objects == number of objects visible in the ground-truth mask),
 the same split by true count, ``pos_err_px`` (mean distance in pixels at the model's resolution between
 present windows' centres and the matched true mask centroids, Hungarian on distance), ``mse`` (pixel
-reconstruction error) and FG-ARI. A seed succeeds when its count accuracy reaches ``--success``.
+reconstruction error), FG-ARI and ``class_acc`` (the classifier's accuracy on windows matched to an object).
+A seed succeeds when its count accuracy reaches ``--success``.
 """
 
 from __future__ import annotations
@@ -17,17 +18,18 @@ import argparse
 import time
 from collections import defaultdict
 
+import cv2
 import numpy as np
 import torch
-import yaml
 from torch.utils.data import DataLoader
 
 from data import TrajectoryDataset
 from perception.air import AIR
 from perception.air_metrics import count_accuracy, position_errors, true_counts
+from perception.air_transform import window_boxes
 from perception.checkpoint import load_model
 from perception.datamodule import IMAGE_KEYS, TRUTH_KEYS, Resized
-from perception.metrics import fg_ari
+from perception.metrics import fg_ari, object_accuracy
 
 
 @torch.no_grad()
@@ -47,50 +49,46 @@ def evaluate(model: AIR, data: str, batch_size: int) -> dict[str, float]:
         sums["pos_err_px"] += [e for e in position_errors(s.z_where, s.z_pres, masks, num_objects).tolist() if e == e]
         sums["mse"] += ((out.recon - image) ** 2).mean((1, 2, 3)).tolist()
         sums["fg_ari"] += fg_ari(masks, out.pred_ids, out.slots.shape[-2]).tolist()
+        matches, _ = model.slot_targets(out, batch)
+        sums["class_acc"] += [a for a in object_accuracy(out.class_logits.argmax(-1), matches, batch["classes"]).tolist() if a == a]
     return {name: float(np.mean(values)) for name, values in sorted(sums.items())}
 
 
-def train_images_per_second(config: str, device: str = "cpu", batch_size: int = 32, steps: int = 10) -> float:
-    """Training throughput of the AIR of a config: sampled pass, ELBO + REINFORCE backward, Adam step."""
-    torch.manual_seed(0)
-    with open(config) as f:
-        model = AIR(**yaml.safe_load(f)["model"]["init_args"]).to(device)
-    image = torch.rand(batch_size, *model.image_shape, device=device)  # every step runs all N glimpses anyway
-    optimiser = model.configure_optimizers()
-
-    def step() -> None:
-        optimiser.zero_grad(set_to_none=True)
-        model.elbo(image, 0)[0].loss.backward()
-        optimiser.step()
-
-    step()  # warm-up
-    if device == "cuda":
-        torch.cuda.synchronize()
-    start = time.perf_counter()
-    for _ in range(steps):
-        step()
-    if device == "cuda":
-        torch.cuda.synchronize()
-    return steps * batch_size / (time.perf_counter() - start)
+@torch.no_grad()
+def save_boxes_picture(model: AIR, data: str, path: str, frames: int = 6, zoom: int = 6) -> None:
+    """A PNG of ``frames`` frames of ``data`` (top) and AIR's reconstructions (bottom), each present object's
+    window drawn as a box, coloured by inference step."""
+    dataset = Resized(TrajectoryDataset(data, keys=IMAGE_KEYS), model.image_shape[1:])
+    picks = np.linspace(0, len(dataset) - 1, frames).astype(int)
+    image = torch.stack([dataset[int(i)]["image"] for i in picks])  # (F, C, H, W)
+    s = model.infer(image)
+    size = tuple(image.shape[-2:])
+    boxes = window_boxes(s.z_where, size) * zoom  # (F, N, 4) pixels of the zoomed picture
+    colours = [(255, 255, 255), (255, 160, 0), (0, 200, 255), (255, 0, 200), (120, 255, 120), (255, 255, 0)]
+    rows = []
+    for pictures in (image, s.recon.clamp(0, 1)):
+        tiles = []
+        for f, picture in enumerate(pictures):
+            tile = (picture.permute(1, 2, 0).numpy() * 255).astype(np.uint8)
+            tile = np.ascontiguousarray(cv2.resize(tile, (size[1] * zoom, size[0] * zoom), interpolation=cv2.INTER_NEAREST))
+            for k in torch.nonzero(s.z_pres[f]).flatten().tolist():
+                x, y, w, h = boxes[f, k].round().int().tolist()
+                cv2.rectangle(tile, (x, y), (x + w, y + h), colours[k % len(colours)], 1)
+            tiles.append(np.pad(tile, ((2, 2), (2, 2), (0, 0)), constant_values=128))
+        rows.append(np.concatenate(tiles, axis=1))
+    cv2.imwrite(path, cv2.cvtColor(np.concatenate(rows, axis=0), cv2.COLOR_RGB2BGR))
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--data", help="held-out trajectory file with masks")
-    parser.add_argument("--ckpt", nargs="+", help="one checkpoint per seed")
-    parser.add_argument("--speed", metavar="CONFIG", help="instead, time training steps of the AIR of this config")
-    parser.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
+    parser.add_argument("--data", required=True, help="held-out trajectory file with masks")
+    parser.add_argument("--ckpt", nargs="+", required=True, help="one checkpoint per seed")
     parser.add_argument("--success", type=float, default=0.95, help="count accuracy a seed must reach")
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--picture", help="also write a PNG of the first checkpoint's boxes on frames of --data")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    if args.speed:
-        rate = train_images_per_second(args.speed, args.device, min(args.batch_size, 32))
-        print(f"{args.speed}: {rate:.1f} training images/s ({args.device}, {args.threads} thread(s))")
-        return
-    if not args.data or not args.ckpt:
-        parser.error("--data and --ckpt are required unless --speed is given")
     results = []
     for path in args.ckpt:
         model = load_model(path)
@@ -102,9 +100,12 @@ def main() -> None:
         results.append(scores)
         print(f"{path}  (step {step}, scored in {time.perf_counter() - start:.0f} s)")
         print("  " + "  ".join(f"{k}={v:.3f}" for k, v in scores.items()))
+    if args.picture:
+        save_boxes_picture(load_model(args.ckpt[0]), args.data, args.picture)
+        print(f"wrote {args.picture}")
     ok = sum(r["count_acc"] >= args.success for r in results)
     print(f"success (count_acc >= {args.success}): {ok}/{len(results)} seeds")
-    for key in ("count_acc", "pos_err_px", "mse", "fg_ari"):
+    for key in ("count_acc", "pos_err_px", "mse", "fg_ari", "class_acc"):
         values = np.array([r[key] for r in results])
         print(f"{key}: mean {values.mean():.3f}  min {values.min():.3f}  max {values.max():.3f}")
 

@@ -1,14 +1,17 @@
-"""Training throughput and peak memory of Slot Attention: a plain eager baseline against the project's model.
+"""Training throughput and peak memory of Slot Attention (a plain eager baseline against the project's model) and AIR.
 
     python benchmarks/perception_speed.py                       # CPU, both configs
     python benchmarks/perception_speed.py --device cuda --batch-size 64
+    python benchmarks/perception_speed.py --configs --air air_sprites_cpu air_stacking_cpu   # AIR only
 
 Configs: ``reference`` (the 64x64 architecture of perception/configs/slot_attention_sprites.yaml) and ``cpu``
 (perception/configs/slot_attention_sprites_cpu.yaml). A training step is forward, pixel-MSE backward and an Adam
 step of the auto-encoder. ``eager`` is a straightforward re-implementation written below; ``optimised`` is
 ``perception.SlotAttentionAutoEncoder`` in channels-last memory format, compiled in place with ``torch.compile``
 and, on a GPU, under bf16 autocast. Both start from the same weights and slots; the script checks they give the
-same loss and gradients before timing. Each measurement runs in a fresh process so peak memory is its own; throughput uses the median step time.
+same loss and gradients before timing. ``--air`` times ``perception.AIR`` of the named configs (a sampled pass,
+ELBO and REINFORCE backward, an Adam step). Each measurement runs in a fresh process so peak memory is its own;
+throughput uses the median step time.
 """
 
 from __future__ import annotations
@@ -30,6 +33,8 @@ CONFIGS = {
     "reference": "perception/configs/slot_attention_sprites.yaml",
     "cpu": "perception/configs/slot_attention_sprites_cpu.yaml",
 }
+AIR_CONFIGS = {name: f"perception/configs/{name}.yaml" for name in ("air_sprites_cpu", "air_stacking_cpu", "air_sprites",
+                                                                     "air_stacking")}
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # the checkout's packages, also when run from another directory
 
@@ -144,6 +149,30 @@ def measure(config: str, variant: str, device: str, batch_size: int, steps: int,
         optimiser.step()
         return loss
 
+    queue.put(timing(step, steps, batch_size, device))
+
+
+def measure_air(config: str, device: str, batch_size: int, steps: int, threads: int, queue) -> None:
+    """One AIR run in its own process; puts a result dict on ``queue``."""
+    from perception import AIR
+
+    torch.set_num_threads(threads)
+    torch.manual_seed(0)
+    with open(ROOT / AIR_CONFIGS[config]) as f:
+        model = AIR(**yaml.safe_load(f)["model"]["init_args"]).to(device)
+    image = torch.rand(batch_size, *model.image_shape, device=device)  # every step runs all N glimpses anyway
+    optimiser = model.configure_optimizers()
+
+    def step() -> None:
+        optimiser.zero_grad(set_to_none=True)
+        model.elbo(image, 0)[0].loss.backward()
+        optimiser.step()
+
+    queue.put(timing(step, steps, batch_size, device))
+
+
+def timing(step, steps: int, batch_size: int, device: str) -> dict[str, float]:
+    """Images per second (median step), peak memory and warm-up time of ``steps`` calls of ``step``."""
     start = time.perf_counter()
     for _ in range(2):  # warm-up (and compilation)
         step()
@@ -160,7 +189,7 @@ def measure(config: str, variant: str, device: str, batch_size: int, steps: int,
         times.append(time.perf_counter() - start)
     elapsed = steps * sorted(times)[len(times) // 2]
     peak = torch.cuda.max_memory_allocated() / 2**20 if device == "cuda" else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    queue.put({"images_per_s": steps * batch_size / elapsed, "peak_mib": peak, "warmup_s": warmup_s})
+    return {"images_per_s": steps * batch_size / elapsed, "peak_mib": peak, "warmup_s": warmup_s}
 
 
 def agreement(config: str, device: str, batch_size: int) -> tuple[float, float]:
@@ -193,7 +222,8 @@ def agreement(config: str, device: str, batch_size: int) -> tuple[float, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu", choices=("cpu", "cuda"))
-    parser.add_argument("--configs", nargs="+", default=list(CONFIGS), choices=list(CONFIGS))
+    parser.add_argument("--configs", nargs="*", default=list(CONFIGS), choices=list(CONFIGS))
+    parser.add_argument("--air", nargs="*", default=[], choices=list(AIR_CONFIGS), help="AIR configs to time too")
     parser.add_argument("--batch-size", type=int, default=None, help="default: 64 on cuda, 16 on cpu")
     parser.add_argument("--steps", type=int, default=None, help="timed steps (default: 30 on cuda, 5 on cpu)")
     parser.add_argument("--threads", type=int, default=torch.get_num_threads())
@@ -201,21 +231,28 @@ def main() -> None:
     batch_size = args.batch_size or (64 if args.device == "cuda" else 16)
     steps = args.steps or (30 if args.device == "cuda" else 7)
     ctx = mp.get_context("spawn")
+
+    def run(target, *target_args) -> dict[str, float]:
+        queue = ctx.Queue()
+        proc = ctx.Process(target=target, args=(*target_args, args.device, batch_size, steps, args.threads, queue))
+        proc.start()
+        result = queue.get()
+        proc.join()
+        return result
+
     print(f"device={args.device} batch={batch_size} steps={steps} threads={args.threads} torch={torch.__version__}")
     print(f"{'config':<10} {'variant':<10} {'img/s':>9} {'peak MiB':>9} {'warm-up s':>9}")
     for config in args.configs:
         loss_diff, grad_diff = agreement(config, args.device, min(batch_size, 8))
         results = {}
         for variant in ("eager", "optimised"):
-            queue = ctx.Queue()
-            proc = ctx.Process(target=measure, args=(config, variant, args.device, batch_size, steps, args.threads, queue))
-            proc.start()
-            results[variant] = queue.get()
-            proc.join()
-            r = results[variant]
+            results[variant] = r = run(measure, config, variant)
             print(f"{config:<10} {variant:<10} {r['images_per_s']:9.1f} {r['peak_mib']:9.0f} {r['warmup_s']:9.1f}")
         speedup = results["optimised"]["images_per_s"] / results["eager"]["images_per_s"]
         print(f"{config:<10} speed-up x{speedup:.2f}; same results: loss rel. diff {loss_diff:.1e}, gradient rel. diff {grad_diff:.1e}")
+    for config in args.air:
+        r = run(measure_air, config)
+        print(f"{config:<10} {'AIR':<10} {r['images_per_s']:9.1f} {r['peak_mib']:9.0f} {r['warmup_s']:9.1f}")
 
 
 if __name__ == "__main__":
