@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import torch
 from torch import Tensor, nn
-from torchvision.transforms.v2.functional import gaussian_blur
+from torch.nn import functional as F
 
 from perception.air_networks import GlimpseDecoder, GlimpseEncoder, ImageEncoder, InferenceCore
 from perception.air_transform import extract, render
@@ -74,9 +74,13 @@ def residual_peak(residual: Tensor, sigma: float) -> tuple[Tensor, Tensor]:
     The argmax is not differentiable; it only conditions the window posterior, whose gradients still reach the
     networks that refine it."""
     energy = residual.abs().sum(1, keepdim=True)  # (B, 1, H, W)
-    if sigma > 0:
-        side = 2 * math.ceil(2.5 * sigma) + 1
-        energy = gaussian_blur(energy, [side, side], [sigma, sigma])
+    if sigma > 0:  # zero padding: nothing lies outside the image (mirroring would pull an edge object's peak outwards)
+        radius = math.ceil(2.5 * sigma)
+        taps = torch.arange(-radius, radius + 1, dtype=energy.dtype, device=energy.device)
+        kernel = torch.exp(-0.5 * (taps / sigma) ** 2)
+        kernel = kernel / kernel.sum()
+        energy = F.conv2d(energy, kernel.view(1, 1, 1, -1), padding=(0, radius))
+        energy = F.conv2d(energy, kernel.view(1, 1, -1, 1), padding=(radius, 0))
     h, w = energy.shape[-2:]
     height, index = energy.flatten(1).max(1)
     row, col = (index // w).to(residual.dtype), (index % w).to(residual.dtype)

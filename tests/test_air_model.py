@@ -158,6 +158,10 @@ def test_residual_peak_finds_the_strongest_blob():
     centre, height = residual_peak(residual, sigma=1.5)
     assert torch.allclose(centres_to_pixels(centre, (32, 32))[0], torch.tensor([22.0, 6.0]))
     assert height[0] > 0 and height[1] == 0  # nothing left to explain: height zero
+    edge = torch.zeros(1, 3, 32, 32)
+    edge[0, 2, 10:15, 28:32] = 1.0  # cut by the right edge, centre (29.5, 12)
+    column, row = centres_to_pixels(residual_peak(edge, sigma=1.5)[0], (32, 32))[0].tolist()
+    assert abs(column - 29.5) <= 1 and row == 12  # not pulled onto the border
 
 
 def count_small_squares(propose: bool, steps: int) -> float:
