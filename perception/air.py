@@ -219,7 +219,9 @@ class AIR(ObjectCentricModule):
         terms, s = self.elbo(image, self.global_step)
         loss = terms.loss
         if self.has_masks(batch, "train"):
-            out = self.objects(s)
+            # the classifier learns on the latents' means, which is what it sees in use: on samples it
+            # reached 0.65 held-out accuracy where one fitted afterwards on the means reached 0.96
+            out = self.objects(self.inference.modes(s))
             _, labels = self.slot_targets(out, batch)
             class_loss = self.classification_loss(out, labels)
             loss = loss + self.hparams.classifier_weight * class_loss

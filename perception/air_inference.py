@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 from torch import Tensor, nn
@@ -124,6 +124,14 @@ class AIRInference(nn.Module):
         self.decoder = GlimpseDecoder(z_what_dim, hidden_dim, in_channels, glimpse_size)
         self.background_logits = nn.Parameter(torch.full((in_channels, *self.resolution), -4.0))  # starts ~black
 
+    def window(self, raw_where: Tensor) -> Tensor:
+        """The window (..., 3) of a sample of the Gaussian latent behind z_where."""
+        return squash_shift(raw_where) if self.squash else raw_where
+
+    def modes(self, s: AIRSample) -> AIRSample:
+        """``s`` with z_where and z_what at their posterior means (z_pres and the images kept)."""
+        return replace(s, z_where=self.window(s.where_mean), z_what=s.what_mean)
+
     @torch.no_grad()
     def start_background(self, image: Tensor) -> None:
         """Set the background image to the per-pixel median of images (B, C, H, W) in [0, 1]."""
@@ -163,7 +171,7 @@ class AIRInference(nn.Module):
                                          "clip gradients")
             where_noise = torch.randn_like(where_mean) if sample else torch.zeros_like(where_mean)
             z_where = where_mean + where_std * where_noise
-            z_where = squash_shift(z_where) if self.squash else z_where
+            z_where = self.window(z_where)
             what_mean, what_std = self.glimpse_encoder(extract(image, z_where, self.glimpse_size))
             z_what = what_mean + what_std * (torch.randn_like(what_mean) if sample else torch.zeros_like(what_mean))
             z_pres = (torch.bernoulli(pres_prob.detach()) if sample else (pres_prob > 0.5).to(image.dtype)) * alive
