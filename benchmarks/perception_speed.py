@@ -241,18 +241,18 @@ def main() -> None:
         return result
 
     print(f"device={args.device} batch={batch_size} steps={steps} threads={args.threads} torch={torch.__version__}")
-    print(f"{'config':<10} {'variant':<10} {'img/s':>9} {'peak MiB':>9} {'warm-up s':>9}")
+    print(f"{'config':<16} {'variant':<10} {'img/s':>9} {'peak MiB':>9} {'warm-up s':>9}")
     for config in args.configs:
         loss_diff, grad_diff = agreement(config, args.device, min(batch_size, 8))
         results = {}
         for variant in ("eager", "optimised"):
             results[variant] = r = run(measure, config, variant)
-            print(f"{config:<10} {variant:<10} {r['images_per_s']:9.1f} {r['peak_mib']:9.0f} {r['warmup_s']:9.1f}")
+            print(f"{config:<16} {variant:<10} {r['images_per_s']:9.1f} {r['peak_mib']:9.0f} {r['warmup_s']:9.1f}")
         speedup = results["optimised"]["images_per_s"] / results["eager"]["images_per_s"]
-        print(f"{config:<10} speed-up x{speedup:.2f}; same results: loss rel. diff {loss_diff:.1e}, gradient rel. diff {grad_diff:.1e}")
+        print(f"{config:<16} speed-up x{speedup:.2f}; same results: loss rel. diff {loss_diff:.1e}, gradient rel. diff {grad_diff:.1e}")
     for config in args.air:
         r = run(measure_air, config)
-        print(f"{config:<10} {'AIR':<10} {r['images_per_s']:9.1f} {r['peak_mib']:9.0f} {r['warmup_s']:9.1f}")
+        print(f"{config:<16} {'AIR':<10} {r['images_per_s']:9.1f} {r['peak_mib']:9.0f} {r['warmup_s']:9.1f}")
 
 
 if __name__ == "__main__":

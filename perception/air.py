@@ -58,7 +58,7 @@ class AIR(ObjectCentricModule):
         propose_windows: centre each step's window posterior on the peak of the (blurred) residual, the core
             learning an offset from it (:func:`perception.air_inference.residual_peak`); AIR's own inference
             network finds tiny objects on a large empty image too rarely to learn where they are.
-        proposal_sigma: blur of that peak search, in pixels (about a quarter of an object's side or more).
+        proposal_sigma: blur of that peak search, in pixels (about a third of an object's side).
         likelihood_std: standard deviation of the Gaussian pixel likelihood.
         scale_prior_mean: prior mean of the window scale (window side / image side): the object-size prior.
         scale_prior_std: prior standard deviation of the window scale.

@@ -69,7 +69,8 @@ def squash_shift(raw_where: Tensor) -> Tensor:
 def residual_peak(residual: Tensor, sigma: float) -> tuple[Tensor, Tensor]:
     """Where the most unexplained signal is: residual images (B, C, H, W) -> ((B, 2) normalised (x, y) centre,
     (B,) height) of the maximum of their absolute residual, summed over channels and blurred with a Gaussian of
-    ``sigma`` pixels (about an object's size, so that the peak is a blob's centre rather than its brightest pixel).
+    ``sigma`` pixels (a third of an object's side or so: the peak is then a blob's centre rather than its
+    brightest pixel; 0 for no blur).
 
     The argmax is not differentiable; it only conditions the window posterior, whose gradients still reach the
     networks that refine it."""
