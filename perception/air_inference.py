@@ -105,15 +105,15 @@ class AIRInference(nn.Module):
         residual: feed the image minus the reconstruction so far (DAIR) instead of the image.
         squash: map the window shift through tanh (:func:`squash_shift`); otherwise z_where is the Gaussian latent.
         propose: centre each step's window posterior on the :func:`residual_peak` of what is not yet explained
-            (the core learns an offset from it, and sees the peak's place and height); otherwise the core alone
-            places the window, as in AIR.
+            (the core learns an offset from it, and sees the peak's place and height, both without gradient);
+            otherwise the core alone places the window, as in AIR.
         proposal_sigma: blur of the residual peak (pixels).
     """
 
     def __init__(self, resolution: tuple[int, int], in_channels: int, max_objects: int, glimpse_size: int,
                  z_what_dim: int, encoder_channels: Sequence[int], code_dim: int, hidden_dim: int,
                  scale_prior_mean: float, pres_logit_bias: float, residual: bool, squash: bool = True,
-                 propose: bool = False, proposal_sigma: float = 1.0) -> None:
+                 propose: bool = False, proposal_sigma: float = 1.5) -> None:
         super().__init__()
         self.resolution, self.max_objects, self.glimpse_size = tuple(resolution), max_objects, glimpse_size
         self.z_what_dim, self.residual, self.squash = z_what_dim, residual, squash
