@@ -30,6 +30,7 @@ from perception.air_transform import window_boxes
 from perception.checkpoint import load_model
 from perception.datamodule import IMAGE_KEYS, TRUTH_KEYS, Resized
 from perception.metrics import fg_ari, object_accuracy
+from perception.rerun_views import to_hwc
 
 
 @torch.no_grad()
@@ -66,11 +67,10 @@ def save_boxes_picture(model: AIR, data: str, path: str, frames: int = 6, zoom: 
     boxes = window_boxes(s.z_where, size) * zoom  # (F, N, 4) pixels of the zoomed picture
     colours = [(255, 255, 255), (255, 160, 0), (0, 200, 255), (255, 0, 200), (120, 255, 120), (255, 255, 0)]
     rows = []
-    for pictures in (image, s.recon.clamp(0, 1)):
+    for pictures in (image, s.recon):
         tiles = []
         for f, picture in enumerate(pictures):
-            tile = (picture.permute(1, 2, 0).numpy() * 255).astype(np.uint8)
-            tile = np.ascontiguousarray(cv2.resize(tile, (size[1] * zoom, size[0] * zoom), interpolation=cv2.INTER_NEAREST))
+            tile = np.ascontiguousarray(cv2.resize(to_hwc(picture), (size[1] * zoom, size[0] * zoom), interpolation=cv2.INTER_NEAREST))
             for k in torch.nonzero(s.z_pres[f]).flatten().tolist():
                 x, y, w, h = boxes[f, k].round().int().tolist()
                 cv2.rectangle(tile, (x, y), (x + w, y + h), colours[k % len(colours)], 1)
@@ -100,9 +100,9 @@ def main() -> None:
         results.append(scores)
         print(f"{path}  (step {step}, scored in {time.perf_counter() - start:.0f} s)")
         print("  " + "  ".join(f"{k}={v:.3f}" for k, v in scores.items()))
-    if args.picture:
-        save_boxes_picture(load_model(args.ckpt[0]), args.data, args.picture)
-        print(f"wrote {args.picture}")
+        if args.picture and len(results) == 1:
+            save_boxes_picture(model, args.data, args.picture)
+            print(f"wrote {args.picture}")
     ok = sum(r["count_acc"] >= args.success for r in results)
     print(f"success (count_acc >= {args.success}): {ok}/{len(results)} seeds")
     for key in ("count_acc", "pos_err_px", "mse", "fg_ari", "class_acc"):

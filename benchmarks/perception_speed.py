@@ -39,9 +39,14 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # the checkout's packages, also when run from another directory
 
 
+def init_args(config: str) -> dict:
+    """The model arguments of a config file (relative to the checkout)."""
+    with open(ROOT / config) as f:
+        return yaml.safe_load(f)["model"]["init_args"]
+
+
 def model_args(name: str) -> dict:
-    with open(ROOT / CONFIGS[name]) as f:
-        args = yaml.safe_load(f)["model"]["init_args"]
+    args = init_args(CONFIGS[name])
     return {**args, "learned_init": False, "implicit_grad": False}  # same computation in both implementations
 
 
@@ -158,8 +163,7 @@ def measure_air(config: str, device: str, batch_size: int, steps: int, threads: 
 
     torch.set_num_threads(threads)
     torch.manual_seed(0)
-    with open(ROOT / AIR_CONFIGS[config]) as f:
-        model = AIR(**yaml.safe_load(f)["model"]["init_args"]).to(device)
+    model = AIR(**init_args(AIR_CONFIGS[config])).to(device)
     image = torch.rand(batch_size, *model.image_shape, device=device)  # every step runs all N glimpses anyway
     optimiser = model.configure_optimizers()
 
