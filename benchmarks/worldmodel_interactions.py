@@ -10,7 +10,9 @@ episode a new scene: new objects and parameter values) of 2 to 3 objects and of 
 - interaction-edge F1 of the posterior edges against the true contacts, pooled over pairs and steps (beside it
   the prior's F1, on the observed states, and the all-ones graph's, the score of no inference);
 - SHD of the learned interaction pattern graphs against the true ones (all ordered class pairs);
-- |correlation| of the inferred theta with the true one (its sign is not identifiable).
+- SHD of the learned theta masks (theta -> attribute edges of the class templates) against the true ones;
+- |correlation| of the inferred theta with the true one within each class (its sign and scale are not
+  identifiable, and each class fixes its own), averaged over the classes.
 
 Prints a markdown table and writes ``results_<seeds>.json``.
 """
@@ -30,7 +32,7 @@ from worldmodel.api import DAFTWorldModel
 from worldmodel.datamodule import SymbolicTrajectoryData
 from worldmodel.figure import save_edges_over_time
 from worldmodel.interactions import transition_pairs
-from worldmodel.metrics import interaction_f1, structural_hamming_distance
+from worldmodel.metrics import interaction_f1, structural_hamming_distance, theta_correlation
 from worldmodel.synthetic import SyntheticWorld, write_hdf5
 from worldmodel.training import ActionBindingLearning, ClassLearning
 from worldmodel.training_interactions import EDGE_ESTIMATORS, InteractionLearning, edge_scores
@@ -49,6 +51,12 @@ def pattern_shd(model: DAFTWorldModel, world: SyntheticWorld) -> int:
     return structural_hamming_distance(dense(model.graphs()), dense(world.graphs()))
 
 
+def theta_mask_shd(model: DAFTWorldModel, world: SyntheticWorld) -> int:
+    """Theta edges that differ between the learned and true class templates, over every class."""
+    learned, true = model.graphs().class_templates, world.graphs().class_templates
+    return sum(structural_hamming_distance(a.theta, b.theta) for a, b in zip(learned, true, strict=True))
+
+
 def by_episode(arrays: dict[str, np.ndarray], episodes: int, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
     """The generator's flat per-frame ``arrays`` of ``keys``, split into ``episodes`` equal episodes (E, T + 1, ...)."""
     return {key: rearrange(arrays[key], "(e t) ... -> e t ...", e=episodes) for key in keys}
@@ -57,21 +65,22 @@ def by_episode(arrays: dict[str, np.ndarray], episodes: int, keys: tuple[str, ..
 def scene_scores(model: DAFTWorldModel, arrays: dict[str, np.ndarray], episodes: int) -> dict[str, float]:
     """Infer every held-out episode as its own scene; edge F1 and theta correlation against the truth."""
     per_episode = by_episode(arrays, episodes, ("objects", "valid", "contacts", "theta", "classes"))
-    thetas, truths, edges, contacts, masks = [], [], [], [], []
+    thetas, truths, classes, edges, contacts, masks = [], [], [], [], [], []
     for e in range(episodes):
         valid = torch.from_numpy(per_episode["valid"][e])
         found = model.infer(torch.from_numpy(per_episode["objects"][e])[None], torch.from_numpy(per_episode["classes"][e, 0]), valid[None])
         present = valid[0]
         thetas.append(found.theta[present, 0])
         truths.append(torch.from_numpy(per_episode["theta"][e, 0])[present])
+        classes.append(torch.from_numpy(per_episode["classes"][e, 0])[present])
         edges.append(found.edges[0])
         contacts.append(torch.from_numpy(per_episode["contacts"][e, :-1]))
         masks.append(transition_pairs(valid[None])[0])
     contacts, masks = torch.stack(contacts), torch.stack(masks)
     f1 = interaction_f1(torch.stack(edges), contacts, masks)
-    theta, truth = torch.cat(thetas).numpy(), torch.cat(truths).numpy()
+    per_class = theta_correlation(torch.cat(thetas).numpy(), torch.cat(truths).numpy(), torch.cat(classes).numpy())
     return {"edge_f1": float(f1), "edge_f1_all_ones": float(interaction_f1(masks, contacts, masks)),
-            "theta_corr": float(abs(np.corrcoef(theta, truth)[0, 1]))}
+            "theta_corr": float(np.mean(list(per_class.values()))), "theta_corr_per_class": per_class}
 
 
 def edge_picture(model: DAFTWorldModel, arrays: dict[str, np.ndarray], episodes: int, path: Path) -> None:
@@ -128,7 +137,8 @@ def run_seed(seed: int, args: argparse.Namespace) -> dict:
     model = DAFTWorldModel.load(ckpt3)
     model.graphs().save(out / "learned_graphs.json")
     edge_picture(model, test_arrays["test"], args.test_episodes, out / "edges_over_time.png")
-    result = {"seed": seed, "pattern_shd": pattern_shd(model, world), "prior_f1": prior_f1(ckpt3, files["test"])}
+    result = {"seed": seed, "pattern_shd": pattern_shd(model, world), "theta_mask_shd": theta_mask_shd(model, world),
+              "prior_f1": prior_f1(ckpt3, files["test"])}
     for name, arrays in test_arrays.items():
         result[name] = scene_scores(model, arrays, args.test_episodes)
     return result
@@ -151,16 +161,17 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    print("| seed | pattern SHD | edge F1 (posterior / prior / all ones) | theta corr | 4 objects: edge F1 / all ones |"
-          " 4 objects: theta corr |")
-    print("|---|---|---|---|---|---|")
+    print("| seed | pattern SHD | theta mask SHD | edge F1 (posterior / prior / all ones) | theta corr per class |"
+          " 4 objects: edge F1 / all ones | 4 objects: theta corr per class |")
+    print("|---|---|---|---|---|---|---|")
     results = []
     for seed in args.seeds:
         r = run_seed(seed, args)
         results.append(r)
-        print(f"| {seed} | {r['pattern_shd']} | {r['test']['edge_f1']:.3f} / {r['prior_f1']:.3f} / {r['test']['edge_f1_all_ones']:.3f} | "
-              f"{r['test']['theta_corr']:.3f} | {r['test4']['edge_f1']:.3f} / {r['test4']['edge_f1_all_ones']:.3f} | "
-              f"{r['test4']['theta_corr']:.3f} |", flush=True)
+        corr = {name: " / ".join(f"{v:.2f}" for v in r[name]["theta_corr_per_class"].values()) for name in ("test", "test4")}
+        print(f"| {seed} | {r['pattern_shd']} | {r['theta_mask_shd']} | {r['test']['edge_f1']:.3f} / {r['prior_f1']:.3f} / "
+              f"{r['test']['edge_f1_all_ones']:.3f} | {corr['test']} | {r['test4']['edge_f1']:.3f} / "
+              f"{r['test4']['edge_f1_all_ones']:.3f} | {corr['test4']} |", flush=True)
     exact = sum(r["pattern_shd"] == 0 for r in results)
     print(f"\npatterns exact (SHD 0): {exact} of {len(results)} seeds")
     args.out.mkdir(parents=True, exist_ok=True)

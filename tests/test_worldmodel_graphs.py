@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from worldmodel import DAFTGraphs, SyntheticWorld, binding_accuracy, edge_f1, graphs_recovery, structural_hamming_distance
+from worldmodel import (
+    DAFTGraphs, SyntheticWorld, binding_accuracy, edge_f1, graphs_recovery, structural_hamming_distance, theta_correlation,
+)
 from worldmodel.graphs import ClassTemplateGraph, DynamicInteractionGraph
 from worldmodel.masks import BernoulliMask, gumbel_sigmoid
 
@@ -92,6 +94,19 @@ def test_metrics_count_added_and_missing_edges():
     truth = SyntheticWorld.sample(0).graphs()
     recovery = graphs_recovery(truth, truth)
     assert all(r["shd"] == 0 and r["f1"] == 1.0 for r in recovery.values())
+
+
+def test_theta_correlation_is_per_class_so_opposite_signs_do_not_cancel():
+    rng = np.random.default_rng(0)
+    truth, classes = rng.uniform(-1, 1, 200), np.repeat([0, 1], 100)
+    inferred = np.where(classes == 0, truth, -truth + 0.3)  # each class its own sign, scale, offset
+    assert abs(np.corrcoef(inferred, truth)[0, 1]) < 0.5  # what one pooled correlation would report
+    assert theta_correlation(inferred, truth, classes) == pytest.approx({0: 1.0, 1: 1.0})
+    noisy = theta_correlation(truth + rng.normal(0, 1, 200), truth, classes)
+    assert all(0.2 < r < 0.8 for r in noisy.values())
+    assert np.isnan(theta_correlation(np.ones(3), np.arange(3.0), np.zeros(3, int))[0])  # constant guess
+    with pytest.raises(ValueError, match="1-d"):
+        theta_correlation(truth, truth[:-1], classes)
 
 
 def test_binding_accuracy_skips_steps_without_target():

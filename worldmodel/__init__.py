@@ -12,7 +12,7 @@ from worldmodel.datamodule import SymbolicTrajectoryData, TrajectoryBatch
 from worldmodel.graphs import ClassTemplateGraph, DAFTGraphs, DynamicInteractionGraph, InteractionPatternGraph
 from worldmodel.interaction_model import InteractionWorldModel
 from worldmodel.interactions import DynamicGraphEncoder
-from worldmodel.metrics import binding_accuracy, edge_f1, graphs_recovery, open_loop_error, structural_hamming_distance
+from worldmodel.metrics import binding_accuracy, edge_f1, graphs_recovery, open_loop_error, structural_hamming_distance, theta_correlation
 from worldmodel.spec import DataSpec
 from worldmodel.synthetic import SyntheticWorld
 from worldmodel.training import ActionBindingLearning, ClassLearning, WorldModelModule
@@ -43,4 +43,5 @@ __all__ = [
     "graphs_recovery",
     "open_loop_error",
     "structural_hamming_distance",
+    "theta_correlation",
 ]

@@ -37,6 +37,23 @@ def interaction_f1(edges: torch.Tensor, contacts: torch.Tensor, mask: torch.Tens
     return torch.where(total > 0, 2 * hits / total.clamp_min(1), torch.ones((), device=edges.device))
 
 
+def theta_correlation(theta: np.ndarray, truth: np.ndarray, classes: np.ndarray) -> dict[int, float]:
+    """|Pearson correlation| of inferred against true latent parameters (n,), within each class (n,) int.
+
+    Pooling the classes would be wrong: each class's theta mask and predictors fix the sign and scale of its
+    own theta, so a sign that differs between classes would cancel in one pooled correlation (seed 0 of the
+    step-2.2 benchmark: 0.05 pooled, 0.26 and 0.42 per class). A class whose values are constant gets NaN.
+    """
+    theta, truth, classes = np.asarray(theta, float), np.asarray(truth, float), np.asarray(classes)
+    if not theta.shape == truth.shape == classes.shape or theta.ndim != 1:
+        raise ValueError(f"need three equal 1-d arrays, got {theta.shape}, {truth.shape}, {classes.shape}")
+    out = {}
+    for c in np.unique(classes).tolist():
+        a, b = theta[classes == c], truth[classes == c]
+        out[int(c)] = float(abs(np.corrcoef(a, b)[0, 1])) if len(a) > 1 and a.std() > 0 and b.std() > 0 else float("nan")
+    return out
+
+
 def template_recovery(
     learned: ClassTemplateGraph, true: ClassTemplateGraph, with_theta: bool = False
 ) -> dict[str, float]:
