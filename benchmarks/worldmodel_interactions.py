@@ -12,7 +12,9 @@ episode a new scene: new objects and parameter values) of 2 to 3 objects and of 
 - SHD of the learned interaction pattern graphs against the true ones (all ordered class pairs);
 - SHD of the learned theta masks (theta -> attribute edges of the class templates) against the true ones;
 - |correlation| of the inferred theta with the true one within each class (its sign and scale are not
-  identifiable, and each class fixes its own), averaged over the classes.
+  identifiable, and each class fixes its own), averaged over the classes. Beside it, the same score of a
+  linear least-squares read-out of theta from each object's trajectory statistics, fitted per class on the
+  training file with the true theta: a reference for how much of theta one trajectory reveals.
 
 Prints a markdown table and writes ``results_<seeds>.json``.
 """
@@ -23,6 +25,7 @@ import argparse
 import json
 from pathlib import Path
 
+import h5py
 import numpy as np
 import torch
 from einops import rearrange
@@ -83,6 +86,33 @@ def scene_scores(model: DAFTWorldModel, arrays: dict[str, np.ndarray], episodes:
             "theta_corr": float(np.mean(list(per_class.values()))), "theta_corr_per_class": per_class}
 
 
+def trajectory_statistics(arrays: dict[str, np.ndarray], episodes: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per present object: (features (n, F), true theta (n,), class (n,)). The features are the means over the
+    trajectory of ``[s, s' - s, tanh s, s']`` and the standard deviations of ``[s, tanh s]``, plus a bias."""
+    per_episode = by_episode(arrays, episodes, ("objects", "valid", "theta", "classes"))
+    o = per_episode["objects"]  # (E, T + 1, K, n)
+    s, after = o[:, :-1], o[:, 1:]
+    features = np.concatenate([
+        np.concatenate([s, after - s, np.tanh(s), after], -1).mean(1),
+        np.concatenate([s, np.tanh(s)], -1).std(1), np.ones(o.shape[::2][:2] + (1,)),
+    ], -1)  # (E, K, F)
+    present = per_episode["valid"][:, 0]
+    return features[present], per_episode["theta"][:, 0][present], per_episode["classes"][:, 0][present]
+
+
+def linear_theta_reference(train_file: str, arrays: dict[str, np.ndarray], episodes: int) -> dict[int, float]:
+    """Per-class |correlation| on held-out ``arrays`` of a least-squares theta read-out fitted on ``train_file``."""
+    with h5py.File(train_file, "r") as f:
+        train = {k: f[k][()] for k in ("objects", "valid", "theta", "classes")}
+    x, y, c = trajectory_statistics(train, len(train["objects"]) // (STEPS + 1))
+    x_test, y_test, c_test = trajectory_statistics(arrays, episodes)
+    predicted = np.zeros_like(y_test)
+    for k in np.unique(c_test):
+        weights = np.linalg.lstsq(x[c == k], y[c == k], rcond=None)[0]
+        predicted[c_test == k] = x_test[c_test == k] @ weights
+    return theta_correlation(predicted, y_test, c_test)
+
+
 def edge_picture(model: DAFTWorldModel, arrays: dict[str, np.ndarray], episodes: int, path: Path) -> None:
     """The inferred edges over time of the held-out episode with the most objects and contacts, as a PNG."""
     per_episode = by_episode(arrays, episodes, ("objects", "valid", "contacts", "classes"))
@@ -141,6 +171,7 @@ def run_seed(seed: int, args: argparse.Namespace) -> dict:
               "prior_f1": prior_f1(ckpt3, files["test"])}
     for name, arrays in test_arrays.items():
         result[name] = scene_scores(model, arrays, args.test_episodes)
+        result[name]["theta_corr_linear_reference"] = linear_theta_reference(files["multi"], arrays, args.test_episodes)
     return result
 
 
@@ -161,14 +192,16 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    print("| seed | pattern SHD | theta mask SHD | edge F1 (posterior / prior / all ones) | theta corr per class |"
-          " 4 objects: edge F1 / all ones | 4 objects: theta corr per class |")
+    print("| seed | pattern SHD | theta mask SHD | edge F1 (posterior / prior / all ones) | theta corr per class (linear"
+          " reference) | 4 objects: edge F1 / all ones | 4 objects: theta corr per class (linear reference) |")
     print("|---|---|---|---|---|---|---|")
     results = []
     for seed in args.seeds:
         r = run_seed(seed, args)
         results.append(r)
-        corr = {name: " / ".join(f"{v:.2f}" for v in r[name]["theta_corr_per_class"].values()) for name in ("test", "test4")}
+        corr = {name: " / ".join(f"{v:.2f}" for v in r[name]["theta_corr_per_class"].values())
+                + " (" + " / ".join(f"{v:.2f}" for v in r[name]["theta_corr_linear_reference"].values()) + ")"
+                for name in ("test", "test4")}
         print(f"| {seed} | {r['pattern_shd']} | {r['theta_mask_shd']} | {r['test']['edge_f1']:.3f} / {r['prior_f1']:.3f} / "
               f"{r['test']['edge_f1_all_ones']:.3f} | {corr['test']} | {r['test4']['edge_f1']:.3f} / "
               f"{r['test4']['edge_f1_all_ones']:.3f} | {corr['test4']} |", flush=True)
