@@ -14,7 +14,7 @@ from worldmodel.interaction_model import InteractionWorldModel
 from worldmodel.interactions import DynamicGraphEncoder, bernoulli_kl, pair_mask, sample_edges, transition_pairs
 from worldmodel.synthetic import write_hdf5
 from worldmodel.training import CORE_KEY
-from worldmodel.metrics import interaction_f1
+from worldmodel.metrics import interaction_f1, theta_correlation
 from worldmodel.training_interactions import InteractionLearning
 
 N_ATTR = 3
@@ -283,7 +283,7 @@ def test_contacts_and_latent_parameters_are_inferred_from_unseen_trajectories(tm
     f1 = interaction_f1(encoding.posterior_logits > 0, contacts, encoding.mask)
     assert f1 > 0.7, f1  # 0.785 seen (0.912 after 1000 steps, where theta had only reached 0.31)
     truth = unseen["theta"].reshape(20, 21, 2)[:, 0]
-    correlation = abs(np.corrcoef(theta[..., 0].numpy().ravel(), truth.ravel())[0, 1])
+    correlation = theta_correlation(theta[..., 0].numpy().ravel(), truth.ravel(), classes.numpy().ravel())[0]
     # 0.81 seen after 2000 steps, 0.31 after 1000 (the relaxed edges gave 0.75 after 1000); theta weight -0.86
     # on py against transition noise 0.2
     assert correlation > 0.7, correlation
