@@ -16,6 +16,11 @@ objects' theta from them, ``DAFTWorldModel.infer``), then predicts the next ``--
 the actions; the error is the squared error of the last predicted state in units of the multi-object training
 data's standard deviations (one scale for every model), averaged over objects and attributes. Held out: scenes
 of 2 to 3 objects (the training counts) and of 4. Prints a markdown table and writes ``comparison_<seeds>.json``.
+
+For DAFT it also scores the open loop with other edges than its prior's: the true contacts (an oracle) and
+none, and gives the F1 of the prior's open-loop edges against the true contacts and against the contacts of
+the predicted positions (pairs closer than the world's contact radius): how much of DAFT's open-loop error
+comes from its edges.
 ``--resume`` reuses the checkpoints of an earlier run (after a kill, or to score again).
 """
 
@@ -33,7 +38,10 @@ from worldmodel_recovery import trained
 from worldmodel.api import DAFTWorldModel
 from worldmodel.baselines import BaselineLearning
 from worldmodel.datamodule import SymbolicTrajectoryData
+from worldmodel.interactions import transition_pairs
+from worldmodel.metrics import interaction_f1
 from worldmodel.spec import DataSpec
+from worldmodel.synthetic import CONTACT_RADIUS
 from worldmodel.training import ActionBindingLearning, ClassLearning
 from worldmodel.training_interactions import InteractionLearning
 
@@ -42,22 +50,68 @@ ABLATIONS = {"DAFT": {}, "no dynamic graph": {"dynamic_edges": False},
 MODELS = (*ABLATIONS, "no class templates", "GNN baseline", "MLP baseline")
 
 
+def held_out(arrays: dict[str, np.ndarray], episodes: int, context: int, horizon: int) -> dict[str, torch.Tensor]:
+    """The held-out episodes as tensors (E, T + 1, ...), checked against the open-loop window."""
+    if context + horizon > STEPS:
+        raise ValueError(f"--context + --horizon must be at most {STEPS}, got {context + horizon}")
+    keys = ("objects", "valid", "classes", "actions", "contacts")
+    return {key: torch.from_numpy(v) for key, v in by_episode(arrays, episodes, keys).items()}
+
+
+def scene_theta(model: DAFTWorldModel, ep: dict[str, torch.Tensor], context: int) -> torch.Tensor | None:
+    """Each scene's theta (E, K, D) from its first ``context`` steps (``infer``), None without latent parameters."""
+    if not (model.has_interactions and model.core.latent_parameters):
+        return None
+    classes = ep["classes"][:, 0]
+    return torch.stack([model.infer(ep["objects"][e, None, : context + 1], classes[e], ep["valid"][e, None, : context + 1]).theta
+                        for e in range(len(classes))])
+
+
+def final_error(predicted: torch.Tensor, ep: dict[str, torch.Tensor], context: int, horizon: int, spec: DataSpec) -> float:
+    """Squared error of the last predicted state (E, K, S), standardised with ``spec``, over present objects."""
+    error = ((predicted - ep["objects"][:, context + horizon]) / torch.tensor(spec.state_std)) ** 2  # (E, K, S)
+    return float(error.mean(-1)[ep["valid"][:, 0]].mean())
+
+
 def prediction_error(
     model: DAFTWorldModel, arrays: dict[str, np.ndarray], episodes: int, context: int, horizon: int, spec: DataSpec
 ) -> float:
     """Mean squared error of the state ``horizon`` steps after the first ``context`` steps, standardised with
     ``spec``'s statistics (one scale for every model: the DAFT cores keep the step-1 data's own)."""
-    if context + horizon > STEPS:
-        raise ValueError(f"--context + --horizon must be at most {STEPS}, got {context + horizon}")
-    ep = {key: torch.from_numpy(v) for key, v in by_episode(arrays, episodes, ("objects", "valid", "classes", "actions")).items()}
+    ep = held_out(arrays, episodes, context, horizon)
     classes, valid = ep["classes"][:, 0], ep["valid"][:, 0]  # (E, K): objects stay for a whole episode
-    theta = None
-    if model.has_interactions and model.core.latent_parameters:
-        theta = torch.stack([model.infer(ep["objects"][e, None, : context + 1], classes[e], ep["valid"][e, None, : context + 1]).theta
-                             for e in range(episodes)])  # (E, K, D)
-    predicted, _ = model.rollout(ep["objects"][:, context], classes, ep["actions"][:, context : context + horizon], valid, theta=theta)
-    error = ((predicted[:, -1] - ep["objects"][:, context + horizon]) / torch.tensor(spec.state_std)) ** 2  # (E, K, S)
-    return float(error.mean(-1)[valid].mean())
+    predicted, _ = model.rollout(ep["objects"][:, context], classes, ep["actions"][:, context : context + horizon], valid,
+                                 theta=scene_theta(model, ep, context))
+    return final_error(predicted[:, -1], ep, context, horizon, spec)
+
+
+def edge_diagnostics(
+    model: DAFTWorldModel, arrays: dict[str, np.ndarray], episodes: int, context: int, horizon: int, spec: DataSpec
+) -> dict[str, float]:
+    """A step-2.2 model's open loop with the true contacts as edges and with none, and the F1 of its prior's
+    open-loop edges against the true contacts and against the contacts of its own predicted positions."""
+    ep = held_out(arrays, episodes, context, horizon)
+    core, classes, valid = model.core, ep["classes"][:, 0], ep["valid"][:, 0]
+    window = slice(context, context + horizon)
+    pairs = transition_pairs(ep["valid"][:, context : context + horizon + 1])  # (E, H, K, K)
+    contacts = ep["contacts"][:, window] & pairs
+    start = core.standardize(ep["objects"][:, context].float())[:, None]
+    actions, theta = model.spec.action_features(ep["actions"][:, window]), scene_theta(model, ep, context)
+
+    def unroll(edges: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+        given = {} if edges is None else {"edges": edges.float()}
+        with torch.no_grad():
+            out = core.unroll(start, classes, valid, actions, False, theta=theta, **given)
+        return core.destandardize(out.states), out.edges.bool()
+
+    predicted, prior_edges = unroll(None)
+    positions = torch.cat([ep["objects"][:, context, None], predicted[:, :-1]], 1)[..., :2]  # (E, H, K, 2) at each step
+    near = (torch.cdist(positions, positions) < CONTACT_RADIUS) & pairs
+    return {"true contacts as edges": final_error(unroll(contacts)[0][:, -1], ep, context, horizon, spec),
+            "no edges": final_error(unroll(torch.zeros_like(contacts))[0][:, -1], ep, context, horizon, spec),
+            "prior_f1_vs_contacts": float(interaction_f1(prior_edges, contacts, pairs)),
+            "prior_f1_vs_predicted_contacts": float(interaction_f1(prior_edges, near, pairs)),
+            "predicted_contacts_f1": float(interaction_f1(near, contacts, pairs))}
 
 
 def train_daft(files: dict, out: Path, seed: int, args: argparse.Namespace, template_factorisation: bool) -> dict[str, Path]:
@@ -89,10 +143,15 @@ def run_seed(seed: int, args: argparse.Namespace) -> dict[str, dict[str, float]]
             continue
         ckpts[f"{architecture.upper()} baseline"] = trained(lambda: BaselineLearning(data.data_spec, architecture), data,
                                                             args.steps2 + args.steps3, out / architecture, seed, args.resume)
-    return {name: {split: prediction_error(DAFTWorldModel.load(ckpt), arrays, args.test_episodes, args.context,
-                                           args.horizon, data.spec)
-                   for split, arrays in test_arrays.items()}
-            for name, ckpt in ckpts.items()}
+    results = {name: {split: prediction_error(DAFTWorldModel.load(ckpt), arrays, args.test_episodes, args.context,
+                                              args.horizon, data.spec)
+                      for split, arrays in test_arrays.items()}
+               for name, ckpt in ckpts.items()}
+    if "DAFT" in ckpts:
+        model = DAFTWorldModel.load(ckpts["DAFT"])
+        results["DAFT edges"] = {split: edge_diagnostics(model, arrays, args.test_episodes, args.context, args.horizon, data.spec)
+                                 for split, arrays in test_arrays.items()}
+    return results
 
 
 def main() -> None:
@@ -119,6 +178,11 @@ def main() -> None:
     for name in names:
         cells = [" / ".join(f"{results[s][name][split]:.3f}" for s in args.seeds) for split in ("test", "test4")]
         print(f"| {name} | {cells[0]} | {cells[1]} |")
+    if "DAFT edges" in results[args.seeds[0]]:
+        for key in ("true contacts as edges", "no edges", "prior_f1_vs_contacts", "prior_f1_vs_predicted_contacts",
+                    "predicted_contacts_f1"):
+            cells = [" / ".join(f"{results[s]['DAFT edges'][split][key]:.3f}" for s in args.seeds) for split in ("test", "test4")]
+            print(f"| DAFT, {key.replace('_', ' ')} | {cells[0]} | {cells[1]} |")
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / f"comparison_{'_'.join(map(str, args.seeds))}.json").write_text(json.dumps(results, indent=1))
 
