@@ -15,7 +15,8 @@ Each held-out episode is a new scene. A model sees its first ``--context`` steps
 objects' theta from them, ``DAFTWorldModel.infer``), then predicts the next ``--horizon`` states open loop from
 the actions; the error is the squared error of the last predicted state in units of the multi-object training
 data's standard deviations (one scale for every model), averaged over objects and attributes. Held out: scenes
-of 2 to 3 objects (the training counts) and of 4. Prints a markdown table and writes ``comparison_<seeds>.json``.
+of 2 to 3 objects (the training counts), of 4, and of 2 to 3 with |theta| in [1, 1.5] (training draws it on
+[-1, 1]). Prints a markdown table and writes ``comparison_<seeds>.json``.
 
 For DAFT it also scores the open loop with other edges than its prior's: the true contacts (an oracle) and
 none, and gives the F1 of the prior's open-loop edges against the true contacts and against the contacts of
@@ -174,15 +175,16 @@ def main() -> None:
     results = {seed: run_seed(seed, args) for seed in args.seeds}
     names = [name for name in MODELS if name in results[args.seeds[0]]]
     print(f"{args.horizon}-step open-loop error after {args.context} observed steps (standardised MSE), seeds {args.seeds}\n")
-    print("| model | 2-3 objects (new scenes) | 4 objects |\n|---|---|---|")
+    splits = ("test", "test4", "test_theta")
+    print("| model | 2-3 objects (new scenes) | 4 objects | unseen theta |\n|---|---|---|---|")
     for name in names:
-        cells = [" / ".join(f"{results[s][name][split]:.3f}" for s in args.seeds) for split in ("test", "test4")]
-        print(f"| {name} | {cells[0]} | {cells[1]} |")
+        cells = [" / ".join(f"{results[s][name][split]:.3f}" for s in args.seeds) for split in splits]
+        print(f"| {name} | {' | '.join(cells)} |")
     if "DAFT edges" in results[args.seeds[0]]:
         for key in ("true contacts as edges", "no edges", "prior_f1_vs_contacts", "prior_f1_vs_predicted_contacts",
                     "predicted_contacts_f1"):
-            cells = [" / ".join(f"{results[s]['DAFT edges'][split][key]:.3f}" for s in args.seeds) for split in ("test", "test4")]
-            print(f"| DAFT, {key.replace('_', ' ')} | {cells[0]} | {cells[1]} |")
+            cells = [" / ".join(f"{results[s]['DAFT edges'][split][key]:.3f}" for s in args.seeds) for split in splits]
+            print(f"| DAFT, {key.replace('_', ' ')} | {' | '.join(cells)} |")
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / f"comparison_{'_'.join(map(str, args.seeds))}.json").write_text(json.dumps(results, indent=1))
 

@@ -4,7 +4,8 @@
 
 Per seed: a new synthetic world with contact-triggered interactions and one latent parameter per object; step 1
 on single-object data, step 2.1 and step 2.2 on scenes of 2 to 3 objects. Then, on held-out scenes (each
-episode a new scene: new objects and parameter values) of 2 to 3 objects and of 4 (a count never trained on),
+episode a new scene: new objects and parameter values) of 2 to 3 objects, of 4 (a count never trained on) and
+of 2 to 3 with |theta| in [1, 1.5] (values never trained on: training draws theta on [-1, 1]),
 ``DAFTWorldModel.infer`` gives each scene's theta and interaction edges from its own trajectory:
 
 - interaction-edge F1 of the posterior edges against the true contacts, pooled over pairs and steps (beside it
@@ -41,6 +42,7 @@ from worldmodel.training import ActionBindingLearning, ClassLearning
 from worldmodel.training_interactions import EDGE_ESTIMATORS, InteractionLearning, edge_scores
 
 CLASSES, ATTRIBUTES, STEPS = 2, 4, 20  # per world; steps per episode
+UNSEEN_THETA = (1.0, 1.5)  # |theta| of the held-out split with unseen parameter values
 
 
 def pattern_shd(model: DAFTWorldModel, world: SyntheticWorld) -> int:
@@ -136,14 +138,17 @@ def prior_f1(ckpt: Path, test: str) -> float:
 
 def make_world(seed: int, out: Path, episodes: int, test_episodes: int) -> tuple[SyntheticWorld, dict, dict]:
     """The seed's world and its files (written once): ``(world, paths, held-out arrays)``; training files of 2 to 3
-    objects, held out ``test`` (2 to 3 objects, new scenes) and ``test4`` (4 objects, a count never trained on)."""
+    objects, held out ``test`` (2 to 3 objects, new scenes), ``test4`` (4 objects, a count never trained on) and
+    ``test_theta`` (2 to 3 objects whose |theta| is in [1, 1.5], values never trained on: training draws [-1, 1])."""
     out.mkdir(parents=True, exist_ok=True)
     world = SyntheticWorld.sample(seed, num_classes=CLASSES, num_attributes=ATTRIBUTES, theta=True, interactions=True)
-    specs = {"single": (1, 1000), "multi": ((2, 3), 2000), "test": ((2, 3), 3000), "test4": (4, 4000)}
+    specs = {"single": (1, 1000, None), "multi": ((2, 3), 2000, None), "test": ((2, 3), 3000, None), "test4": (4, 4000, None),
+             "test_theta": ((2, 3), 5000, UNSEEN_THETA)}
     files, test_arrays = {}, {}
-    for name, (objects, data_seed) in specs.items():
+    for name, (objects, data_seed, theta_range) in specs.items():
         count = episodes if name in ("single", "multi") else test_episodes
-        arrays = world.generate(count, STEPS, objects, data_seed + seed, max_objects=4 if name == "test4" else 3)
+        arrays = world.generate(count, STEPS, objects, data_seed + seed, max_objects=4 if name == "test4" else 3,
+                                theta_range=theta_range)
         files[name] = str(out / f"{name}.h5")
         if name.startswith("test"):
             test_arrays[name] = arrays
@@ -193,18 +198,20 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     print("| seed | pattern SHD | theta mask SHD | edge F1 (posterior / prior / all ones) | theta corr per class (linear"
-          " reference) | 4 objects: edge F1 / all ones | 4 objects: theta corr per class (linear reference) |")
-    print("|---|---|---|---|---|---|---|")
+          " reference) | 4 objects: edge F1 / all ones | 4 objects: theta corr per class (linear reference) |"
+          " unseen theta: edge F1 | unseen theta: theta corr per class (linear reference) |")
+    print("|---|---|---|---|---|---|---|---|---|")
     results = []
     for seed in args.seeds:
         r = run_seed(seed, args)
         results.append(r)
         corr = {name: " / ".join(f"{v:.2f}" for v in r[name]["theta_corr_per_class"].values())
                 + " (" + " / ".join(f"{v:.2f}" for v in r[name]["theta_corr_linear_reference"].values()) + ")"
-                for name in ("test", "test4")}
+                for name in ("test", "test4", "test_theta")}
         print(f"| {seed} | {r['pattern_shd']} | {r['theta_mask_shd']} | {r['test']['edge_f1']:.3f} / {r['prior_f1']:.3f} / "
               f"{r['test']['edge_f1_all_ones']:.3f} | {corr['test']} | {r['test4']['edge_f1']:.3f} / "
-              f"{r['test4']['edge_f1_all_ones']:.3f} | {corr['test4']} |", flush=True)
+              f"{r['test4']['edge_f1_all_ones']:.3f} | {corr['test4']} | {r['test_theta']['edge_f1']:.3f} | "
+              f"{corr['test_theta']} |", flush=True)
     exact = sum(r["pattern_shd"] == 0 for r in results)
     print(f"\npatterns exact (SHD 0): {exact} of {len(results)} seeds")
     args.out.mkdir(parents=True, exist_ok=True)

@@ -29,6 +29,19 @@ def copy_with(src, dst, drop=(), replace=None):
         g.attrs.update(dict(f.attrs))
 
 
+def test_theta_range_draws_unseen_magnitudes_and_keeps_the_default_draws():
+    world = SyntheticWorld.sample(2, theta=True)
+    default = world.generate(30, 3, (2, 3), seed=4)
+    assert np.abs(default["theta"]).max() <= 1.0
+    unseen = world.generate(30, 3, (2, 3), seed=4, theta_range=(1.0, 1.5))
+    magnitude = np.abs(unseen["theta"][unseen["valid"]])
+    assert magnitude.min() >= 1.0 and magnitude.max() <= 1.5
+    assert (unseen["theta"][unseen["valid"]] < 0).any() and (unseen["theta"][unseen["valid"]] > 0).any()
+    assert np.array_equal(default["objects"][0], unseen["objects"][0])  # same first scene, drawn before theta
+    with pytest.raises(ValueError, match="theta_range"):
+        world.generate(1, 3, 2, seed=0, theta_range=(1.5, 1.0))
+
+
 def test_generator_is_deterministic_and_binds_the_nearest_object():
     world = SyntheticWorld.sample(1)
     a, b = world.generate(3, 10, (2, 4), seed=5), world.generate(3, 10, (2, 4), seed=5)

@@ -51,13 +51,15 @@ def synthetic_main(argv: list[str]) -> None:
     parser.add_argument("--attributes", type=int, default=5)
     parser.add_argument("--theta", action="store_true", help="latent parameters with theta edges (step 2.2)")
     parser.add_argument("--interactions", action="store_true", help="contact-triggered interaction patterns (step 2.2)")
+    parser.add_argument("--theta-range", type=float, nargs=2, default=None, metavar=("LOW", "HIGH"),
+                        help="|theta| uniform on [LOW, HIGH] with a random sign (default: theta uniform on [-1, 1])")
     args = parser.parse_args(argv)
     low, _, high = args.objects.partition(":")
     objects = int(low) if not high else (int(low), int(high))
     world = SyntheticWorld.sample(
         args.world_seed, args.classes, args.attributes, theta=args.theta, interactions=args.interactions
     )
-    arrays = world.generate(args.episodes, args.steps, objects, args.seed, args.max_objects)
+    arrays = world.generate(args.episodes, args.steps, objects, args.seed, args.max_objects, args.theta_range)
     write_hdf5(args.out, world, arrays, args.seed)
     print(args.out)
 

@@ -177,15 +177,20 @@ class SyntheticWorld:
         return new, float((rewards * valid).sum()), target, contacts
 
     def generate(
-        self, episodes: int, steps: int, num_objects: int | tuple[int, int], seed: int, max_objects: int | None = None
+        self, episodes: int, steps: int, num_objects: int | tuple[int, int], seed: int, max_objects: int | None = None,
+        theta_range: tuple[float, float] | None = None,
     ) -> dict[str, np.ndarray]:
         """Random-policy trajectories in the row layout of ``data/datasets/schema.py`` (without images).
 
-        ``num_objects`` is a count or an inclusive ``(low, high)`` range drawn per episode.
+        ``num_objects`` is a count or an inclusive ``(low, high)`` range drawn per episode. Each object's latent
+        parameter is uniform on [-1, 1]; with ``theta_range = (low, high)`` its magnitude is uniform on that range
+        instead, with a random sign (``(1.0, 1.5)``: values never seen in the default range).
         """
         low, high = (num_objects, num_objects) if isinstance(num_objects, int) else num_objects
         if not 1 <= low <= high:
             raise ValueError(f"num_objects must be a positive count or range, got {num_objects}")
+        if theta_range is not None and not 0 <= theta_range[0] <= theta_range[1]:
+            raise ValueError(f"theta_range must be magnitudes 0 <= low <= high, got {theta_range}")
         rng = np.random.default_rng(seed)
         K, n = max_objects or high, self.num_attributes
         rows = episodes * (steps + 1)
@@ -201,7 +206,11 @@ class SyntheticWorld:
             valid = np.arange(K) < m
             classes = np.where(valid, rng.integers(self.num_classes, size=K), -1)
             states = np.where(valid[:, None], rng.uniform(-1.5, 1.5, size=(K, n)), 0.0).astype(np.float32)
-            theta = np.where(valid, rng.uniform(-1.0, 1.0, size=K), 0.0).astype(np.float32)
+            if theta_range is None:
+                theta = rng.uniform(-1.0, 1.0, size=K)
+            else:
+                theta = rng.uniform(*theta_range, size=K) * rng.choice([-1.0, 1.0], size=K)
+            theta = np.where(valid, theta, 0.0).astype(np.float32)
             for t in range(steps + 1):
                 row = e * (steps + 1) + t
                 out["objects"][row], out["valid"][row], out["classes"][row] = states, valid, classes
