@@ -104,8 +104,10 @@ def test_theta_correlation_is_per_class_so_opposite_signs_do_not_cancel():
     assert theta_correlation(inferred, truth, classes) == pytest.approx({0: 1.0, 1: 1.0})
     noisy = theta_correlation(truth + rng.normal(0, 1, 200), truth, classes)
     assert all(0.2 < r < 0.8 for r in noisy.values())
-    assert np.isnan(theta_correlation(np.ones(3), np.arange(3.0), np.zeros(3, int))[0])  # constant guess
-    with pytest.raises(ValueError, match="1-d"):
+    assert np.isnan(theta_correlation(np.ones(5), np.arange(5.0), np.zeros(5, int))[0])  # constant guess
+    mixed = np.stack([truth + 2 * inferred, truth - 2 * inferred], -1)  # 2-d theta: truth is their mean
+    assert theta_correlation(mixed, truth, classes) == pytest.approx({0: 1.0, 1: 1.0})
+    with pytest.raises(ValueError, match=r"theta \(n,\) or \(n, D\)"):
         theta_correlation(truth, truth[:-1], classes)
 
 

@@ -38,19 +38,26 @@ def interaction_f1(edges: torch.Tensor, contacts: torch.Tensor, mask: torch.Tens
 
 
 def theta_correlation(theta: np.ndarray, truth: np.ndarray, classes: np.ndarray) -> dict[int, float]:
-    """|Pearson correlation| of inferred against true latent parameters (n,), within each class (n,) int.
+    """Correlation of inferred latent parameters ``theta`` (n,) or (n, D) with a true parameter (n,), within each
+    class (n,) int: |Pearson r| for one dimension, else the multiple correlation (of ``truth`` with its
+    least-squares fit on ``[theta, 1]``), which for D = 1 is the same number.
 
     Pooling the classes would be wrong: each class's theta mask and predictors fix the sign and scale of its
     own theta, so a sign that differs between classes would cancel in one pooled correlation (seed 0 of the
     step-2.2 benchmark: 0.05 pooled, 0.26 and 0.42 per class). A class whose values are constant gets NaN.
     """
     theta, truth, classes = np.asarray(theta, float), np.asarray(truth, float), np.asarray(classes)
-    if not theta.shape == truth.shape == classes.shape or theta.ndim != 1:
-        raise ValueError(f"need three equal 1-d arrays, got {theta.shape}, {truth.shape}, {classes.shape}")
+    theta = theta[:, None] if theta.ndim == 1 else theta
+    if theta.ndim != 2 or truth.ndim != 1 or not len(theta) == len(truth) == len(classes) or classes.ndim != 1:
+        raise ValueError(f"need theta (n,) or (n, D), truth (n,) and classes (n,), got {theta.shape}, {truth.shape}, "
+                         f"{classes.shape}")
     out = {}
     for c in np.unique(classes).tolist():
         a, b = theta[classes == c], truth[classes == c]
-        out[int(c)] = float(abs(np.corrcoef(a, b)[0, 1])) if len(a) > 1 and a.std() > 0 and b.std() > 0 else float("nan")
+        design = np.concatenate([a, np.ones((len(a), 1))], axis=1)
+        fit = design @ np.linalg.lstsq(design, b, rcond=None)[0]
+        defined = len(a) > a.shape[1] + 1 and fit.std() > 1e-12 and b.std() > 0
+        out[int(c)] = float(abs(np.corrcoef(fit, b)[0, 1])) if defined else float("nan")
     return out
 
 
