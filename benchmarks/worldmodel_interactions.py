@@ -88,31 +88,40 @@ def scene_scores(model: DAFTWorldModel, arrays: dict[str, np.ndarray], episodes:
             "theta_corr": float(np.mean(list(per_class.values()))), "theta_corr_per_class": per_class}
 
 
-def trajectory_statistics(arrays: dict[str, np.ndarray], episodes: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per present object: (features (n, F), true theta (n,), class (n,)). The features are the means over the
-    trajectory of ``[s, s' - s, tanh s, s']`` and the standard deviations of ``[s, tanh s]``, plus a bias."""
-    per_episode = by_episode(arrays, episodes, ("objects", "valid", "theta", "classes"))
-    o = per_episode["objects"]  # (E, T + 1, K, n)
-    s, after = o[:, :-1], o[:, 1:]
-    features = np.concatenate([
-        np.concatenate([s, after - s, np.tanh(s), after], -1).mean(1),
-        np.concatenate([s, np.tanh(s)], -1).std(1), np.ones(o.shape[::2][:2] + (1,)),
-    ], -1)  # (E, K, F)
-    present = per_episode["valid"][:, 0]
-    return features[present], per_episode["theta"][:, 0][present], per_episode["classes"][:, 0][present]
+def trajectory_features(objects: np.ndarray) -> np.ndarray:
+    """Trajectories (..., T + 1, K, n) -> per-object features (..., K, F): the means over time of
+    ``[s, s' - s, tanh s, s']``, the standard deviations of ``[s, tanh s]``, and a bias."""
+    s, after = objects[..., :-1, :, :], objects[..., 1:, :, :]
+    bias = np.ones((*objects.shape[:-3], objects.shape[-2], 1))
+    return np.concatenate([np.concatenate([s, after - s, np.tanh(s), after], -1).mean(-3),
+                           np.concatenate([s, np.tanh(s)], -1).std(-3), bias], -1)
 
 
-def linear_theta_reference(train_file: str, arrays: dict[str, np.ndarray], episodes: int) -> dict[int, float]:
-    """Per-class |correlation| on held-out ``arrays`` of a least-squares theta read-out fitted on ``train_file``."""
-    with h5py.File(train_file, "r") as f:
-        train = {k: f[k][()] for k in ("objects", "valid", "theta", "classes")}
-    x, y, c = trajectory_statistics(train, len(train["objects"]) // (STEPS + 1))
-    x_test, y_test, c_test = trajectory_statistics(arrays, episodes)
+def linear_reference(train: tuple[np.ndarray, ...], test: tuple[np.ndarray, ...]) -> dict[int, float]:
+    """Per-class correlation (``theta_correlation``) on ``test`` of a least-squares read-out fitted on ``train``;
+    each is ``(features (n, F), true parameter (n,), class (n,))`` of the present objects."""
+    (x, y, c), (x_test, y_test, c_test) = train, test
     predicted = np.zeros_like(y_test)
     for k in np.unique(c_test):
         weights = np.linalg.lstsq(x[c == k], y[c == k], rcond=None)[0]
         predicted[c_test == k] = x_test[c_test == k] @ weights
     return theta_correlation(predicted, y_test, c_test)
+
+
+def trajectory_statistics(arrays: dict[str, np.ndarray], episodes: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(trajectory_features (n, F), true theta (n,), class (n,))`` of the present objects of equal episodes."""
+    per_episode = by_episode(arrays, episodes, ("objects", "valid", "theta", "classes"))
+    present = per_episode["valid"][:, 0]
+    return (trajectory_features(per_episode["objects"])[present], per_episode["theta"][:, 0][present],
+            per_episode["classes"][:, 0][present])
+
+
+def linear_theta_reference(train_file: str, arrays: dict[str, np.ndarray], episodes: int) -> dict[int, float]:
+    """``linear_reference`` fitted on ``train_file``, scored on held-out ``arrays``."""
+    with h5py.File(train_file, "r") as f:
+        train = {k: f[k][()] for k in ("objects", "valid", "theta", "classes")}
+    return linear_reference(trajectory_statistics(train, len(train["objects"]) // (STEPS + 1)),
+                            trajectory_statistics(arrays, episodes))
 
 
 def edge_picture(model: DAFTWorldModel, arrays: dict[str, np.ndarray], episodes: int, path: Path) -> None:
