@@ -8,8 +8,9 @@ Configs: ``reference`` (the 64x64 architecture of perception/configs/slot_attent
 (perception/configs/slot_attention_sprites_cpu.yaml). A training step is forward, pixel-MSE backward and an Adam
 step of the auto-encoder. ``eager`` is a straightforward re-implementation written below; ``optimised`` is
 ``perception.SlotAttentionAutoEncoder`` in channels-last memory format, compiled in place with ``torch.compile``
-and, on a GPU, under bf16 autocast. Both start from the same weights and slots; the script checks they give the
-same loss and gradients before timing. ``--air`` times ``perception.AIR`` of the named configs (a sampled pass,
+and under bf16 autocast where the hardware computes in bf16 (a GPU, or a CPU whose oneDNN has native bf16, e.g.
+AMX; ``--bf16 off`` to time fp32 only). Both start from the same weights and slots; the script prints how far
+their loss and gradients differ before timing. Training in bf16 is ``--trainer.precision bf16-mixed``. ``--air`` times ``perception.AIR`` of the named configs (a sampled pass,
 ELBO and REINFORCE backward, an Adam step). Each measurement runs in a fresh process so peak memory is its own;
 throughput uses the median step time.
 """
@@ -129,15 +130,20 @@ def project_model(a: dict, device: str, compile_model: bool) -> nn.Module:
     return model
 
 
-def loss_fn(variant: str, model: nn.Module, image: torch.Tensor, slots: torch.Tensor, device: str) -> torch.Tensor:
+def native_bf16(device: str) -> bool:
+    """Whether ``device`` computes in bf16 natively (any GPU here; a CPU with oneDNN bf16 support, e.g. AMX)."""
+    return device == "cuda" or torch.ops.mkldnn._is_mkldnn_bf16_supported()
+
+
+def loss_fn(variant: str, model: nn.Module, image: torch.Tensor, slots: torch.Tensor, device: str, bf16: bool) -> torch.Tensor:
     if variant == "eager":
         return F.mse_loss(model(image, slots), image)
-    with torch.autocast("cuda", torch.bfloat16, enabled=device == "cuda"):
+    with torch.autocast(device, torch.bfloat16, enabled=bf16):
         recon = model(image.contiguous(memory_format=torch.channels_last), init_slots=slots).recon
     return F.mse_loss(recon.float(), image)
 
 
-def measure(config: str, variant: str, device: str, batch_size: int, steps: int, threads: int, queue) -> None:
+def measure(config: str, variant: str, bf16: bool, device: str, batch_size: int, steps: int, threads: int, queue) -> None:
     """One (config, variant) run in its own process; puts a result dict on ``queue``."""
     torch.set_num_threads(threads)
     torch.manual_seed(0)
@@ -149,7 +155,7 @@ def measure(config: str, variant: str, device: str, batch_size: int, steps: int,
 
     def step() -> torch.Tensor:
         optimiser.zero_grad(set_to_none=True)
-        loss = loss_fn(variant, model, image, slots, device)
+        loss = loss_fn(variant, model, image, slots, device, bf16)
         loss.backward()
         optimiser.step()
         return loss
@@ -196,7 +202,7 @@ def timing(step, steps: int, batch_size: int, device: str) -> dict[str, float]:
     return {"images_per_s": steps * batch_size / elapsed, "peak_mib": peak, "warmup_s": warmup_s}
 
 
-def agreement(config: str, device: str, batch_size: int) -> tuple[float, float]:
+def agreement(config: str, device: str, batch_size: int, bf16: bool) -> tuple[float, float]:
     """Relative difference of the loss and of the whole gradient between the baseline and the optimised model."""
     torch.manual_seed(0)
     a = model_args(config)
@@ -210,7 +216,7 @@ def agreement(config: str, device: str, batch_size: int) -> tuple[float, float]:
     losses, grads = [], []
     for variant, model in (("eager", eager), ("optimised", optimised)):
         model.zero_grad()
-        loss = loss_fn(variant, model, image, slots, device)
+        loss = loss_fn(variant, model, image, slots, device, bf16)
         loss.backward()
         losses.append(loss.detach())
         grads.append({n: p.grad for n, p in model.named_parameters() if p.grad is not None})
@@ -231,7 +237,10 @@ def main() -> None:
     parser.add_argument("--batch-size", type=int, default=None, help="default: 64 on cuda, 16 on cpu")
     parser.add_argument("--steps", type=int, default=None, help="timed steps (default: 30 on cuda, 5 on cpu)")
     parser.add_argument("--threads", type=int, default=torch.get_num_threads())
+    parser.add_argument("--bf16", choices=("auto", "on", "off"), default="auto",
+                        help="bf16 autocast of the optimised model: auto = where the device computes bf16 natively")
     args = parser.parse_args()
+    bf16 = native_bf16(args.device) if args.bf16 == "auto" else args.bf16 == "on"
     batch_size = args.batch_size or (64 if args.device == "cuda" else 16)
     steps = args.steps or (30 if args.device == "cuda" else 7)
     ctx = mp.get_context("spawn")
@@ -244,16 +253,16 @@ def main() -> None:
         proc.join()
         return result
 
-    print(f"device={args.device} batch={batch_size} steps={steps} threads={args.threads} torch={torch.__version__}")
+    print(f"device={args.device} batch={batch_size} steps={steps} threads={args.threads} bf16={bf16} torch={torch.__version__}")
     print(f"{'config':<16} {'variant':<10} {'img/s':>9} {'peak MiB':>9} {'warm-up s':>9}")
     for config in args.configs:
-        loss_diff, grad_diff = agreement(config, args.device, min(batch_size, 8))
+        loss_diff, grad_diff = agreement(config, args.device, min(batch_size, 8), bf16)
         results = {}
         for variant in ("eager", "optimised"):
-            results[variant] = r = run(measure, config, variant)
+            results[variant] = r = run(measure, config, variant, bf16)
             print(f"{config:<16} {variant:<10} {r['images_per_s']:9.1f} {r['peak_mib']:9.0f} {r['warmup_s']:9.1f}")
         speedup = results["optimised"]["images_per_s"] / results["eager"]["images_per_s"]
-        print(f"{config:<16} speed-up x{speedup:.2f}; same results: loss rel. diff {loss_diff:.1e}, gradient rel. diff {grad_diff:.1e}")
+        print(f"{config:<16} speed-up x{speedup:.2f}; loss rel. diff {loss_diff:.1e}, gradient rel. diff {grad_diff:.1e}")
     for config in args.air:
         r = run(measure_air, config)
         print(f"{config:<16} {'AIR':<10} {r['images_per_s']:9.1f} {r['peak_mib']:9.0f} {r['warmup_s']:9.1f}")
