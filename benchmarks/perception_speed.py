@@ -131,8 +131,9 @@ def project_model(a: dict, device: str, compile_model: bool) -> nn.Module:
 
 
 def native_bf16(device: str) -> bool:
-    """Whether ``device`` computes in bf16 natively (any GPU here; a CPU with oneDNN bf16 support, e.g. AMX)."""
-    return device == "cuda" or torch.ops.mkldnn._is_mkldnn_bf16_supported()
+    """Whether ``device`` computes in bf16 natively: any GPU here, a CPU with AMX or AVX512-BF16 (oneDNN's own
+    check also says yes on plain AVX-512, where bf16 is emulated and slower)."""
+    return device == "cuda" or torch.cpu._is_amx_tile_supported() or torch.cpu._is_avx512_bf16_supported()
 
 
 def loss_fn(variant: str, model: nn.Module, image: torch.Tensor, slots: torch.Tensor, device: str, bf16: bool) -> torch.Tensor:

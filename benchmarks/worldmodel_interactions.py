@@ -85,15 +85,15 @@ def scene_scores(model: DAFTWorldModel, arrays: dict[str, np.ndarray], episodes:
     f1 = interaction_f1(torch.stack(edges), contacts, masks)
     per_class = theta_correlation(torch.cat(thetas).numpy(), torch.cat(truths).numpy(), torch.cat(classes).numpy())
     return {"edge_f1": float(f1), "edge_f1_all_ones": float(interaction_f1(masks, contacts, masks)),
-            "theta_corr": float(np.mean(list(per_class.values()))), "theta_corr_per_class": per_class}
+            "theta_corr": float(np.nanmean(list(per_class.values()))), "theta_corr_per_class": per_class}
 
 
 def trajectory_features(objects: np.ndarray) -> np.ndarray:
     """Trajectories (..., T + 1, K, n) -> per-object features (..., K, F): the means over time of
-    ``[s, s' - s, tanh s, s']``, the standard deviations of ``[s, tanh s]``, and a bias."""
+    ``[s, s' - s, tanh s]``, the standard deviations of ``[s, tanh s]``, and a bias."""
     s, after = objects[..., :-1, :, :], objects[..., 1:, :, :]
     bias = np.ones((*objects.shape[:-3], objects.shape[-2], 1))
-    return np.concatenate([np.concatenate([s, after - s, np.tanh(s), after], -1).mean(-3),
+    return np.concatenate([np.concatenate([s, after - s, np.tanh(s)], -1).mean(-3),
                            np.concatenate([s, np.tanh(s)], -1).std(-3), bias], -1)
 
 

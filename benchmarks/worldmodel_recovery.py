@@ -101,7 +101,7 @@ def chain(
         L.seed_everything(seed, verbose=False)
         ckpt1 = fit(ClassLearning(data1.data_spec, **step1_options), data1, steps1, out / "step1", seed)
     data2 = SymbolicTrajectoryData(multi, window=1, batch_size=256, attributes=attributes, val_fraction=0.0)
-    ckpt2 = fit(ActionBindingLearning(data2.data_spec, str(ckpt1)), data2, steps2, out / "step2", seed)
+    ckpt2 = trained(lambda: ActionBindingLearning(data2.data_spec, str(ckpt1)), data2, steps2, out / "step2", seed, resume)
     return ckpt2, held_out(ckpt2, test, attributes, window)
 
 
@@ -139,7 +139,7 @@ def main() -> None:
                         help="open-loop steps of the scene evaluation (at most the shortest test episode)")
     parser.add_argument("--skip-synthetic", action="store_true")
     parser.add_argument("--resume", action="store_true",
-                        help="reuse the data files and finished step-1 checkpoints already in --out (after a kill)")
+                        help="reuse the data files and finished step-1 and step-2.1 checkpoints already in --out (after a kill)")
     for scene in ("sprites", "stacking"):
         for part in ("single", "multi", "test"):
             parser.add_argument(f"--{scene}-{part}", default=None, help=f"{scene} {part} file (symbolic mode)")

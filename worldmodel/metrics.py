@@ -40,7 +40,8 @@ def interaction_f1(edges: torch.Tensor, contacts: torch.Tensor, mask: torch.Tens
 def theta_correlation(theta: np.ndarray, truth: np.ndarray, classes: np.ndarray) -> dict[int, float]:
     """Correlation of inferred latent parameters ``theta`` (n,) or (n, D) with a true parameter (n,), within each
     class (n,) int: |Pearson r| for one dimension, else the multiple correlation (of ``truth`` with its
-    least-squares fit on ``[theta, 1]``), which for D = 1 is the same number.
+    least-squares fit on ``[theta, 1]``), which for D = 1 is the same number. The fit is in-sample, so for D > 1
+    the figure is biased upward by about D / n.
 
     Pooling the classes would be wrong: each class's theta mask and predictors fix the sign and scale of its
     own theta, so a sign that differs between classes would cancel in one pooled correlation (seed 0 of the
