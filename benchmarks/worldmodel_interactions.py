@@ -116,12 +116,11 @@ def trajectory_statistics(arrays: dict[str, np.ndarray], episodes: int) -> tuple
             per_episode["classes"][:, 0][present])
 
 
-def linear_theta_reference(train_file: str, arrays: dict[str, np.ndarray], episodes: int) -> dict[int, float]:
-    """``linear_reference`` fitted on ``train_file``, scored on held-out ``arrays``."""
+def training_statistics(train_file: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``trajectory_statistics`` of a training file written by ``make_world``."""
     with h5py.File(train_file, "r") as f:
         train = {k: f[k][()] for k in ("objects", "valid", "theta", "classes")}
-    return linear_reference(trajectory_statistics(train, len(train["objects"]) // (STEPS + 1)),
-                            trajectory_statistics(arrays, episodes))
+    return trajectory_statistics(train, len(train["objects"]) // (STEPS + 1))
 
 
 def edge_picture(model: DAFTWorldModel, arrays: dict[str, np.ndarray], episodes: int, path: Path) -> None:
@@ -183,9 +182,10 @@ def run_seed(seed: int, args: argparse.Namespace) -> dict:
     edge_picture(model, test_arrays["test"], args.test_episodes, out / "edges_over_time.png")
     result = {"seed": seed, "pattern_shd": pattern_shd(model, world), "theta_mask_shd": theta_mask_shd(model, world),
               "prior_f1": prior_f1(ckpt3, files["test"])}
+    train = training_statistics(files["multi"])
     for name, arrays in test_arrays.items():
         result[name] = scene_scores(model, arrays, args.test_episodes)
-        result[name]["theta_corr_linear_reference"] = linear_theta_reference(files["multi"], arrays, args.test_episodes)
+        result[name]["theta_corr_linear_reference"] = linear_reference(train, trajectory_statistics(arrays, args.test_episodes))
     return result
 
 
