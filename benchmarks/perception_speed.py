@@ -8,11 +8,11 @@ Configs: ``reference`` (the 64x64 architecture of perception/configs/slot_attent
 (perception/configs/slot_attention_sprites_cpu.yaml). A training step is forward, pixel-MSE backward and an Adam
 step of the auto-encoder. ``eager`` is a straightforward re-implementation written below; ``optimised`` is
 ``perception.SlotAttentionAutoEncoder`` in channels-last memory format, compiled in place with ``torch.compile``
-and under bf16 autocast where the hardware computes in bf16 (a GPU, or a CPU whose oneDNN has native bf16, e.g.
-AMX; ``--bf16 off`` to time fp32 only). Both start from the same weights and slots; the script prints how far
-their loss and gradients differ before timing. Training in bf16 is ``--trainer.precision bf16-mixed``. ``--air`` times ``perception.AIR`` of the named configs (a sampled pass,
-ELBO and REINFORCE backward, an Adam step). Each measurement runs in a fresh process so peak memory is its own;
-throughput uses the median step time.
+and under bf16 autocast where the hardware computes in bf16 (a GPU, or a CPU with AMX or AVX512-BF16;
+``--bf16 off`` to time fp32 only). Both start from the same weights and slots; the script prints how far their
+loss and gradients differ before timing. Training in bf16 is ``--trainer.precision bf16-mixed``. ``--air`` times
+``perception.AIR`` of the named configs (a sampled pass, ELBO and REINFORCE backward, an Adam step). Each
+measurement runs in a fresh process so peak memory is its own; throughput uses the median step time.
 """
 
 from __future__ import annotations

@@ -15,8 +15,8 @@ interaction edges from that episode alone:
   it the linear reference of ``worldmodel_interactions.py`` (a least-squares read-out from the observed
   attributes' trajectory statistics, fitted on the multi-object file with the true values).
 
-Prints a markdown table and writes ``results_<seeds>.json``; ``--resume`` reuses finished step-1 and step-2.2
-checkpoints.
+Prints a markdown table and writes ``results_<seeds>.json``; ``--resume`` reuses the step-1, step-2.1 and step-2.2
+checkpoints already in ``--out``.
 """
 
 from __future__ import annotations
