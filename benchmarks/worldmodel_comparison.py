@@ -22,7 +22,7 @@ For DAFT it also scores the open loop with other edges than its prior's: the tru
 none, and gives the F1 of the prior's open-loop edges against the true contacts and against the contacts of
 the predicted positions (pairs closer than the world's contact radius): how much of DAFT's open-loop error
 comes from its edges.
-``--resume`` reuses the checkpoints of an earlier run (after a kill, or to score again).
+``--resume`` reuses the checkpoints of an earlier run (to score again) and continues those a kill left unfinished.
 """
 
 from __future__ import annotations
@@ -167,7 +167,7 @@ def main() -> None:
     parser.add_argument("--context", type=int, default=10, help="observed steps before the open-loop prediction")
     parser.add_argument("--horizon", type=int, default=10)
     parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--resume", action="store_true", help="reuse the finished checkpoints already in --out")
+    parser.add_argument("--resume", action="store_true", help="reuse the checkpoints already in --out, continuing those a kill left unfinished")
     parser.add_argument("--models", nargs="+", choices=MODELS, default=list(MODELS), metavar="NAME",
                         help=f"the models to train and score, of {MODELS}")
     args = parser.parse_args()

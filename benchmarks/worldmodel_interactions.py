@@ -203,7 +203,7 @@ def main() -> None:
     parser.add_argument("--mask-lr", type=float, default=3e-3, help="learning rate of the pattern and theta masks")
     parser.add_argument("--sparsity-weight", type=float, default=0.005, help="price of a pattern or theta mask edge")
     parser.add_argument("--theta-kl-weight", type=float, default=1.0, help="weight of the latent parameter KL")
-    parser.add_argument("--resume", action="store_true", help="reuse the finished checkpoints already in --out")
+    parser.add_argument("--resume", action="store_true", help="reuse the checkpoints already in --out, continuing those a kill left unfinished")
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)

@@ -62,22 +62,29 @@ def stacking_implied(names: tuple[str, ...], class_names: tuple[str, ...]) -> DA
     ))
 
 
-def fit(module: L.LightningModule, data: SymbolicTrajectoryData, steps: int, ckpt_dir: Path, seed: int) -> Path:
-    """Train for ``steps`` optimiser steps (no validation), keep the last checkpoint, return its path."""
+def fit(module: L.LightningModule, data: SymbolicTrajectoryData, steps: int, ckpt_dir: Path, seed: int,
+        ckpt_path: Path | None = None) -> Path:
+    """Train for ``steps`` optimiser steps (no validation), continuing from ``ckpt_path`` when given; keep the
+    last checkpoint and return its path."""
     L.seed_everything(seed, verbose=False)
     checkpoint = L.pytorch.callbacks.ModelCheckpoint(dirpath=ckpt_dir, save_last=True, save_top_k=0)
     trainer = L.Trainer(
         max_steps=steps, logger=False, callbacks=[checkpoint], enable_progress_bar=False,
         enable_model_summary=False, gradient_clip_val=1.0, limit_val_batches=0,
     )
-    trainer.fit(module, data)
+    trainer.fit(module, data, ckpt_path=ckpt_path)
     return Path(checkpoint.last_model_path)  # not always last.ckpt: an older one gets a version suffix
 
 
 def trained(make_module: Callable[[], L.LightningModule], data, steps: int, ckpt_dir: Path, seed: int, resume: bool) -> Path:
-    """The last checkpoint in ``ckpt_dir`` when resuming and it exists, else that of a new fit."""
+    """A checkpoint trained for ``steps``: when resuming, ``ckpt_dir``'s last one if it got that far, else a fit
+    continued from it (a run killed mid-fit left an earlier epoch's model there); otherwise a new fit."""
     last = ckpt_dir / "last.ckpt"
-    return last if resume and last.exists() else fit(make_module(), data, steps, ckpt_dir, seed)
+    if not (resume and last.exists()):
+        return fit(make_module(), data, steps, ckpt_dir, seed)
+    if torch.load(last, map_location="cpu", weights_only=True)["global_step"] >= steps:
+        return last
+    return fit(make_module(), data, steps, ckpt_dir, seed, ckpt_path=last)
 
 
 def held_out(ckpt: Path, test_path: str, attributes: list[str] | None, window: int) -> dict[str, float]:
@@ -95,11 +102,13 @@ def chain(
     single: str, multi: str, test: str, out: Path, seed: int, steps1: int, steps2: int,
     attributes: list[str] | None, step1_options: dict, window: int = 10, resume: bool = False,
 ) -> tuple[Path, dict[str, float]]:
-    ckpt1 = out / "step1" / "last.ckpt"
-    if not (resume and ckpt1.exists()):
-        data1 = SymbolicTrajectoryData(single, window=1, batch_size=256, attributes=attributes, val_fraction=0.0)
-        L.seed_everything(seed, verbose=False)
-        ckpt1 = fit(ClassLearning(data1.data_spec, **step1_options), data1, steps1, out / "step1", seed)
+    data1 = SymbolicTrajectoryData(single, window=1, batch_size=256, attributes=attributes, val_fraction=0.0)
+
+    def step1() -> ClassLearning:
+        L.seed_everything(seed, verbose=False)  # the initial weights of the published figures
+        return ClassLearning(data1.data_spec, **step1_options)
+
+    ckpt1 = trained(step1, data1, steps1, out / "step1", seed, resume)
     data2 = SymbolicTrajectoryData(multi, window=1, batch_size=256, attributes=attributes, val_fraction=0.0)
     ckpt2 = trained(lambda: ActionBindingLearning(data2.data_spec, str(ckpt1)), data2, steps2, out / "step2", seed, resume)
     return ckpt2, held_out(ckpt2, test, attributes, window)
@@ -139,7 +148,7 @@ def main() -> None:
                         help="open-loop steps of the scene evaluation (at most the shortest test episode)")
     parser.add_argument("--skip-synthetic", action="store_true")
     parser.add_argument("--resume", action="store_true",
-                        help="reuse the data files and finished step-1 and step-2.1 checkpoints already in --out (after a kill)")
+                        help="reuse the data files and step-1 and step-2.1 checkpoints already in --out, continuing unfinished ones")
     for scene in ("sprites", "stacking"):
         for part in ("single", "multi", "test"):
             parser.add_argument(f"--{scene}-{part}", default=None, help=f"{scene} {part} file (symbolic mode)")

@@ -16,7 +16,7 @@ interaction edges from that episode alone:
   attributes' trajectory statistics, fitted on the multi-object file with the true values).
 
 Prints a markdown table and writes ``results_<seeds>.json``; ``--resume`` reuses the step-1, step-2.1 and step-2.2
-checkpoints already in ``--out``.
+checkpoints already in ``--out`` and continues those a kill left unfinished.
 """
 
 from __future__ import annotations
@@ -115,7 +115,7 @@ def main() -> None:
     parser.add_argument("--window", type=int, default=8, help="training window of step 2.2")
     parser.add_argument("--eval-window", type=int, default=10, help="open-loop steps of the step-2.1 evaluation")
     parser.add_argument("--theta-dim", type=int, default=1)
-    parser.add_argument("--resume", action="store_true", help="reuse the finished checkpoints already in --out")
+    parser.add_argument("--resume", action="store_true", help="reuse the checkpoints already in --out, continuing those a kill left unfinished")
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
     if set(args.attributes) & set(args.hidden):
