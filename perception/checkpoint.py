@@ -11,19 +11,30 @@ import torch
 from perception.base import ObjectCentricModule
 
 
+def read_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> dict:
+    """A checkpoint's dict, read with ``weights_only=True``; clear errors for a missing or unreadable file."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such checkpoint")
+    try:
+        return torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as err:  # torch raises several types for corrupt or foreign files
+        raise ValueError(f"{path}: not a readable checkpoint ({type(err).__name__}: {err})") from None
+
+
+def training_interpolation(path: str | os.PathLike) -> str:
+    """How the frames were resized in training (the data module's ``image_interpolation``), "area" when the
+    checkpoint does not say (an older one, or trained without the CLI)."""
+    return read_checkpoint(path).get("datamodule_hyper_parameters", {}).get("image_interpolation", "area")
+
+
 def load_model(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> ObjectCentricModule:
     """Load a model saved by ``daft-perception fit`` (or any ``Trainer``), in eval mode.
 
     The class comes from the checkpoint (``_class_path`` written by the CLI, or ``model_class`` written by
     :class:`ObjectCentricModule`); the checkpoint is read with ``weights_only=True``.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such checkpoint")
-    try:
-        checkpoint = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as err:  # torch raises several types for corrupt or foreign files
-        raise ValueError(f"{path}: not a readable checkpoint ({type(err).__name__}: {err})") from None
+    checkpoint = read_checkpoint(path, map_location)
     if "state_dict" not in checkpoint or "hyper_parameters" not in checkpoint:
         raise ValueError(f"{path}: not a Lightning checkpoint of a perception model (no state_dict/hyper_parameters)")
     hparams = dict(checkpoint["hyper_parameters"])

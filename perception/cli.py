@@ -25,7 +25,7 @@ from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 
 from data import TrajectoryDataset
 from perception.base import ObjectCentricModule
-from perception.checkpoint import load_model
+from perception.checkpoint import load_model, training_interpolation
 from perception.datamodule import IMAGE_KEYS, TrajectoryFramesDataModule
 from perception.encode import encode_file
 from perception.rerun_views import RerunCallback, show_episodes
@@ -79,7 +79,7 @@ def tool_parser() -> argparse.ArgumentParser:
         p.add_argument("--ckpt", required=True, help="checkpoint of a trained perception model")
         p.add_argument("--data", required=True, help="HDF5 trajectory file")
         p.add_argument("--out", required=True, help="output file (.h5 for encode, .rrd for show)")
-        p.add_argument("--resize", action="store_true", help="resize frames to the model's resolution")
+        p.add_argument("--resize", action="store_true", help="resize frames to the model's resolution, as in training")
         p.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda")
         if name == "show":
             p.add_argument("--episodes", type=parse_episodes, default=[0], help="episodes, e.g. 0:2 (default 0)")
@@ -90,12 +90,13 @@ def run_tool(args: Sequence[str]) -> None:
     """``encode`` or ``show``: load a checkpoint (weights only) and apply it to a trajectory file."""
     opts = tool_parser().parse_args(args)
     model: ObjectCentricModule = load_model(opts.ckpt, map_location=opts.device).to(torch.device(opts.device))
+    resize = training_interpolation(opts.ckpt) if opts.resize else None
     if opts.tool == "encode":
-        path = encode_file(model, opts.data, opts.out, checkpoint=opts.ckpt, resize=opts.resize)
+        path = encode_file(model, opts.data, opts.out, checkpoint=opts.ckpt, resize=resize)
         print(f"wrote {path}")
     else:
         class_names = TrajectoryDataset(opts.data, keys=IMAGE_KEYS).class_names
-        show_episodes(model, opts.data, opts.episodes, opts.out, class_names, resize=opts.resize)
+        show_episodes(model, opts.data, opts.episodes, opts.out, class_names, resize=resize)
         print(f"wrote {opts.out}")
 
 

@@ -17,27 +17,43 @@ IMAGE_KEYS = ("images",)
 TRUTH_KEYS = ("masks", "valid", "classes")
 
 
-class Resized(Dataset):
-    """Resizes the ``image`` (area interpolation) and ``masks`` (nearest) of another dataset's items."""
+IMAGE_INTERPOLATIONS = ("area", "nearest-exact")
 
-    def __init__(self, dataset: Dataset, resolution: tuple[int, int]) -> None:
-        self.dataset, self.resolution = dataset, tuple(resolution)
+
+def check_interpolation(interpolation: str) -> None:
+    if interpolation not in IMAGE_INTERPOLATIONS:
+        raise ValueError(f"unknown image interpolation {interpolation!r}; expected one of {IMAGE_INTERPOLATIONS}")
+
+
+def resize_frames(item: dict[str, torch.Tensor], resolution: tuple[int, int], interpolation: str = "area") -> dict[str, torch.Tensor]:
+    """``item`` with its ``image`` (..., 3, H, W) resized by ``interpolation`` and its ``masks`` (..., H, W), if
+    any, by nearest neighbour; unchanged when the image already has that size."""
+    check_interpolation(interpolation)
+    image = item["image"]
+    if tuple(image.shape[-2:]) == tuple(resolution):
+        return item
+    item = dict(item)
+    flat = image.reshape(-1, *image.shape[-3:])
+    item["image"] = F.interpolate(flat, resolution, mode=interpolation).reshape(*image.shape[:-2], *resolution)
+    if "masks" in item:
+        masks = item["masks"]
+        flat = masks.reshape(-1, 1, *masks.shape[-2:]).float()
+        item["masks"] = F.interpolate(flat, resolution, mode="nearest-exact").long().reshape(*masks.shape[:-2], *resolution)
+    return item
+
+
+class Resized(Dataset):
+    """Another dataset's items through ``resize_frames``."""
+
+    def __init__(self, dataset: Dataset, resolution: tuple[int, int], interpolation: str = "area") -> None:
+        check_interpolation(interpolation)
+        self.dataset, self.resolution, self.interpolation = dataset, tuple(resolution), interpolation
 
     def __len__(self) -> int:
         return len(self.dataset)
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
-        item = dict(self.dataset[i])
-        image = item["image"]  # (..., 3, H, W)
-        if tuple(image.shape[-2:]) == self.resolution:
-            return item
-        flat = image.reshape(-1, *image.shape[-3:])
-        item["image"] = F.interpolate(flat, self.resolution, mode="area").reshape(*image.shape[:-2], *self.resolution)
-        if "masks" in item:
-            masks = item["masks"]  # (..., H, W)
-            flat = masks.reshape(-1, 1, *masks.shape[-2:]).float()
-            item["masks"] = F.interpolate(flat, self.resolution, mode="nearest-exact").long().reshape(*masks.shape[:-2], *self.resolution)
-        return item
+        return resize_frames(self.dataset[i], self.resolution, self.interpolation)
 
 
 class TrajectoryFramesDataModule(pl.LightningDataModule):
@@ -52,6 +68,8 @@ class TrajectoryFramesDataModule(pl.LightningDataModule):
         test_path: file for ``test`` (e.g. the test split: unseen colours, shapes, counts).
         val_fraction: share of episodes held out when ``val_path`` is omitted.
         resolution: resize frames to (H, W); the file's size when omitted.
+        image_interpolation: how frames are resized: "area" (averages, so object borders blend with the
+            background) or "nearest-exact" (every pixel keeps one object's colour, like the masks).
         batch_size: frames per batch.
         sequence_length: steps per tracking window (0 disables tracking validation).
         sequences_per_episode: tracking windows taken from each held-out episode.
@@ -66,6 +84,7 @@ class TrajectoryFramesDataModule(pl.LightningDataModule):
         test_path: str | None = None,
         val_fraction: float = 0.1,
         resolution: tuple[int, int] | None = None,
+        image_interpolation: str = "area",
         batch_size: int = 32,
         sequence_length: int = 5,
         sequences_per_episode: int = 2,
@@ -85,6 +104,8 @@ class TrajectoryFramesDataModule(pl.LightningDataModule):
         self.max_val_frames = max_val_frames
         self.info = TrajectoryDataset(train_path, keys=IMAGE_KEYS)
         self.resolution = tuple(resolution) if resolution is not None else tuple(self.info.image_shape)
+        check_interpolation(image_interpolation)
+        self.image_interpolation = image_interpolation
 
     @property
     def class_names(self) -> tuple[str, ...]:
@@ -93,7 +114,8 @@ class TrajectoryFramesDataModule(pl.LightningDataModule):
 
     def _dataset(self, path: str, episodes=None, window: int | None = None, stride: int = 1) -> Dataset:
         keys = IMAGE_KEYS + (TRUTH_KEYS if has_masks(path) else ())
-        return Resized(TrajectoryDataset(path, window=window, keys=keys, episodes=episodes, stride=stride), self.resolution)
+        return Resized(TrajectoryDataset(path, window=window, keys=keys, episodes=episodes, stride=stride), self.resolution,
+                       self.image_interpolation)
 
     def _split(self) -> tuple[np.ndarray | None, np.ndarray | None]:
         if self.val_path is not None:

@@ -31,11 +31,10 @@ from pathlib import Path
 import h5py
 import numpy as np
 import torch
-from torch.nn import functional as F
 
 from data import TrajectoryDataset
 from perception.base import ObjectCentricModule
-from perception.datamodule import IMAGE_KEYS, TRUTH_KEYS, has_masks
+from perception.datamodule import IMAGE_KEYS, TRUTH_KEYS, has_masks, resize_frames
 from perception.metrics import match_slots
 from perception.outputs import ObjectsOutput
 
@@ -43,14 +42,15 @@ FORMAT, FORMAT_VERSION = "daft-perception-features", 1
 COPIED_KEYS = ("actions", "rewards", "terminated", "truncated", "action_targets", "valid", "classes", "objects")
 
 
-def episode_frames(path: str | os.PathLike, model: ObjectCentricModule, resize: bool = False,
+def episode_frames(path: str | os.PathLike, model: ObjectCentricModule, resize: str | None = None,
                    episodes: Sequence[int] | None = None) -> Iterator[tuple[int, int, int, dict[str, torch.Tensor]]]:
     """Yield (episode, start row, end row, batch) per episode (default all): ``image`` (T, C, H, W) at the model's
-    size, plus ``masks`` (T, H, W), ``valid`` and ``classes`` (T, O) when the file has ground truth."""
+    size, plus ``masks`` (T, H, W), ``valid`` and ``classes`` (T, O) when the file has ground truth. Frames of
+    another size are resized with the image interpolation ``resize`` (as in training), or refused when ``None``."""
     keys = IMAGE_KEYS + (TRUTH_KEYS if has_masks(path) else ())
     dataset = TrajectoryDataset(path, keys=keys)
     c, h, w = model.image_shape
-    if tuple(dataset.image_shape) != (h, w) and not resize:
+    if tuple(dataset.image_shape) != (h, w) and resize is None:
         raise ValueError(f"the model expects {h}x{w} images but {path} holds {dataset.image_shape[0]}x"
                          f"{dataset.image_shape[1]} (pass --resize to resize them)")
     episodes = list(range(dataset.num_episodes)) if episodes is None else list(episodes)
@@ -62,10 +62,8 @@ def episode_frames(path: str | os.PathLike, model: ObjectCentricModule, resize: 
         start, end = int(starts[episode]), int(dataset.episode_ends[episode])
         rows = [dataset[i] for i in range(start, end)]
         batch = {key: torch.stack([r[key] for r in rows]) for key in rows[0]}
-        if resize and tuple(batch["image"].shape[-2:]) != (h, w):
-            batch["image"] = F.interpolate(batch["image"], (h, w), mode="area")
-            if "masks" in batch:
-                batch["masks"] = F.interpolate(batch["masks"][:, None].float(), (h, w), mode="nearest-exact")[:, 0].long()
+        if resize is not None:
+            batch = resize_frames(batch, (h, w), resize)
         model.check_images(batch["image"])
         yield episode, start, end, batch
 
@@ -85,7 +83,7 @@ def encode_episode(model: ObjectCentricModule, batch: dict[str, torch.Tensor]) -
 
 
 def encode_file(model: ObjectCentricModule, data_path: str | os.PathLike, out_path: str | os.PathLike,
-                checkpoint: str = "", resize: bool = False) -> Path:
+                checkpoint: str = "", resize: str | None = None) -> Path:
     """Write the features of every frame of ``data_path`` to ``out_path`` (atomically); returns ``out_path``."""
     out_path = Path(out_path)
     tmp = out_path.with_name(out_path.name + ".tmp")

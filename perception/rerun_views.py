@@ -95,7 +95,7 @@ class RerunCallback(RecordingCallback):
 
 
 def show_episodes(model: ObjectCentricModule, data_path: str | os.PathLike, episodes: Sequence[int], out_path: str | os.PathLike,
-                  class_names: Sequence[str], resize: bool = False) -> None:
+                  class_names: Sequence[str], resize: str | None = None) -> None:
     """Record the slot decomposition of whole episodes over time (timeline ``frame``), slots labelled by class."""
     rec = rr.RecordingStream(APPLICATION_ID)
     rec.save(str(out_path))

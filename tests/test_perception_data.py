@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import torch
 import yaml
+from einops import rearrange
 
 from data.datasets import SCHEMA_VERSION, write_dataset
 from perception.cli import main as cli_main
@@ -115,9 +116,24 @@ def test_resolution_resizes_images_and_masks(squares):
     assert len(dm.val_sets) == 1
 
 
+def test_nearest_interpolation_keeps_image_and_masks_agreeing(squares):
+    def agreement(interpolation: str) -> float:
+        dm = TrajectoryFramesDataModule(squares, resolution=(7, 7), image_interpolation=interpolation, sequence_length=0)
+        dm.setup("fit")
+        item = dm.train_set[0]
+        palette = torch.from_numpy(np.concatenate([np.zeros((1, 3)), COLOURS[item["classes"].numpy()]])).float() / 255
+        expected = rearrange(palette[item["masks"]], "h w c -> c h w")  # each pixel the colour of its mask label
+        return (item["image"] - expected).abs().amax(0).lt(1e-6).float().mean().item()
+
+    assert agreement("nearest-exact") == 1.0
+    assert agreement("area") < 0.9  # averaging blends object borders with the background
+
+
 def test_bad_arguments(squares, tmp_path):
     with pytest.raises(ValueError, match="val_fraction"):
         TrajectoryFramesDataModule(squares, val_fraction=1.0)
+    with pytest.raises(ValueError, match="unknown image interpolation 'bicubic'"):
+        TrajectoryFramesDataModule(squares, image_interpolation="bicubic")
     with pytest.raises(ValueError, match="no such dataset"):
         TrajectoryFramesDataModule(str(tmp_path / "missing.h5"))
     dm = TrajectoryFramesDataModule(squares)
