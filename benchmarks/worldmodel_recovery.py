@@ -2,12 +2,16 @@
 
     python benchmarks/worldmodel_recovery.py --seeds 0 1 2 3 4 [--out outputs/benchmarks/worldmodel]
     python benchmarks/worldmodel_recovery.py --seeds 0 1 2 --sprites-single S1.h5 --sprites-multi SM.h5 --sprites-test ST.h5
+    python benchmarks/worldmodel_recovery.py --skip-synthetic --sprites-features slots \
+        --sprites-single E1.h5 --sprites-multi EM.h5 --sprites-test ET.h5      # pixel mode: `daft-perception encode` files
 
 Synthetic part, per seed: a new synthetic world (graphs and dynamics), step 1 on single-object data, step 2.1
 on multi-object data, then on held-out multi-object trajectories the binding accuracy and the 1-step and
-10-step open-loop errors (standardised MSE). Scene part (symbolic mode, optional): the same chain on dataset
-files, with binding accuracy against the simulator's ``action_target``. Prints markdown tables and writes
-``results.json``.
+10-step open-loop errors (standardised MSE). Scene part (optional): the same chain on dataset files, with
+binding accuracy against the simulator's ``action_target``, in symbolic mode or, with ``--SCENE-features``, in
+pixel mode on the slots of ``daft-perception encode`` files (each slot is an object; the moved object's slot is
+the target). Beside each error, that of predicting no change, in the same standardised units. Prints markdown
+tables and writes ``results.json``.
 """
 
 from __future__ import annotations
@@ -25,7 +29,8 @@ from worldmodel.api import DAFTWorldModel
 from worldmodel.datamodule import SymbolicTrajectoryData
 from worldmodel.figure import save_figure
 from worldmodel.graphs import ClassTemplateGraph, DAFTGraphs
-from worldmodel.metrics import graphs_recovery
+from worldmodel.metrics import graphs_recovery, open_loop_error
+from worldmodel.model import object_transitions
 from worldmodel.synthetic import SyntheticWorld, write_hdf5
 from worldmodel.training import ActionBindingLearning, ClassLearning
 
@@ -87,31 +92,41 @@ def trained(make_module: Callable[[], L.LightningModule], data, steps: int, ckpt
     return fit(make_module(), data, steps, ckpt_dir, seed, ckpt_path=last)
 
 
-def held_out(ckpt: Path, test_path: str, attributes: list[str] | None, window: int) -> dict[str, float]:
-    """Binding accuracy and 1-step / ``window``-step errors of a checkpoint on a held-out file."""
-    data = SymbolicTrajectoryData(test_path, window=window, batch_size=256, attributes=attributes, val_fraction=0.0,
-                                  test_path=test_path)
+def held_out(ckpt: Path, test_path: str, data_options: dict, window: int) -> dict[str, float]:
+    """Binding accuracy and 1-step / ``window``-step errors of a checkpoint on a held-out file, and those of
+    predicting no change (``copy_1``, ``copy_open_loop``: the scale of the errors, in the same units)."""
+    data = SymbolicTrajectoryData(test_path, window=window, batch_size=256, val_fraction=0.0, test_path=test_path,
+                                  **data_options)
     module = ActionBindingLearning.load_from_checkpoint(ckpt, weights_only=True)
     trainer = L.Trainer(logger=False, enable_progress_bar=False, enable_model_summary=False)
     metrics = trainer.test(module, data, verbose=False)[0]
+    copy, windows = torch.zeros(window), 0
+    for batch in data.test_dataloader():
+        states, _ = module.prepare(batch)  # (B, T + 1, K, n, d)
+        unchanged = states[:, :1].expand(-1, window, -1, -1, -1)
+        copy += open_loop_error(unchanged.flatten(-2), states[:, 1:].flatten(-2), object_transitions(batch.valid)) * len(states)
+        windows += len(states)
+    copy /= windows  # weighted by batch size, as Lightning averages the logged test metrics
     return {"binding_acc": metrics.get("test/binding_acc", float("nan")), "mse_1": metrics["test/state_mse"],
-            "mse_open_loop": metrics["test/open_loop_mse"]}
+            "mse_open_loop": metrics["test/open_loop_mse"], "copy_1": float(copy[0]), "copy_open_loop": float(copy[-1])}
 
 
 def chain(
     single: str, multi: str, test: str, out: Path, seed: int, steps1: int, steps2: int,
-    attributes: list[str] | None, step1_options: dict, window: int = 10, resume: bool = False,
+    data_options: dict, step1_options: dict, window: int = 10, resume: bool = False,
 ) -> tuple[Path, dict[str, float]]:
-    data1 = SymbolicTrajectoryData(single, window=1, batch_size=256, attributes=attributes, val_fraction=0.0)
+    """Step 1 on ``single``, step 2.1 on ``multi`` (``SymbolicTrajectoryData`` options ``data_options``, e.g. the
+    attributes to model); returns the step-2.1 checkpoint and its ``held_out`` scores on ``test``."""
+    data1 = SymbolicTrajectoryData(single, window=1, batch_size=256, val_fraction=0.0, **data_options)
 
     def step1() -> ClassLearning:
         L.seed_everything(seed, verbose=False)  # the initial weights of the published figures
         return ClassLearning(data1.data_spec, **step1_options)
 
     ckpt1 = trained(step1, data1, steps1, out / "step1", seed, resume)
-    data2 = SymbolicTrajectoryData(multi, window=1, batch_size=256, attributes=attributes, val_fraction=0.0)
+    data2 = SymbolicTrajectoryData(multi, window=1, batch_size=256, val_fraction=0.0, **data_options)
     ckpt2 = trained(lambda: ActionBindingLearning(data2.data_spec, str(ckpt1)), data2, steps2, out / "step2", seed, resume)
-    return ckpt2, held_out(ckpt2, test, attributes, window)
+    return ckpt2, held_out(ckpt2, test, data_options, window)
 
 
 def synthetic(seed: int, args: argparse.Namespace) -> dict:
@@ -124,7 +139,7 @@ def synthetic(seed: int, args: argparse.Namespace) -> dict:
         files[name] = str(out / f"{name}.h5")
         if not (args.resume and Path(files[name]).exists()):
             write_hdf5(files[name], world, world.generate(episodes, 30, objects, data_seed, max_objects=4), data_seed)
-    ckpt, scores = chain(files["single"], files["multi"], files["test"], out, seed, args.steps1, args.steps2, None,
+    ckpt, scores = chain(files["single"], files["multi"], files["test"], out, seed, args.steps1, args.steps2, {},
                          {"sparsity_weight": args.sparsity, "sparsity_warmup": args.warmup}, resume=args.resume)
     model = DAFTWorldModel.load(ckpt)
     model.graphs().save(out / "learned_graphs.json")
@@ -153,6 +168,10 @@ def main() -> None:
         for part in ("single", "multi", "test"):
             parser.add_argument(f"--{scene}-{part}", default=None, help=f"{scene} {part} file (symbolic mode)")
         parser.add_argument(f"--{scene}-attributes", nargs="+", default=None)
+        parser.add_argument(f"--{scene}-features", default=None, metavar="KEY",
+                            help=f"pixel mode: model the per-object features KEY of {scene} files written by "
+                                 "`daft-perception encode` (e.g. slots) instead of the symbolic attributes")
+        parser.add_argument(f"--{scene}-attribute-dim", type=int, default=4, help="numbers per attribute in pixel mode")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     results: dict[str, list] = {"synthetic": []}
@@ -170,21 +189,29 @@ def main() -> None:
         files = [getattr(args, f"{scene}_{part}") for part in ("single", "multi", "test")]
         if not all(files):
             continue
+        features = getattr(args, f"{scene}_features")
+        if features is None:
+            mode, data_options = "symbolic", {"attributes": getattr(args, f"{scene}_attributes")}
+        else:
+            mode, data_options = f"pixel: {features}", {"features_key": features, "attribute_dim": getattr(args, f"{scene}_attribute_dim")}
         results[scene] = []
-        print(f"\n{scene} (symbolic)\n| seed | binding acc vs action_target | 1-step MSE | {args.eval_window}-step MSE |\n|---|---|---|---|")
+        print(f"\n{scene} ({mode})\n| seed | binding acc vs action_target | 1-step MSE (no change) | "
+              f"{args.eval_window}-step MSE (no change) |\n|---|---|---|---|")
         for seed in args.seeds:
             out = args.out / f"{scene}_seed{seed}"
-            ckpt, scores = chain(*files, out, seed, args.steps1, args.steps2, getattr(args, f"{scene}_attributes"),
+            ckpt, scores = chain(*files, out, seed, args.steps1, args.steps2, data_options,
                                  {"sparsity_weight": args.sparsity, "sparsity_warmup": args.warmup}, args.eval_window,
                                  args.resume)
             learned = DAFTWorldModel.load(ckpt).graphs()
             learned.save(out / "learned_graphs.json")
-            implied = (sprites_implied if scene == "sprites" else stacking_implied)(
-                learned.class_templates[0].attribute_names, learned.class_names
-            )
-            save_figure(learned, out / "learned_graphs.png", implied)
+            if features is None:  # slot features have no physics to draw the implied graphs of
+                implied = (sprites_implied if scene == "sprites" else stacking_implied)(
+                    learned.class_templates[0].attribute_names, learned.class_names
+                )
+                save_figure(learned, out / "learned_graphs.png", implied)
             results[scene].append({"seed": seed, **scores})
-            print(f"| {seed} | {scores['binding_acc']:.3f} | {scores['mse_1']:.4f} | {scores['mse_open_loop']:.4f} |", flush=True)
+            print(f"| {seed} | {scores['binding_acc']:.3f} | {scores['mse_1']:.4f} ({scores['copy_1']:.4f}) | "
+                  f"{scores['mse_open_loop']:.4f} ({scores['copy_open_loop']:.4f}) |", flush=True)
         for key in ("binding_acc", "mse_1", "mse_open_loop"):
             values = np.array([r[key] for r in results[scene]])
             print(f"{key}: {values.mean():.4f} +- {values.std():.4f}")

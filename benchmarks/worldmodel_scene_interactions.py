@@ -86,7 +86,7 @@ def scores(model: DAFTWorldModel, eps: list[dict[str, np.ndarray]], train: list[
 def run_seed(seed: int, args: argparse.Namespace) -> dict:
     out = args.out / f"seed{seed}"
     step1_options = {"sparsity_weight": args.sparsity, "sparsity_warmup": args.warmup}
-    ckpt2, step21 = chain(args.single, args.multi, args.test, out, seed, args.steps1, args.steps2, args.attributes,
+    ckpt2, step21 = chain(args.single, args.multi, args.test, out, seed, args.steps1, args.steps2, {"attributes": args.attributes},
                           step1_options, window=args.eval_window, resume=args.resume)
     data = SymbolicTrajectoryData(args.multi, window=args.window, batch_size=64, attributes=args.attributes,
                                   val_fraction=0.0)

@@ -11,19 +11,19 @@ dataset             shape / dtype           meaning
 ``slot_classes``    (N, K) int64            predicted class (index into ``class_names``), -1 empty
 ``matched_objects`` (N, K) int64            ground-truth object matched to slot k (Hungarian on mask IoU),
                                             -1 none (or no ground truth in the input)
-``actions``         (N, *action)            copied from the input, as are ``rewards``, ``terminated``,
-                                            ``truncated``, ``action_targets``, ``episode_ends`` and, when
-                                            present, the ground truth ``valid``, ``classes``, ``objects``
+(the input's)       as in the input         every dataset of the input trajectory file, copied as it is
 ==================  ======================  =============================================================
 
-File attributes: ``format`` ("daft-perception-features"), ``format_version``, ``checkpoint`` (path),
-``model_class``, ``source`` (input path), ``env_id``, ``env_options``, ``attribute_names``, ``class_names``
+So the output is itself a trajectory file (``data.datasets``) with the slots beside the frames, which the
+world model reads in pixel mode (``--data.features_key slots``).
+
+File attributes: the input's, and ``format`` ("daft-perception-features"), ``format_version``, ``checkpoint``
+(path), ``model_class``, ``source`` (input path)
 (JSON), ``num_slots``, ``slot_dim``, ``resolution`` (H, W), ``has_ground_truth``.
 """
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -38,8 +38,7 @@ from perception.datamodule import IMAGE_KEYS, TRUTH_KEYS, has_masks, resize_fram
 from perception.metrics import match_slots
 from perception.outputs import ObjectsOutput
 
-FORMAT, FORMAT_VERSION = "daft-perception-features", 1
-COPIED_KEYS = ("actions", "rewards", "terminated", "truncated", "action_targets", "valid", "classes", "objects")
+FORMAT, FORMAT_VERSION = "daft-perception-features", 2
 
 
 def episode_frames(path: str | os.PathLike, model: ObjectCentricModule, resize: str | None = None,
@@ -87,8 +86,7 @@ def encode_file(model: ObjectCentricModule, data_path: str | os.PathLike, out_pa
     """Write the features of every frame of ``data_path`` to ``out_path`` (atomically); returns ``out_path``."""
     out_path = Path(out_path)
     tmp = out_path.with_name(out_path.name + ".tmp")
-    source = TrajectoryDataset(data_path, keys=IMAGE_KEYS)
-    n = int(source.episode_ends[-1])
+    n = int(TrajectoryDataset(data_path, keys=IMAGE_KEYS).episode_ends[-1])
     _, h, w = model.image_shape
     with h5py.File(tmp, "w") as f, h5py.File(data_path, "r") as src:
         created = False
@@ -107,19 +105,16 @@ def encode_file(model: ObjectCentricModule, data_path: str | os.PathLike, out_pa
             f["slot_masks"][start:end] = (out.masks[:, :, 0].float() * 255).round().to(torch.uint8).numpy()
             f["slot_classes"][start:end] = torch.where(classes == empty, -1, classes).numpy()
             f["matched_objects"][start:end] = matches.numpy()
-        for key in (*COPIED_KEYS, "episode_ends"):
-            if key in src:
-                f.create_dataset(key, data=src[key][()])
+        for key in src:
+            if key not in f:  # an encoded input's own slots are replaced
+                src.copy(src[key], f, name=key)  # chunks and compression as they are, without decoding in memory
+        f.attrs.update(src.attrs)
         f.attrs.update({
             "format": FORMAT,
             "format_version": FORMAT_VERSION,
             "checkpoint": str(checkpoint),
             "model_class": f"{type(model).__module__}.{type(model).__qualname__}",
             "source": str(data_path),
-            "env_id": source.env_id,
-            "env_options": json.dumps(source.env_options),
-            "attribute_names": json.dumps(list(source.attribute_names)),
-            "class_names": json.dumps(list(source.class_names)),
             "num_slots": k,
             "slot_dim": d,
             "resolution": [h, w],

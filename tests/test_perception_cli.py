@@ -16,6 +16,7 @@ from perception import load_model
 from perception.checkpoint import training_interpolation
 from perception.cli import main
 from perception.encode import FORMAT
+from worldmodel import SymbolicTrajectoryData
 
 MODEL = {
     "class_path": "perception.SlotAttentionAutoEncoder",
@@ -78,10 +79,15 @@ def test_encode_writes_the_promised_file(run):
         assert f["slot_classes"].dtype == np.int64 and set(np.unique(f["slot_classes"])) <= {-1, 0, 1, 2}
         matched = f["matched_objects"][()]
         assert matched.shape == (n, 3) and matched.min() >= -1 and matched.max() <= 1
-        for key in ("actions", "rewards", "terminated", "truncated", "episode_ends"):
+        for key in src:  # the frames and every ground truth, as they were
             np.testing.assert_array_equal(f[key][()], src[key][()])
         assert f.attrs["format"] == FORMAT and json.loads(f.attrs["class_names"]) == ["red", "green", "blue"]
         assert f.attrs["model_class"] == "perception.autoencoder.SlotAttentionAutoEncoder"
+        assert f.attrs["schema_version"] == src.attrs["schema_version"]
+        slot_classes = f["slot_classes"][()]
+    pixels = SymbolicTrajectoryData(str(out), features_key="slots", attribute_dim=4, window=2)  # pixel mode reads it
+    assert pixels.spec.attribute_names == ("f0", "f1", "f2", "f3")
+    np.testing.assert_array_equal(pixels.arrays["valid"].numpy(), slot_classes >= 0)  # a slot is present where it has a class
 
 
 def test_show_records_whole_episodes(run):

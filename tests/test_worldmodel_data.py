@@ -10,6 +10,7 @@ import torch
 from data import TrajectoryDataset
 from data.datasets import DatasetError
 from worldmodel import ActionBindingLearning, ClassLearning, SymbolicTrajectoryData, SyntheticWorld
+from worldmodel.datamodule import slot_space
 from worldmodel.synthetic import write_hdf5
 from worldmodel.training import CORE_KEY
 
@@ -122,6 +123,23 @@ def test_bad_inputs_get_clear_errors(tmp_path):
         SymbolicTrajectoryData(str(path), window=0)
     with pytest.raises(ValueError, match="no window of 40 steps"):
         SymbolicTrajectoryData(str(path), window=40)
+
+
+def test_slot_space_follows_the_slots():
+    # two rows, three slots, two objects; row 0: slot 2 holds object 0, slot 0 object 1, slot 1 is empty
+    matched = torch.tensor([[1, -1, 0], [0, 1, -1]])
+    slot_classes = torch.tensor([[2, -1, 1], [1, 2, -1]])
+    contacts = torch.zeros(2, 2, 2, dtype=torch.bool)
+    contacts[0, 0, 1] = contacts[0, 1, 0] = True  # objects 0 and 1 touch in row 0
+    arrays = {"objects": torch.zeros(2, 3, 4), "valid": torch.ones(2, 2, dtype=torch.bool),
+              "classes": torch.zeros(2, 2, dtype=torch.int64), "action_targets": torch.tensor([0, -1]), "contacts": contacts}
+    out = slot_space(arrays, slot_classes, matched)
+    assert out["valid"].tolist() == [[True, False, True], [True, True, False]]
+    assert out["classes"].tolist() == [[2, 0, 1], [1, 2, 0]]
+    assert out["action_targets"].tolist() == [2, -1]  # object 0 was moved in row 0: slot 2 holds it
+    assert out["contacts"][0].nonzero().tolist() == [[0, 2], [2, 0]] and not out["contacts"][1].any()
+    unmatched = slot_space({**arrays, "action_targets": torch.tensor([1, 1])}, slot_classes, torch.full((2, 3), -1))
+    assert unmatched["action_targets"].tolist() == [-1, -1]  # the moved object has no slot
 
 
 def test_step2_warns_about_attributes_that_step1_never_saw_vary(tmp_path):
