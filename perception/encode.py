@@ -18,8 +18,8 @@ So the output is itself a trajectory file (``data.datasets``) with the slots bes
 world model reads in pixel mode (``--data.features_key slots``).
 
 File attributes: the input's, and ``format`` ("daft-perception-features"), ``format_version``, ``checkpoint``
-(path), ``model_class``, ``source`` (input path)
-(JSON), ``num_slots``, ``slot_dim``, ``resolution`` (H, W), ``has_ground_truth``.
+(path), ``model_class``, ``source`` (input path), ``num_slots``, ``slot_dim``, ``resolution`` (H, W),
+``has_ground_truth``.
 """
 
 from __future__ import annotations

@@ -1,6 +1,8 @@
 """``daft-worldmodel show`` writes class template graphs, the action binding and (step 2.2) the interaction graphs
 and theta to a Rerun recording."""
 
+import h5py
+import numpy as np
 import pytest
 import torch
 from rerun.chunk import RrdReader
@@ -50,3 +52,29 @@ def test_show_adds_patterns_interactions_and_theta_of_a_step22_model(tmp_path):
         paths.setdefault(str(chunk.entity_path), set()).update(chunk.timeline_names)
     assert {"/patterns/class0_to_class1", "/patterns/class1_to_class1", "/episodes/1/theta"} <= set(paths)
     assert "step" in paths["/episodes/1/interactions"]
+
+
+def test_show_in_pixel_mode_adds_the_slot_masks(tmp_path):
+    world = SyntheticWorld.sample(0, num_classes=2, num_attributes=3)
+    data = tmp_path / "slots.h5"
+    write_hdf5(data, world, world.generate(2, 5, (2, 3), seed=0), 0)
+    with h5py.File(data, "a") as f:  # what `daft-perception encode` adds: 4 slots of 8 numbers
+        n = f["images"].shape[0]
+        rng = np.random.default_rng(0)
+        f["slots"] = rng.normal(size=(n, 4, 8)).astype(np.float32)
+        f["slot_classes"] = np.tile([0, 1, -1, 1], (n, 1))
+        f["matched_objects"] = np.tile([0, 1, -1, 2], (n, 1))
+        f["slot_masks"] = rng.integers(0, 255, size=(n, 4, 16, 16), dtype=np.uint8)
+    spec = SymbolicTrajectoryData(str(data), window=2, features_key="slots", attribute_dim=4).data_spec
+    module = ClassLearning(spec, mlp_hidden=8, gru_hidden=8)
+    ckpt = tmp_path / "model.ckpt"
+    torch.save({CORE_KEY: module.core_config, "state_dict": module.state_dict()}, ckpt)
+    out = tmp_path / "pixels.rrd"
+    with pytest.raises(ValueError, match="--features-key"):
+        main(["show", "--ckpt", str(ckpt), "--data", str(data), "--out", str(out)])
+    main(["show", "--ckpt", str(ckpt), "--data", str(data), "--out", str(out), "--features-key", "slots"])
+    paths = {}
+    for chunk in RrdReader(str(out)).stream():
+        paths.setdefault(str(chunk.entity_path), set()).update(chunk.timeline_names)
+    assert "step" in paths["/episodes/0/slots"] and "step" in paths["/episodes/0/frame"]
+    assert "/episodes/0/alpha/object3" in paths and "/episodes/0/alpha/object2" not in paths  # slot 2 is empty

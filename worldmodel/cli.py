@@ -5,6 +5,7 @@
     daft-worldmodel fit --config worldmodel/configs/synthetic_step1.yaml --ckpt_path last   # resume
     daft-worldmodel fit --config worldmodel/configs/synthetic_step1.yaml --rerun.path step1.rrd   # curves, graphs
     daft-worldmodel show --ckpt CKPT --data FILE.h5 --episodes 0:2 --out graphs.rrd
+    daft-worldmodel show --ckpt CKPT --data ENCODED.h5 --features-key slots --out slots.rrd   # pixel mode
 """
 
 from __future__ import annotations

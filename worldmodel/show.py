@@ -1,6 +1,7 @@
 """``daft-worldmodel show``: class template graphs and the action binding of episodes, as a Rerun recording; for a
 step-2.2 model also the interaction pattern graphs and, per episode, the inferred interaction graph at every step
-and each object's inferred latent parameters."""
+and each object's inferred latent parameters. In pixel mode (``--features-key`` on a ``daft-perception encode``
+file) the objects are slots, and each frame's slot masks are shown beside it."""
 
 from __future__ import annotations
 
@@ -99,20 +100,26 @@ def parse_episodes(text: str, num_episodes: int) -> list[int]:
     return chosen
 
 
-def record(ckpt: str, data: str, episodes: str, out: str) -> Path:
-    """Write the recording and return its path."""
+def record(ckpt: str, data: str, episodes: str, out: str, features_key: str | None = None) -> Path:
+    """Write the recording and return its path; ``features_key`` names the per-object features a pixel-mode model
+    was trained on."""
     model = DAFTWorldModel.load(ckpt)
     spec = model.spec
-    if spec.attribute_dim != 1:
-        raise ValueError("show reads symbolic attributes; this model was trained on per-object features")
-    arrays, _, class_names = read_arrays(data, list(spec.attribute_names), None, 1)
-    if class_names != spec.class_names:
-        raise ValueError(f"{data} has classes {class_names}, the model {spec.class_names}")
+    if features_key is None and spec.attribute_dim != 1:
+        raise ValueError("this model was trained on per-object features; name them with --features-key (e.g. slots)")
+    if features_key is None:
+        arrays, names, class_names = read_arrays(data, list(spec.attribute_names), None, 1)
+    else:
+        arrays, names, class_names = read_arrays(data, None, features_key, spec.attribute_dim)
+    if (names, class_names) != (spec.attribute_names, spec.class_names):
+        raise ValueError(f"{data} has attributes {names} and classes {class_names}, the model {spec.attribute_names} "
+                         f"and {spec.class_names}")
     with open_checked(data) as f:
         ends = f["episode_ends"][()]
         chosen = parse_episodes(episodes, len(ends))
         starts = np.concatenate([[0], ends[:-1]])
         images = {e: f["images"][starts[e] : ends[e]] for e in chosen}
+        slot_masks = {e: f["slot_masks"][starts[e] : ends[e]] for e in chosen} if features_key and "slot_masks" in f else {}
     graphs = model.graphs()
     interaction_views = [  # a step-2.2 model's views of an episode
         lambda e: rrb.GraphView(origin=f"episodes/{e}/interactions", name="interaction graph"),
@@ -127,6 +134,7 @@ def record(ckpt: str, data: str, episodes: str, out: str) -> Path:
             rrb.Tabs(*(
                 rrb.Vertical(
                     rrb.Spatial2DView(origin=f"episodes/{e}/frame", name="frame"),
+                    *([rrb.Spatial2DView(origin=f"episodes/{e}/slots", name="slots")] if slot_masks else []),
                     rrb.BarChartView(origin=f"episodes/{e}/binding", name="alpha over objects"),
                     rrb.TimeSeriesView(origin=f"episodes/{e}/alpha", name="alpha per object"),
                     *(view(e) for view in interaction_views),
@@ -153,6 +161,8 @@ def record(ckpt: str, data: str, episodes: str, out: str) -> Path:
         for t in range(len(objects)):
             stream.set_time("step", sequence=t)
             stream.log(f"episodes/{e}/frame", rr.Image(images[e][t]))
+            if slot_masks:
+                stream.log(f"episodes/{e}/slots", rr.SegmentationImage(slot_masks[e][t].argmax(0).astype(np.uint8)))
             if t == len(objects) - 1:
                 break
             stream.log(f"episodes/{e}/binding", rr.BarChart(alpha[t]))
@@ -170,5 +180,7 @@ def main(argv: list[str]) -> None:
     parser.add_argument("--data", required=True, help="trajectory file (HDF5)")
     parser.add_argument("--episodes", default="0:1", help="episodes to show, e.g. 0:2 (default 0:1)")
     parser.add_argument("--out", default="worldmodel.rrd", help="recording to write")
+    parser.add_argument("--features-key", default=None,
+                        help="pixel mode: the per-object features the model was trained on (e.g. slots)")
     args = parser.parse_args(argv)
-    print(record(args.ckpt, args.data, args.episodes, args.out))
+    print(record(args.ckpt, args.data, args.episodes, args.out, args.features_key))
