@@ -5,8 +5,10 @@
 
 Each seed trains the config for ``--minutes`` of wall-clock time (``trainer.max_time``), recording the
 validation metrics (held-out episodes) against elapsed minutes, then scores the last checkpoint on validation
-and on ``data.test_path`` (the test split) when it exists. Writes ``results.json`` and ``fg_ari_vs_minutes.png``
-(matplotlib when installed, else OpenCV) to ``--out-dir`` and prints mean +- std over seeds. Run it under
+and on ``data.test_path`` (the test split) when it exists, and on the test split also the checkpoint kept for
+its best validation FG-ARI when the config keeps one (``checkpoint.monitor``). Writes ``results.json`` and
+``fg_ari_vs_minutes.png`` (matplotlib when installed, else OpenCV) to ``--out-dir`` and prints mean +- std
+over seeds. Run it under
 ``nice`` on a shared machine; ``--threads`` sets torch's intra-op threads.
 """
 
@@ -59,11 +61,16 @@ def run_seed(config: str, seed: int, minutes: float, out_dir: Path, extra: list[
     cli.trainer.fit(cli.model, cli.datamodule)
     cli.trainer.callbacks.remove(curve)  # the scoring below is not a point of the training curve
     final = {k: float(v) for r in cli.trainer.validate(cli.model, cli.datamodule, verbose=False) for k, v in r.items()}
-    test = {}
+    test, best_test = {}, {}
+    best = cli.trainer.checkpoint_callback.best_model_path if cli.trainer.checkpoint_callback.monitor else ""
     if cli.datamodule.test_path and os.path.isfile(cli.datamodule.test_path):
         results = cli.trainer.test(cli.model, cli.datamodule, verbose=False)
         test = {k: v for r in results for k, v in r.items()}
-    return {"seed": seed, "curve": curve.points, "final_val": final, "test": test, "steps": cli.trainer.global_step}
+        if best:  # the checkpoint the config keeps for its best val FG-ARI, scored on data it was not chosen on
+            results = cli.trainer.test(cli.model, cli.datamodule, ckpt_path=best, verbose=False, weights_only=True)
+            best_test = {k: v for r in results for k, v in r.items()}
+    return {"seed": seed, "curve": curve.points, "final_val": final, "test": test, "best_checkpoint": best,
+            "best_test": best_test, "steps": cli.trainer.global_step}
 
 
 def plot(runs: list[dict], path: Path, title: str) -> None:
@@ -138,6 +145,8 @@ def main() -> None:
         print(f"  final {key:<16} {summary([r['final_val'].get(key, float('nan')) for r in runs])}")
     for key in ("test/fg_ari", "test/class_acc", "test/tracking"):
         print(f"  {key:<22} {summary([r['test'].get(key, float('nan')) for r in runs])}")
+    for key in ("test/fg_ari", "test/class_acc", "test/tracking"):
+        print(f"  best checkpoint {key:<16} {summary([r['best_test'].get(key, float('nan')) for r in runs])}")
     print(f"wrote {out_dir / 'results.json'} and {out_dir / 'fg_ari_vs_minutes.png'}")
 
 

@@ -52,6 +52,10 @@ trainer:
     class_path: lightning.pytorch.loggers.CSVLogger
     init_args:
       save_dir: outputs/slot_attention_sprites_cpu
-checkpoint:
+checkpoint:  # at every validation: last.ckpt, and best-step=N.ckpt, the best val FG-ARI so far (FG-ARI can drift after its peak)
   dirpath: outputs/slot_attention_sprites_cpu/checkpoints
-  every_n_train_steps: 300
+  monitor: val/fg_ari
+  mode: max
+  save_top_k: 1
+  filename: "best-{step}"
+  auto_insert_metric_name: true
