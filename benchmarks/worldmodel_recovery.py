@@ -72,13 +72,14 @@ def fit(module: L.LightningModule, data: SymbolicTrajectoryData, steps: int, ckp
     """Train for ``steps`` optimiser steps (no validation), continuing from ``ckpt_path`` when given; keep the
     last checkpoint and return its path."""
     L.seed_everything(seed, verbose=False)
-    checkpoint = L.pytorch.callbacks.ModelCheckpoint(dirpath=ckpt_dir, save_last=True, save_top_k=0)
+    # no version counter: a fresh fit replaces an old last.ckpt, which is what --resume looks for
+    checkpoint = L.pytorch.callbacks.ModelCheckpoint(dirpath=ckpt_dir, save_last=True, save_top_k=0, enable_version_counter=False)
     trainer = L.Trainer(
         max_steps=steps, logger=False, callbacks=[checkpoint], enable_progress_bar=False,
         enable_model_summary=False, gradient_clip_val=1.0, limit_val_batches=0,
     )
-    trainer.fit(module, data, ckpt_path=ckpt_path)
-    return Path(checkpoint.last_model_path)  # not always last.ckpt: an older one gets a version suffix
+    trainer.fit(module, data, ckpt_path=ckpt_path, weights_only=True if ckpt_path else None)
+    return Path(checkpoint.last_model_path)
 
 
 def trained(make_module: Callable[[], L.LightningModule], data, steps: int, ckpt_dir: Path, seed: int, resume: bool) -> Path:
@@ -87,7 +88,10 @@ def trained(make_module: Callable[[], L.LightningModule], data, steps: int, ckpt
     last = ckpt_dir / "last.ckpt"
     if not (resume and last.exists()):
         return fit(make_module(), data, steps, ckpt_dir, seed)
-    if torch.load(last, map_location="cpu", weights_only=True)["global_step"] >= steps:
+    done = torch.load(last, map_location="cpu", weights_only=True)["global_step"]
+    if done > steps:
+        print(f"{last}: reusing a fit of {done} steps, more than the {steps} asked for", flush=True)
+    if done >= steps:
         return last
     return fit(make_module(), data, steps, ckpt_dir, seed, ckpt_path=last)
 
@@ -100,15 +104,19 @@ def held_out(ckpt: Path, test_path: str, data_options: dict, window: int) -> dic
     module = ActionBindingLearning.load_from_checkpoint(ckpt, weights_only=True)
     trainer = L.Trainer(logger=False, enable_progress_bar=False, enable_model_summary=False)
     metrics = trainer.test(module, data, verbose=False)[0]
-    copy, windows = torch.zeros(window), 0
-    for batch in data.test_dataloader():
-        states, _ = module.prepare(batch)  # (B, T + 1, K, n, d)
-        unchanged = states[:, :1].expand(-1, window, -1, -1, -1)
-        copy += open_loop_error(unchanged.flatten(-2), states[:, 1:].flatten(-2), object_transitions(batch.valid)) * len(states)
-        windows += len(states)
-    copy /= windows  # weighted by batch size, as Lightning averages the logged test metrics
+    no_change, windows = torch.zeros(window), 0  # (window,) the error of predicting the first state, per step ahead
+    no_change_1 = 0.0  # the one-step error of predicting the current state, over every step (as mse_1)
+    with torch.no_grad():
+        for batch in data.test_dataloader():
+            states, _ = module.prepare(batch)  # (B, T + 1, K, n, d)
+            mask = object_transitions(batch.valid)  # (B, T, K), the mask of the model's errors
+            first = states[:, :1].expand(-1, window, -1, -1, -1)
+            no_change += open_loop_error(first.flatten(-2), states[:, 1:].flatten(-2), mask) * len(states)
+            no_change_1 += float(open_loop_error(states[:, :-1].flatten(-2), states[:, 1:].flatten(-2), mask).mean()) * len(states)
+            windows += len(states)
+    no_change /= windows  # weighted by batch size, as Lightning averages the logged test metrics
     return {"binding_acc": metrics.get("test/binding_acc", float("nan")), "mse_1": metrics["test/state_mse"],
-            "mse_open_loop": metrics["test/open_loop_mse"], "copy_1": float(copy[0]), "copy_open_loop": float(copy[-1])}
+            "mse_open_loop": metrics["test/open_loop_mse"], "copy_1": no_change_1 / windows, "copy_open_loop": float(no_change[-1])}
 
 
 def chain(
@@ -166,7 +174,7 @@ def main() -> None:
                         help="reuse the data files and step-1 and step-2.1 checkpoints already in --out, continuing unfinished ones")
     for scene in ("sprites", "stacking"):
         for part in ("single", "multi", "test"):
-            parser.add_argument(f"--{scene}-{part}", default=None, help=f"{scene} {part} file (symbolic mode)")
+            parser.add_argument(f"--{scene}-{part}", default=None, help=f"{scene} {part} file")
         parser.add_argument(f"--{scene}-attributes", nargs="+", default=None)
         parser.add_argument(f"--{scene}-features", default=None, metavar="KEY",
                             help=f"pixel mode: model the per-object features KEY of {scene} files written by "
@@ -190,6 +198,8 @@ def main() -> None:
         if not all(files):
             continue
         features = getattr(args, f"{scene}_features")
+        if features is not None and getattr(args, f"{scene}_attributes") is not None:
+            parser.error(f"--{scene}-attributes selects symbolic columns; it cannot be combined with --{scene}-features")
         if features is None:
             mode, data_options = "symbolic", {"attributes": getattr(args, f"{scene}_attributes")}
         else:
@@ -198,7 +208,7 @@ def main() -> None:
         print(f"\n{scene} ({mode})\n| seed | binding acc vs action_target | 1-step MSE (no change) | "
               f"{args.eval_window}-step MSE (no change) |\n|---|---|---|---|")
         for seed in args.seeds:
-            out = args.out / f"{scene}_seed{seed}"
+            out = args.out / (f"{scene}_seed{seed}" if features is None else f"{scene}_{features}_seed{seed}")
             ckpt, scores = chain(*files, out, seed, args.steps1, args.steps2, data_options,
                                  {"sparsity_weight": args.sparsity, "sparsity_warmup": args.warmup}, args.eval_window,
                                  args.resume)
@@ -212,7 +222,7 @@ def main() -> None:
             results[scene].append({"seed": seed, **scores})
             print(f"| {seed} | {scores['binding_acc']:.3f} | {scores['mse_1']:.4f} ({scores['copy_1']:.4f}) | "
                   f"{scores['mse_open_loop']:.4f} ({scores['copy_open_loop']:.4f}) |", flush=True)
-        for key in ("binding_acc", "mse_1", "mse_open_loop"):
+        for key in ("binding_acc", "mse_1", "mse_open_loop", "copy_1", "copy_open_loop"):
             values = np.array([r[key] for r in results[scene]])
             print(f"{key}: {values.mean():.4f} +- {values.std():.4f}")
     args.out.mkdir(parents=True, exist_ok=True)

@@ -15,12 +15,11 @@ from data.datasets import TrajectoryDataset, holdout_episodes, open_checked
 #: File datasets perception reads; ground truth is optional for scoring.
 IMAGE_KEYS = ("images",)
 TRUTH_KEYS = ("masks", "valid", "classes")
-
-
-IMAGE_INTERPOLATIONS = ("area", "nearest-exact")
+IMAGE_INTERPOLATIONS = ("area", "nearest-exact")  # the F.interpolate modes frames may be resized with
 
 
 def check_interpolation(interpolation: str) -> None:
+    """Raise ValueError, naming the choices, for an image interpolation ``resize_frames`` does not offer."""
     if interpolation not in IMAGE_INTERPOLATIONS:
         raise ValueError(f"unknown image interpolation {interpolation!r}; expected one of {IMAGE_INTERPOLATIONS}")
 
@@ -46,7 +45,6 @@ class Resized(Dataset):
     """Another dataset's items through ``resize_frames``."""
 
     def __init__(self, dataset: Dataset, resolution: tuple[int, int], interpolation: str = "area") -> None:
-        check_interpolation(interpolation)
         self.dataset, self.resolution, self.interpolation = dataset, tuple(resolution), interpolation
 
     def __len__(self) -> int:

@@ -140,6 +140,8 @@ def test_slot_space_follows_the_slots():
     assert out["contacts"][0].nonzero().tolist() == [[0, 2], [2, 0]] and not out["contacts"][1].any()
     unmatched = slot_space({**arrays, "action_targets": torch.tensor([1, 1])}, slot_classes, torch.full((2, 3), -1))
     assert unmatched["action_targets"].tolist() == [-1, -1]  # the moved object has no slot
+    in_empty = slot_space(arrays, slot_classes, torch.tensor([[1, 0, -1], [0, 1, -1]]))
+    assert in_empty["action_targets"].tolist() == [-1, -1]  # object 0's slot (1) was classed empty in row 0
 
 
 def test_step2_warns_about_attributes_that_step1_never_saw_vary(tmp_path):

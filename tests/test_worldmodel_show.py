@@ -33,6 +33,8 @@ def test_show_writes_graphs_frames_and_binding(tmp_path):
     assert not any(path.startswith("/episodes/2") for path in paths)
     with pytest.raises(ValueError, match="selects no episode"):
         main(["show", "--ckpt", str(ckpt), "--data", str(data), "--episodes", "5:7", "--out", str(out)])
+    with pytest.raises(ValueError, match="symbolic attributes; drop --features-key"):
+        main(["show", "--ckpt", str(ckpt), "--data", str(data), "--out", str(out), "--features-key", "slots"])
 
 
 def test_show_adds_patterns_interactions_and_theta_of_a_step22_model(tmp_path):

@@ -1,10 +1,11 @@
 """Windows of trajectory files for world-model training, in symbolic mode or on per-object features.
 
-Symbolic mode reads the ground-truth ``objects`` columns (a chosen subset of ``attribute_names``); feature
-mode reads a per-object feature dataset of the same file (``features_key``, shape (N, K, F)) and splits each
-feature vector into ``F / attribute_dim`` attributes; on a ``daft-perception encode`` file (pixel mode) the
-objects are the slots, and presence, classes and ground truth follow them (``slot_space``). The window index comes from ``data.TrajectoryDataset``;
-the few small arrays a symbolic model needs are then held in memory, so batches cost no file reads.
+Symbolic mode reads the ground-truth ``objects`` columns (a chosen subset of ``attribute_names``); feature mode
+reads a per-object feature dataset of the same file (``features_key``, shape (N, K, F)) and splits each feature
+vector into ``F / attribute_dim`` attributes; on a ``daft-perception encode`` file (pixel mode) the objects are
+the slots, and presence, classes and ground truth follow them (``slot_space``). The window index comes from
+``data.TrajectoryDataset``; the few small arrays a symbolic model needs are then held in memory, so batches
+cost no file reads.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from worldmodel.spec import DataSpec
 STEP_KEYS = ("actions", "rewards", "action_targets")
 CONTACTS_KEY = "contacts"  # per-step (K, K) ground-truth contacts, read only when asked for (step 2.2 metrics)
 FRAME_KEYS = ("objects", "valid", "classes")
-SLOT_KEYS = {"slot_classes", "matched_objects"}  # a ``daft-perception encode`` file: objects are slots
+SLOT_KEYS = ("slot_classes", "matched_objects")  # a ``daft-perception encode`` file: objects are slots
 MIN_STD = 1e-2  # below this (attribute units) an attribute is treated as constant: centred, not scaled (a block's height with one block: 1e-3)
 
 
@@ -96,8 +97,12 @@ def read_arrays(
         arrays = {"objects": torch.from_numpy(np.asarray(objects, np.float32))}
         for key in ("valid", "classes", *STEP_KEYS, *([CONTACTS_KEY] if contacts else [])):
             arrays[key] = torch.from_numpy(f[key][()])
-        if features_key is not None and SLOT_KEYS <= set(f):
-            arrays = slot_space(arrays, *(torch.from_numpy(f[key][()]) for key in ("slot_classes", "matched_objects")))
+        if features_key is not None and set(SLOT_KEYS) <= set(f):
+            slot_classes, matched = (torch.from_numpy(f[key][()]) for key in SLOT_KEYS)
+            if matched.numel() and int(matched.max()) >= arrays["valid"].shape[-1]:
+                raise ValueError(f"{path}: matched_objects names object {int(matched.max())}, but the file has "
+                                 f"{arrays['valid'].shape[-1]} object columns")
+            arrays = slot_space(arrays, slot_classes, matched)
     bad = arrays["classes"][arrays["valid"]]
     if bad.numel() and (bad.min() < 0 or bad.max() >= len(class_names)):
         raise ValueError(
@@ -111,12 +116,14 @@ def slot_space(arrays: dict[str, torch.Tensor], slot_classes: torch.Tensor, matc
 
     A slot is present where the classifier gave it a class (``slot_classes`` (N, K), -1 empty) and has that
     class. The ground truth, kept for the metrics only, follows ``matched`` (N, K), the object each slot was
-    matched to (-1 none): ``action_targets`` (N,) becomes the slot matched to the moved object (-1 if none was),
-    and ``contacts`` (N, O, O) the contacts of the slots' objects (N, K, K).
+    matched to (-1 none): ``action_targets`` (N,) becomes the slot matched to the moved object (-1 if no present
+    slot was: the binding only attends to present slots), and ``contacts`` (N, O, O) the contacts of the slots'
+    objects (N, K, K).
     """
-    out = dict(arrays, valid=slot_classes >= 0, classes=slot_classes.clamp_min(0))
+    valid = slot_classes >= 0
+    out = dict(arrays, valid=valid, classes=slot_classes.clamp_min(0))
     targets = arrays["action_targets"]  # (N,)
-    hit = (matched == targets[:, None]) & (targets[:, None] >= 0)  # (N, K)
+    hit = (matched == targets[:, None]) & (targets[:, None] >= 0) & valid  # (N, K)
     out["action_targets"] = torch.where(hit.any(1), hit.to(torch.int64).argmax(1), -1)
     if CONTACTS_KEY in arrays:
         n, k = matched.shape

@@ -105,8 +105,11 @@ def record(ckpt: str, data: str, episodes: str, out: str, features_key: str | No
     was trained on."""
     model = DAFTWorldModel.load(ckpt)
     spec = model.spec
-    if features_key is None and spec.attribute_dim != 1:
+    pixel_model = spec.attribute_names == tuple(f"f{i}" for i in range(len(spec.attribute_names)))
+    if features_key is None and pixel_model:
         raise ValueError("this model was trained on per-object features; name them with --features-key (e.g. slots)")
+    if features_key is not None and not pixel_model:
+        raise ValueError("this model was trained on symbolic attributes; drop --features-key")
     if features_key is None:
         arrays, names, class_names = read_arrays(data, list(spec.attribute_names), None, 1)
     else:
@@ -152,6 +155,9 @@ def record(ckpt: str, data: str, episodes: str, out: str, features_key: str | No
     log_class_graphs(stream, graphs, static=True)
     log_pattern_graphs(stream, graphs)
     for e in chosen:
+        if slot_masks:
+            slots = slot_masks[e].shape[1]
+            stream.log(f"episodes/{e}/slots", rr.AnnotationContext([(k + 1, f"slot {k}") for k in range(slots)]), static=True)
         rows = slice(int(starts[e]), int(ends[e]))
         objects, valid, classes = arrays["objects"][rows], arrays["valid"][rows], arrays["classes"][rows.start]
         if model.has_interactions:
@@ -161,8 +167,8 @@ def record(ckpt: str, data: str, episodes: str, out: str, features_key: str | No
         for t in range(len(objects)):
             stream.set_time("step", sequence=t)
             stream.log(f"episodes/{e}/frame", rr.Image(images[e][t]))
-            if slot_masks:
-                stream.log(f"episodes/{e}/slots", rr.SegmentationImage(slot_masks[e][t].argmax(0).astype(np.uint8)))
+            if slot_masks:  # class k + 1 is slot k: the viewer may leave class 0 transparent
+                stream.log(f"episodes/{e}/slots", rr.SegmentationImage(slot_masks[e][t].argmax(0).astype(np.uint8) + 1))
             if t == len(objects) - 1:
                 break
             stream.log(f"episodes/{e}/binding", rr.BarChart(alpha[t]))
