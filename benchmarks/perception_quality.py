@@ -8,8 +8,7 @@ validation metrics (held-out episodes) against elapsed minutes, then scores the 
 and on ``data.test_path`` (the test split) when it exists, and on the test split also the checkpoint kept for
 its best validation FG-ARI when the config keeps one (``checkpoint.monitor``). Writes ``results.json`` and
 ``fg_ari_vs_minutes.png`` (matplotlib when installed, else OpenCV) to ``--out-dir`` and prints mean +- std
-over seeds. Run it under
-``nice`` on a shared machine; ``--threads`` sets torch's intra-op threads.
+over seeds. Run it under ``nice`` on a shared machine; ``--threads`` sets torch's intra-op threads.
 """
 
 from __future__ import annotations
@@ -143,10 +142,9 @@ def main() -> None:
     print(f"\n{args.config}: {len(runs)} seed(s), {args.minutes} min each; steps {[r['steps'] for r in runs]}")
     for key in METRICS:
         print(f"  final {key:<16} {summary([r['final_val'].get(key, float('nan')) for r in runs])}")
-    for key in ("test/fg_ari", "test/class_acc", "test/tracking"):
-        print(f"  {key:<22} {summary([r['test'].get(key, float('nan')) for r in runs])}")
-    for key in ("test/fg_ari", "test/class_acc", "test/tracking"):
-        print(f"  best checkpoint {key:<16} {summary([r['best_test'].get(key, float('nan')) for r in runs])}")
+    for label, part in (("", "test"), ("best checkpoint ", "best_test")):
+        for key in ("test/fg_ari", "test/class_acc", "test/tracking"):
+            print(f"  {label}{key:<22} {summary([r[part].get(key, float('nan')) for r in runs])}")
     print(f"wrote {out_dir / 'results.json'} and {out_dir / 'fg_ari_vs_minutes.png'}")
 
 

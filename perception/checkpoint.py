@@ -22,19 +22,24 @@ def read_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
         raise ValueError(f"{path}: not a readable checkpoint ({type(err).__name__}: {err})") from None
 
 
-def training_interpolation(path: str | os.PathLike) -> str:
-    """How the frames were resized in training (the data module's ``image_interpolation``), "area" when the
-    checkpoint does not say (an older one, or trained without the CLI)."""
-    return read_checkpoint(path).get("datamodule_hyper_parameters", {}).get("image_interpolation", "area")
+def training_interpolation(checkpoint: dict) -> str:
+    """How the frames of a checkpoint's (``read_checkpoint``) training were resized: its data module's
+    ``image_interpolation``, "area" when it does not say (an older one, or trained without the CLI)."""
+    return checkpoint.get("datamodule_hyper_parameters", {}).get("image_interpolation", "area")
 
 
 def load_model(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> ObjectCentricModule:
-    """Load a model saved by ``daft-perception fit`` (or any ``Trainer``), in eval mode.
+    """Load a model saved by ``daft-perception fit`` (or any ``Trainer``), in eval mode (``model_from_checkpoint``
+    of ``read_checkpoint``)."""
+    return model_from_checkpoint(read_checkpoint(path, map_location), path)
+
+
+def model_from_checkpoint(checkpoint: dict, path: str | os.PathLike) -> ObjectCentricModule:
+    """The model of a read checkpoint (from ``path``, named in errors), in eval mode.
 
     The class comes from the checkpoint (``_class_path`` written by the CLI, or ``model_class`` written by
-    :class:`ObjectCentricModule`); the checkpoint is read with ``weights_only=True``.
+    :class:`ObjectCentricModule`).
     """
-    checkpoint = read_checkpoint(path, map_location)
     if "state_dict" not in checkpoint or "hyper_parameters" not in checkpoint:
         raise ValueError(f"{path}: not a Lightning checkpoint of a perception model (no state_dict/hyper_parameters)")
     hparams = dict(checkpoint["hyper_parameters"])

@@ -25,7 +25,7 @@ from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 
 from data import TrajectoryDataset
 from perception.base import ObjectCentricModule
-from perception.checkpoint import load_model, training_interpolation
+from perception.checkpoint import model_from_checkpoint, read_checkpoint, training_interpolation
 from perception.datamodule import IMAGE_KEYS, TrajectoryFramesDataModule
 from perception.encode import encode_file
 from perception.rerun_views import RerunCallback, show_episodes
@@ -89,8 +89,9 @@ def tool_parser() -> argparse.ArgumentParser:
 def run_tool(args: Sequence[str]) -> None:
     """``encode`` or ``show``: load a checkpoint (weights only) and apply it to a trajectory file."""
     opts = tool_parser().parse_args(args)
-    model: ObjectCentricModule = load_model(opts.ckpt, map_location=opts.device).to(torch.device(opts.device))
-    resize = training_interpolation(opts.ckpt) if opts.resize else None
+    checkpoint = read_checkpoint(opts.ckpt, map_location=opts.device)
+    model: ObjectCentricModule = model_from_checkpoint(checkpoint, opts.ckpt).to(torch.device(opts.device))
+    resize = training_interpolation(checkpoint) if opts.resize else None
     if opts.tool == "encode":
         path = encode_file(model, opts.data, opts.out, checkpoint=opts.ckpt, resize=resize)
         print(f"wrote {path}")

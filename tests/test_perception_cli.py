@@ -13,7 +13,7 @@ from rerun.chunk import RrdReader
 from test_perception_data import tiny_fit, write_squares
 
 from perception import load_model
-from perception.checkpoint import training_interpolation
+from perception.checkpoint import read_checkpoint, training_interpolation
 from perception.cli import main
 from perception.encode import FORMAT
 from worldmodel import SymbolicTrajectoryData
@@ -113,7 +113,7 @@ def test_checkpoint_and_data_mismatch_are_clear_errors(run, tmp_path):
     assert checkpoint["datamodule_hyper_parameters"]["image_interpolation"] == "area"
     checkpoint["datamodule_hyper_parameters"]["image_interpolation"] = "nearest-exact"
     torch.save(checkpoint, tmp_path / "nearest.ckpt")
-    assert training_interpolation(tmp_path / "nearest.ckpt") == "nearest-exact"  # --resize resizes as in training
+    assert training_interpolation(read_checkpoint(tmp_path / "nearest.ckpt")) == "nearest-exact"  # --resize resizes as in training
     with pytest.raises(ValueError, match="the data is 20x20 but the model expects 16x16"):
         main(["fit", "--config", str(config), "--data.train_path", bigger, "--data.test_path", bigger,
               "--checkpoint.dirpath", str(tmp_path / "c")])
