@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from worldmodel_interactions import STEPS, by_episode, make_world
+from worldmodel_interactions import STEPS, add_step1_arguments, by_episode, class_learning, make_world
 from worldmodel_recovery import trained
 
 from worldmodel.api import DAFTWorldModel
@@ -43,7 +43,7 @@ from worldmodel.interactions import transition_pairs
 from worldmodel.metrics import interaction_f1
 from worldmodel.spec import DataSpec
 from worldmodel.synthetic import CONTACT_RADIUS
-from worldmodel.training import ActionBindingLearning, ClassLearning
+from worldmodel.training import ActionBindingLearning
 from worldmodel.training_interactions import InteractionLearning
 
 ABLATIONS = {"DAFT": {}, "no dynamic graph": {"dynamic_edges": False},
@@ -118,7 +118,7 @@ def edge_diagnostics(
 def train_daft(files: dict, out: Path, seed: int, args: argparse.Namespace, template_factorisation: bool) -> dict[str, Path]:
     """Step 1, 2.1 and every step-2.2 variant (only the full model without class templates); checkpoints by name."""
     data1 = SymbolicTrajectoryData(files["single"], window=1, batch_size=256, val_fraction=0.0)
-    ckpt1 = trained(lambda: ClassLearning(data1.data_spec, template_factorisation=template_factorisation), data1,
+    ckpt1 = trained(lambda: class_learning(data1.data_spec, args, template_factorisation=template_factorisation), data1,
                     args.steps1, out / "step1", seed, args.resume)
     data2 = SymbolicTrajectoryData(files["multi"], window=1, batch_size=256, val_fraction=0.0)
     ckpt2 = trained(lambda: ActionBindingLearning(data2.data_spec, str(ckpt1)), data2, args.steps2, out / "step2", seed,
@@ -161,8 +161,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("outputs/benchmarks/comparison"))
     parser.add_argument("--episodes", type=int, default=300, help="training episodes per file")
     parser.add_argument("--test-episodes", type=int, default=60)
-    parser.add_argument("--steps1", type=int, default=2000)
-    parser.add_argument("--steps2", type=int, default=500)
+    add_step1_arguments(parser)
     parser.add_argument("--steps3", type=int, default=2000)
     parser.add_argument("--context", type=int, default=10, help="observed steps before the open-loop prediction")
     parser.add_argument("--horizon", type=int, default=10)

@@ -10,6 +10,8 @@ of 2 to 3 with |theta| in [1, 1.5] (values never trained on: training draws thet
 
 - interaction-edge F1 of the posterior edges against the true contacts, pooled over pairs and steps (beside it
   the prior's F1, on the observed states, and the all-ones graph's, the score of no inference);
+- SHD of the class templates (step 1's, frozen since: a parent step 1 missed is one that theta or the
+  interactions may stand in for), per class;
 - SHD of the learned interaction pattern graphs against the true ones (all ordered class pairs);
 - SHD of the learned theta masks (theta -> attribute edges of the class templates) against the true ones;
 - |correlation| of the inferred theta with the true one within each class (its sign and scale are not
@@ -36,7 +38,7 @@ from worldmodel.api import DAFTWorldModel
 from worldmodel.datamodule import SymbolicTrajectoryData
 from worldmodel.figure import save_edges_over_time
 from worldmodel.interactions import transition_pairs
-from worldmodel.metrics import interaction_f1, structural_hamming_distance, theta_correlation
+from worldmodel.metrics import graphs_recovery, interaction_f1, structural_hamming_distance, theta_correlation
 from worldmodel.synthetic import SyntheticWorld, write_hdf5
 from worldmodel.training import ActionBindingLearning, ClassLearning
 from worldmodel.training_interactions import EDGE_ESTIMATORS, InteractionLearning, edge_scores
@@ -165,11 +167,24 @@ def make_world(seed: int, out: Path, episodes: int, test_episodes: int) -> tuple
     return world, files, test_arrays
 
 
+def add_step1_arguments(parser: argparse.ArgumentParser) -> None:
+    """The step-1 and step-2.1 options, shared with ``worldmodel_comparison.py``."""
+    parser.add_argument("--steps1", type=int, default=2000, help="optimiser steps of step 1")
+    parser.add_argument("--steps2", type=int, default=500, help="optimiser steps of step 2.1")
+    parser.add_argument("--sparsity1", type=float, default=0.005, help="step-1 mask sparsity weight (as worldmodel_recovery.py)")
+    parser.add_argument("--warmup1", type=int, default=1500, help="step-1 sparsity warm-up steps (as worldmodel_recovery.py)")
+
+
+def class_learning(data_spec: dict, args: argparse.Namespace, **switches) -> ClassLearning:
+    """A step-1 module with the sparsity options of ``add_step1_arguments``."""
+    return ClassLearning(data_spec, sparsity_weight=args.sparsity1, sparsity_warmup=args.warmup1, **switches)
+
+
 def run_seed(seed: int, args: argparse.Namespace) -> dict:
     out = args.out / f"seed{seed}"
     world, files, test_arrays = make_world(seed, out, args.episodes, args.test_episodes)
     data1 = SymbolicTrajectoryData(files["single"], window=1, batch_size=256, val_fraction=0.0)
-    ckpt1 = trained(lambda: ClassLearning(data1.data_spec), data1, args.steps1, out / "step1", seed, args.resume)
+    ckpt1 = trained(lambda: class_learning(data1.data_spec, args), data1, args.steps1, out / "step1", seed, args.resume)
     data2 = SymbolicTrajectoryData(files["multi"], window=1, batch_size=256, val_fraction=0.0)
     ckpt2 = trained(lambda: ActionBindingLearning(data2.data_spec, str(ckpt1)), data2, args.steps2, out / "step2", seed, args.resume)
     data3 = SymbolicTrajectoryData(files["multi"], window=8, batch_size=64, val_fraction=0.0)
@@ -180,7 +195,9 @@ def run_seed(seed: int, args: argparse.Namespace) -> dict:
     model = DAFTWorldModel.load(ckpt3)
     model.graphs().save(out / "learned_graphs.json")
     edge_picture(model, test_arrays["test"], args.test_episodes, out / "edges_over_time.png")
-    result = {"seed": seed, "pattern_shd": pattern_shd(model, world), "theta_mask_shd": theta_mask_shd(model, world),
+    templates = graphs_recovery(model.graphs(), world.graphs())  # without theta: learned in step 1, frozen since
+    result = {"seed": seed, "template_shd": [r["shd"] for r in templates.values()],
+              "pattern_shd": pattern_shd(model, world), "theta_mask_shd": theta_mask_shd(model, world),
               "prior_f1": prior_f1(ckpt3, files["test"])}
     train = training_statistics(files["multi"])
     for name, arrays in test_arrays.items():
@@ -195,22 +212,21 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("outputs/benchmarks/interactions"))
     parser.add_argument("--episodes", type=int, default=300, help="training episodes per file")
     parser.add_argument("--test-episodes", type=int, default=60)
-    parser.add_argument("--steps1", type=int, default=2000, help="optimiser steps of step 1")
-    parser.add_argument("--steps2", type=int, default=500, help="optimiser steps of step 2.1")
+    add_step1_arguments(parser)
     parser.add_argument("--steps3", type=int, default=2000, help="optimiser steps of step 2.2")
     parser.add_argument("--edge-estimator", choices=EDGE_ESTIMATORS, default="counterfactual")
     parser.add_argument("--edge-weight", type=float, default=0.03)
     parser.add_argument("--mask-lr", type=float, default=3e-3, help="learning rate of the pattern and theta masks")
     parser.add_argument("--sparsity-weight", type=float, default=0.005, help="price of a pattern or theta mask edge")
-    parser.add_argument("--theta-kl-weight", type=float, default=1.0, help="weight of the latent parameter KL")
+    parser.add_argument("--theta-kl-weight", type=float, default=0.0, help="weight of the latent parameter KL")
     parser.add_argument("--resume", action="store_true", help="reuse the checkpoints already in --out, continuing those a kill left unfinished")
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    print("| seed | pattern SHD | theta mask SHD | edge F1 (posterior / prior / all ones) | theta corr per class (linear"
+    print("| seed | template SHD per class | pattern SHD | theta mask SHD | edge F1 (posterior / prior / all ones) | theta corr per class (linear"
           " reference) | 4 objects: edge F1 / all ones | 4 objects: theta corr per class (linear reference) |"
           " unseen theta: edge F1 | unseen theta: theta corr per class (linear reference) |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     results = []
     for seed in args.seeds:
         r = run_seed(seed, args)
@@ -218,7 +234,7 @@ def main() -> None:
         corr = {name: " / ".join(f"{v:.2f}" for v in r[name]["theta_corr_per_class"].values())
                 + " (" + " / ".join(f"{v:.2f}" for v in r[name]["theta_corr_linear_reference"].values()) + ")"
                 for name in ("test", "test4", "test_theta")}
-        print(f"| {seed} | {r['pattern_shd']} | {r['theta_mask_shd']} | {r['test']['edge_f1']:.3f} / {r['prior_f1']:.3f} / "
+        print(f"| {seed} | {' / '.join(map(str, r['template_shd']))} | {r['pattern_shd']} | {r['theta_mask_shd']} | {r['test']['edge_f1']:.3f} / {r['prior_f1']:.3f} / "
               f"{r['test']['edge_f1_all_ones']:.3f} | {corr['test']} | {r['test4']['edge_f1']:.3f} / "
               f"{r['test4']['edge_f1_all_ones']:.3f} | {corr['test4']} | {r['test_theta']['edge_f1']:.3f} | "
               f"{corr['test_theta']} |", flush=True)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 import yaml
+from einops import repeat
 
 from worldmodel import ActionBindingLearning, ClassLearning, DataSpec, SymbolicTrajectoryData, SyntheticWorld
 from worldmodel.cli import main
@@ -107,6 +108,26 @@ def test_theta_reaches_only_the_attributes_of_its_mask():
     other = core.unroll(states, classes, valid, actions, theta=torch.ones(1, 2, 1), edges=edges).states
     changed = (other - base).abs().amax((0, 1, 2, 4)) > 1e-6  # (n,) per attribute
     assert changed.tolist() == [False, False, True]
+
+
+def test_training_theta_of_a_step_never_sees_the_state_it_predicts():
+    torch.manual_seed(0)
+    core = InteractionWorldModel(make_spec(), mlp_hidden=8, gru_hidden=8, theta_dim=2)
+    B, T, K = 2, 6, 3
+    classes = torch.tensor([[0, 1, -1]] * B)
+    valid = repeat(classes >= 0, "b k -> b t k", t=T + 1)
+    states = torch.randn(B, T + 1, K, N_ATTR, 1)
+    core.eval()  # the means, to compare them
+    held_out, _ = core.infer_theta(states, classes, valid, held_out=True)
+    pooled, _ = core.infer_theta(states, classes, valid)
+    assert held_out.shape == (B, T, K, 2) and pooled.shape == (B, K, 2) and (held_out[:, :, 2] == 0).all()
+    moved = states.clone()
+    moved[:, 3] += 1.0  # o^3: predicted by the transition 2 -> 3
+    changed = ~torch.isclose(core.infer_theta(moved, classes, valid, held_out=True)[0], held_out, atol=1e-6)  # (B, T, K, 2)
+    assert not changed[:, 2].any() and changed[:, [0, 1, 3, 4, 5], :2].all()
+    core.train()
+    out = core.unroll(states, classes, valid, torch.randn(B, T, 2))
+    assert out.theta.shape == (B, T, K, 2)  # training with teacher forcing: per step
 
 
 def test_open_loop_unroll_infers_edges_from_the_prior_and_checks_inputs():

@@ -35,14 +35,26 @@ class InteractionUnroll(Unroll):
 
     edges: torch.Tensor  # (B, T, K, K) [sample, step, sender, receiver] edges used
     edge_kl: torch.Tensor  # (B, T, K) KL(posterior || prior) into each receiver (zero without a posterior)
-    theta: torch.Tensor  # (B, K, D) latent parameters used
+    theta: torch.Tensor  # (B, K, D) latent parameters used; (B, T, K, D) per step in training
     theta_kl: torch.Tensor  # (B, K) KL(q(theta_i) || N(0, I)) (zero when theta was given)
     encoding: EdgeEncoding | None  # prior and posterior logits when the window was encoded
 
 
+def following(x: torch.Tensor) -> torch.Tensor:
+    """``x[:, t + 1]`` at every step ``t`` of the time axis 1, zero after the last."""
+    return torch.cat([x[:, 1:], torch.zeros_like(x[:, :1])], dim=1)
+
+
 class ThetaEncoder(nn.Module):
     """Amortised ``q(theta_i | o_i^{0:T})``: an MLP on each transition ``[o^t, o^{t+1} - o^t, class]``, averaged
-    over the object's valid transitions, then a Gaussian head."""
+    over the object's valid transitions, then a Gaussian head.
+
+    With ``held_out`` there is one estimate per transition ``t``, averaged over the other transitions but the
+    two that hold ``o^{t+1}`` (``t`` and ``t + 1``), for training: an estimate that saw ``o^{t+1}`` can carry
+    the window's interaction kicks, which then need no edges. On seed 0 of the step-2.2 benchmark, with the
+    whole window, class0's theta took the attribute that the interactions drive instead of its own, three of
+    the four interaction patterns closed and edge F1 was 0.55; held out, the theta masks were exact, one
+    pattern edge was missing and F1 was 0.80."""
 
     def __init__(self, object_features: int, class_features: int, theta_dim: int, hidden: int = 64) -> None:
         super().__init__()
@@ -52,15 +64,21 @@ class ThetaEncoder(nn.Module):
         self.head = nn.Linear(hidden, 2 * theta_dim)
 
     def forward(
-        self, states: torch.Tensor, onehot: torch.Tensor, valid: torch.Tensor
+        self, states: torch.Tensor, onehot: torch.Tensor, valid: torch.Tensor, held_out: bool = False
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """``states`` (B, T + 1, K, F), ``onehot`` (B, K, k), ``valid`` (B, T + 1, K) -> mean, log-var (B, K, D)."""
+        """``states`` (B, T + 1, K, F), ``onehot`` (B, K, k), ``valid`` (B, T + 1, K) -> mean, log-var (B, K, D),
+        or (B, T, K, D) with ``held_out``."""
         steps = states.shape[1] - 1
         inputs = torch.cat(
             [states[:, :-1], states[:, 1:] - states[:, :-1], repeat(onehot, "b k c -> b t k c", t=steps)], dim=-1
         )
         weight = object_transitions(valid).to(states.dtype)[..., None]  # (B, T, K, 1)
-        pooled = (self.transition(inputs) * weight).sum(1) / weight.sum(1).clamp_min(1)  # (B, K, H)
+        features = self.transition(inputs) * weight  # (B, T, K, H)
+        total, count = features.sum(1, keepdim=True), weight.sum(1, keepdim=True)
+        if held_out:  # minus transitions t and t + 1
+            pooled = (total - features - following(features)) / (count - weight - following(weight)).clamp_min(1)  # (B, T, K, H)
+        else:
+            pooled = total[:, 0] / count[:, 0].clamp_min(1)  # (B, K, H)
         mean, log_var = self.head(pooled).chunk(2, dim=-1)
         return mean, log_var
 
@@ -135,14 +153,20 @@ class InteractionWorldModel(FactoredWorldModel):
         return EdgeEncoding(on, on, mask, states.new_zeros(mask.shape[:3]))
 
     def infer_theta(
-        self, states: torch.Tensor, classes: torch.Tensor, valid: torch.Tensor
+        self, states: torch.Tensor, classes: torch.Tensor, valid: torch.Tensor, held_out: bool = False
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(theta (B, K, D), KL (B, K))`` from a window: a sample in training, the mean in evaluation."""
+        """``(theta (B, K, D), KL (B, K))`` from a window: a sample in training, the mean in evaluation. With
+        ``held_out``, theta (B, T, K, D) per transition, each from the others (``ThetaEncoder``), and their mean KL."""
         onehot = self.onehot(classes, states.dtype)
-        mean, log_var = self.theta_encoder(rearrange(states, "b t k n d -> b t k (n d)"), onehot, valid)
+        mean, log_var = self.theta_encoder(rearrange(states, "b t k n d -> b t k (n d)"), onehot, valid, held_out)
         theta = mean + torch.randn_like(mean) * torch.exp(0.5 * log_var) if self.training else mean
-        kl = 0.5 * (mean**2 + log_var.exp() - log_var - 1).sum(-1) * valid.any(1)
-        return theta * valid.any(1)[..., None], kl
+        kl = 0.5 * (mean**2 + log_var.exp() - log_var - 1).sum(-1)  # (B, K) or (B, T, K)
+        present = valid.any(1)  # (B, K)
+        if held_out:
+            weight = object_transitions(valid).to(kl.dtype)
+            kl = (kl * weight).sum(1) / weight.sum(1).clamp_min(1)
+            return theta * present[:, None, :, None], kl * present
+        return theta * present[..., None], kl * present
 
     def context(
         self,
@@ -169,14 +193,15 @@ class InteractionWorldModel(FactoredWorldModel):
         valid: torch.Tensor,  # (B, T + 1, K) or (B, K)
         actions: torch.Tensor,  # (B, T, A)
         teacher_forcing: bool = True,
-        theta: torch.Tensor | None = None,  # (B, K, D) given latent parameters
+        theta: torch.Tensor | None = None,  # (B, K, D) given latent parameters, or (B, T, K, D) per step
         edges: torch.Tensor | None = None,  # (B, T, K, K) given interaction edges
     ) -> InteractionUnroll:
         """Predict ``T`` steps like ``FactoredWorldModel.unroll``, with interactions and latent parameters.
 
         Edges: the given ones; else the posterior of the window with teacher forcing (it needs all ``T + 1``
         states); else the prior, run on the model's own predictions. Theta: the given one; else inferred from
-        the observed states when there are at least two frames; else zero (the prior mean).
+        the observed states when there are at least two frames (in training with teacher forcing, per step from
+        the other transitions: ``ThetaEncoder``); else zero (the prior mean).
         """
         B, T, K, valid = self.check_unroll(states, valid, actions, teacher_forcing)
         if edges is not None and edges.shape != (B, T, K, K):
@@ -184,11 +209,11 @@ class InteractionWorldModel(FactoredWorldModel):
         observed = states.shape[1]
         theta_kl = states.new_zeros(B, K)
         if theta is None and observed > 1 and self.latent_parameters:
-            theta, theta_kl = self.infer_theta(states, classes, valid[:, :observed])
+            theta, theta_kl = self.infer_theta(states, classes, valid[:, :observed], self.training and teacher_forcing)
         elif theta is None:
             theta = states.new_zeros(B, K, self.theta_dim)
-        elif theta.shape != (B, K, self.theta_dim):
-            raise ValueError(f"theta must have shape {(B, K, self.theta_dim)}, got {tuple(theta.shape)}")
+        elif theta.shape not in ((B, K, self.theta_dim), (B, T, K, self.theta_dim)):
+            raise ValueError(f"theta must have shape {(B, K, self.theta_dim)} or {(B, T, K, self.theta_dim)}, got {tuple(theta.shape)}")
         encoding = self.encode_edges(states[:, : T + 1], classes, valid) if edges is None and teacher_forcing else None
         if edges is None and not self.dynamic_edges:  # ablation: every pair that can interact does
             edges = transition_pairs(valid).to(states.dtype)
@@ -204,7 +229,7 @@ class InteractionWorldModel(FactoredWorldModel):
                 used.append(sample_edges(logits, transition_pairs(valid[:, t : t + 2])[:, 0], self.training))
             else:
                 used.append(edges[:, t])
-            return self.context(current, classes, used[-1], theta, patterns, masks.theta)
+            return self.context(current, classes, used[-1], theta[:, t] if theta.dim() == 4 else theta, patterns, masks.theta)
 
         predicted = self.roll(states, classes, valid, actions, teacher_forcing, masks, context_at)
         edge_kl = states.new_zeros(B, T, K) if encoding is None else encoding.kl

@@ -187,7 +187,7 @@ class ClassLearning(WorldModelModule):
     def __init__(
         self,
         data_spec: dict,
-        sparsity_weight: float = 0.015,
+        sparsity_weight: float = 0.005,
         sparsity_warmup: int = 500,
         reward_weight: float = 1.0,
         likelihood: str = "gaussian",

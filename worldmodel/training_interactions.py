@@ -81,7 +81,11 @@ class InteractionLearning(WorldModelModule):
         kl_warmup: optimiser steps over which the KL weights ramp up from 0. At full weight an informative
             posterior costs about the entropy of the contact rate in KL until the prior has learned to predict
             the contacts, more than the prediction gain of a weak interaction, so the edges would never start.
-        theta_kl_weight: weight of the latent parameter KL.
+        theta_kl_weight: weight of the latent parameter KL. Off by default: at 1 the amortised theta collapsed
+            towards its prior mean before the predictors learned to read it (seed 0 of the step-2.2 benchmark:
+            the inferred theta's standard deviation 0.04 to 0.06, its prior's 1). Without the KL theta still
+            cannot code for the state it predicts: in training it comes from the window's other transitions
+            (``ThetaEncoder``).
         sparsity_weight: per-edge weight of the pattern and theta mask L1 (the paper's 0.2 is for a loss summed over
             a batch; per object-step it would price every interaction edge out of the model).
         sparsity_warmup: optimiser steps over which the sparsity weight ramps up from 0.
@@ -104,7 +108,7 @@ class InteractionLearning(WorldModelModule):
         edge_warmup: int = 300,
         kl_weight: float = 0.9,
         kl_warmup: int = 500,
-        theta_kl_weight: float = 1.0,
+        theta_kl_weight: float = 0.0,
         sparsity_weight: float = 0.005,
         sparsity_warmup: int = 500,
         reward_weight: float = 1.0,
@@ -191,7 +195,7 @@ class InteractionLearning(WorldModelModule):
     @torch.no_grad()
     def edge_effects(self, batch: TrajectoryBatch, edges: torch.Tensor, theta: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """(B, T, K, K) [sender, receiver]: the receiver's one-step loss (nats) with the edge ``j -> i`` on minus
-        with it off, the other edges as in ``edges`` (B, T, K, K), under ``theta`` (B, K, D), in evaluation mode;
+        with it off, the other edges as in ``edges`` (B, T, K, K), under ``theta`` (B, [T,] K, D), in evaluation mode;
         zero outside ``mask``. A receiver's loss depends on its own incoming edges only, so one teacher-forced
         unroll per sender slot, with that slot's outgoing edges flipped, scores all its pairs at once."""
         states, actions = self.prepare(batch)
