@@ -94,6 +94,8 @@ class InteractionWorldModel(FactoredWorldModel):
         dynamic_edges, pattern_factorisation, latent_parameters: ``False`` for the ablations (paper Fig. 3D)
             where every pair of objects always interacts, the interaction patterns are fixed on (each attribute
             sees every attribute of an interacting object), and objects have no latent parameters.
+        held_out_theta: in training, theta per step from the window's other transitions (``ThetaEncoder``);
+            ``False`` pools the whole window, the state each step predicts included.
     """
 
     def __init__(
@@ -115,6 +117,7 @@ class InteractionWorldModel(FactoredWorldModel):
         dynamic_edges: bool = True,
         pattern_factorisation: bool = True,
         latent_parameters: bool = True,
+        held_out_theta: bool = True,
     ) -> None:
         n, d, k = len(spec["attribute_names"]), spec["attribute_dim"], len(spec["class_names"])
         if theta_dim < 1:
@@ -125,7 +128,7 @@ class InteractionWorldModel(FactoredWorldModel):
         )
         k = self.spec.num_classes
         self.theta_dim = theta_dim
-        self.dynamic_edges, self.latent_parameters = dynamic_edges, latent_parameters
+        self.dynamic_edges, self.latent_parameters, self.held_out_theta = dynamic_edges, latent_parameters, held_out_theta
         # [receiver class, sender class, target attribute, source attribute]
         self.patterns = BernoulliMask((k, k, n, n), init_logit, tau, straight_through)
         if not pattern_factorisation:
@@ -200,8 +203,8 @@ class InteractionWorldModel(FactoredWorldModel):
 
         Edges: the given ones; else the posterior of the window with teacher forcing (it needs all ``T + 1``
         states); else the prior, run on the model's own predictions. Theta: the given one; else inferred from
-        the observed states when there are at least two frames (in training with teacher forcing, per step from
-        the other transitions: ``ThetaEncoder``); else zero (the prior mean).
+        the observed states when there are at least two frames (with ``held_out_theta``, in training with teacher
+        forcing, per step from the other transitions: ``ThetaEncoder``); else zero (the prior mean).
         """
         B, T, K, valid = self.check_unroll(states, valid, actions, teacher_forcing)
         if edges is not None and edges.shape != (B, T, K, K):
@@ -209,7 +212,8 @@ class InteractionWorldModel(FactoredWorldModel):
         observed = states.shape[1]
         theta_kl = states.new_zeros(B, K)
         if theta is None and observed > 1 and self.latent_parameters:
-            theta, theta_kl = self.infer_theta(states, classes, valid[:, :observed], self.training and teacher_forcing)
+            held_out = self.held_out_theta and self.training and teacher_forcing
+            theta, theta_kl = self.infer_theta(states, classes, valid[:, :observed], held_out)
         elif theta is None:
             theta = states.new_zeros(B, K, self.theta_dim)
         elif theta.shape not in ((B, K, self.theta_dim), (B, T, K, self.theta_dim)):

@@ -84,8 +84,7 @@ class InteractionLearning(WorldModelModule):
         theta_kl_weight: weight of the latent parameter KL. Off by default: at 1 the amortised theta collapsed
             towards its prior mean before the predictors learned to read it (seed 0 of the step-2.2 benchmark:
             the inferred theta's standard deviation 0.04 to 0.06, its prior's 1). Without the KL theta still
-            cannot code for the state it predicts: in training it comes from the window's other transitions
-            (``ThetaEncoder``).
+            cannot code for the state it predicts when it is held out (``held_out_theta``).
         sparsity_weight: per-edge weight of the pattern and theta mask L1 (the paper's 0.2 is for a loss summed over
             a batch; per object-step it would price every interaction edge out of the model).
         sparsity_warmup: optimiser steps over which the sparsity weight ramps up from 0.
@@ -96,6 +95,11 @@ class InteractionLearning(WorldModelModule):
         encoder_hidden, encoder_gru_hidden, theta_hidden: encoder widths.
         dynamic_edges, pattern_factorisation, latent_parameters: ``False`` for the ablations of
             ``InteractionWorldModel`` (every pair interacts; patterns fixed on; no theta).
+        held_out_theta: theta of each step from the window's other transitions (``ThetaEncoder``). On four
+            of the step-2.2 benchmark's worlds (no KL, same earlier checkpoints) it raised the theta correlation
+            per class from 0.10-0.90 to 0.71-0.96, and edge F1 in two of them. On the slow test's one-class
+            world these defaults reach theta 0.82 but edge F1 0.60, against 0.81 and 0.79 with the earlier
+            estimator (``False`` with ``theta_kl_weight=1``), which that test keeps.
     """
 
     def __init__(
@@ -122,6 +126,7 @@ class InteractionLearning(WorldModelModule):
         dynamic_edges: bool = True,
         pattern_factorisation: bool = True,
         latent_parameters: bool = True,
+        held_out_theta: bool = True,
     ) -> None:
         super().__init__(reward_weight, lr, likelihood)
         self.save_hyperparameters()
@@ -142,6 +147,7 @@ class InteractionLearning(WorldModelModule):
             **previous, "theta_dim": theta_dim, "encoder_hidden": encoder_hidden,
             "encoder_gru_hidden": encoder_gru_hidden, "theta_hidden": theta_hidden, "dynamic_edges": dynamic_edges,
             "pattern_factorisation": pattern_factorisation, "latent_parameters": latent_parameters,
+            "held_out_theta": held_out_theta,
         }
         self.core = InteractionWorldModel(**self.core_config)
         self.core.spec.compatible_with(DataSpec.from_dict(data_spec))
