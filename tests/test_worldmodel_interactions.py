@@ -128,6 +128,10 @@ def test_training_theta_of_a_step_never_sees_the_state_it_predicts():
     core.train()
     out = core.unroll(states, classes, valid, torch.randn(B, T, 2))
     assert out.theta.shape == (B, T, K, 2)  # training with teacher forcing: per step
+    core.eval()
+    two = core.infer_theta(states[:, :3], classes, valid[:, :3], held_out=True)  # 2 transitions: step 0 has nothing left
+    assert (two[0][:, 0] == 0).all() and two[0][:, 1].abs().sum() > 0  # step 0: the prior mean
+    core.train()
     core.held_out_theta = False  # the earlier estimator: the whole window
     assert core.unroll(states, classes, valid, torch.randn(B, T, 2)).theta.shape == (B, K, 2)
 

@@ -37,7 +37,7 @@ def test_tiny_class_template_graph_is_recovered(world_files):
     train(step1, data, steps=400)
     learned = graphs_recovery(step1.graphs(), world.graphs())["class0"]
     assert start >= 6  # the dense start is far from the truth
-    # within 400 steps every one of the 15 possible edges is right (seeds 0, 1 and 2 all recover it exactly)
+    # within 400 steps every one of the 15 possible edges is right (seeds 0, 1 and 2 recovered it exactly at sparsity 0.015)
     assert learned["shd"] == 0, (step1.graphs().class_templates[0].edges(), world.graphs().class_templates[0].edges())
 
 

@@ -51,7 +51,8 @@ class ThetaEncoder(nn.Module):
 
     With ``held_out`` there is one estimate per transition ``t``, averaged over the other transitions but the
     two that hold ``o^{t+1}`` (``t`` and ``t + 1``), for training: an estimate that saw ``o^{t+1}`` can carry
-    the window's interaction kicks, which then need no edges. On seed 0 of the step-2.2 benchmark, with the
+    the window's interaction kicks, which then need no edges. (Held out for the Markov predictors, the default:
+    with ``recurrent`` ones the memory carries earlier steps' theta, which saw ``o^{t+1}``.) On seed 0 of the step-2.2 benchmark, with the
     whole window, class0's theta took the attribute that the interactions drive instead of its own, three of
     the four interaction patterns closed and edge F1 was 0.55; held out, the theta masks were exact, one
     pattern edge was missing and F1 was 0.80."""
@@ -75,12 +76,13 @@ class ThetaEncoder(nn.Module):
         weight = object_transitions(valid).to(states.dtype)[..., None]  # (B, T, K, 1)
         features = self.transition(inputs) * weight  # (B, T, K, H)
         total, count = features.sum(1, keepdim=True), weight.sum(1, keepdim=True)
-        if held_out:  # minus transitions t and t + 1
-            pooled = (total - features - following(features)) / (count - weight - following(weight)).clamp_min(1)  # (B, T, K, H)
-        else:
-            pooled = total[:, 0] / count[:, 0].clamp_min(1)  # (B, K, H)
-        mean, log_var = self.head(pooled).chunk(2, dim=-1)
-        return mean, log_var
+        if not held_out:
+            mean, log_var = self.head(total[:, 0] / count[:, 0].clamp_min(1)).chunk(2, dim=-1)  # (B, K, D)
+            return mean, log_var
+        left = count - weight - following(weight)  # (B, T, K, 1) transitions but t and t + 1
+        mean, log_var = self.head((total - features - following(features)) / left.clamp_min(1)).chunk(2, dim=-1)
+        evidence = (left > 0).to(mean.dtype)  # with nothing left, the prior N(0, I)
+        return mean * evidence, log_var * evidence
 
 
 class InteractionWorldModel(FactoredWorldModel):
@@ -167,8 +169,8 @@ class InteractionWorldModel(FactoredWorldModel):
         present = valid.any(1)  # (B, K)
         if held_out:
             weight = object_transitions(valid).to(kl.dtype)
-            kl = (kl * weight).sum(1) / weight.sum(1).clamp_min(1)
-            return theta * present[:, None, :, None], kl * present
+            kl = (kl * weight).sum(1) / weight.sum(1).clamp_min(1)  # zero for absent objects
+            return theta * present[:, None, :, None], kl
         return theta * present[..., None], kl * present
 
     def context(

@@ -96,8 +96,9 @@ class InteractionLearning(WorldModelModule):
         dynamic_edges, pattern_factorisation, latent_parameters: ``False`` for the ablations of
             ``InteractionWorldModel`` (every pair interacts; patterns fixed on; no theta).
         held_out_theta: theta of each step from the window's other transitions (``ThetaEncoder``). On four
-            of the step-2.2 benchmark's worlds (no KL, same earlier checkpoints) it raised the theta correlation
-            per class from 0.10-0.90 to 0.71-0.96, and edge F1 in two of them. On the slow test's one-class
+            of the step-2.2 benchmark's worlds (no KL, same earlier checkpoints) it lifted each seed's weaker class
+            from a theta correlation of 0.22 / 0.77 / 0.24 / 0.10 to 0.86 / 0.75 / 0.76 / 0.71 (three of the eight
+            classes fell, by 0.02 to 0.07), and edge F1 in two of them. On the slow test's one-class
             world these defaults reach theta 0.82 but edge F1 0.60, against 0.81 and 0.79 with the earlier
             estimator (``False`` with ``theta_kl_weight=1``), which that test keeps.
     """

@@ -25,7 +25,7 @@ model:
     sparsity_weight: 0.005 # per edge, per object-step (the paper's 0.2 is for a loss summed over a batch)
 data:
   train_path: datasets/synthetic_inter_multi.h5
-  window: 8         # the encoders need a trajectory: the posterior reads the future, theta the whole window
+  window: 8         # the encoders need a trajectory: the posterior reads the future, theta the other transitions
   eval_window: 10   # validation open-loop error over 10 steps (edges from the prior)
   batch_size: 64
   contacts: true    # interaction-edge F1 against the true contacts in validation
