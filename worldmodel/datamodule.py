@@ -65,6 +65,11 @@ def collate(items: list[dict[str, torch.Tensor]]) -> TrajectoryBatch:
     return TrajectoryBatch(**{key: torch.stack([item[key] for item in items]) for key in items[0]})
 
 
+def feature_names(count: int) -> tuple[str, ...]:
+    """The attribute names of ``count`` per-object feature attributes (feature and pixel mode): f0, f1, ..."""
+    return tuple(f"f{i}" for i in range(count))
+
+
 def read_arrays(
     path: str | Path, attributes: list[str] | None, features_key: str | None, attribute_dim: int, contacts: bool = False
 ) -> tuple[dict[str, torch.Tensor], tuple[str, ...], tuple[str, ...]]:
@@ -93,7 +98,7 @@ def read_arrays(
                 raise ValueError(
                     f"{path}: feature size {objects.shape[-1:]} is not divisible into attributes of {attribute_dim} numbers"
                 )
-            names = tuple(f"f{i}" for i in range(objects.shape[-1] // attribute_dim))
+            names = feature_names(objects.shape[-1] // attribute_dim)
         arrays = {"objects": torch.from_numpy(np.asarray(objects, np.float32))}
         for key in ("valid", "classes", *STEP_KEYS, *([CONTACTS_KEY] if contacts else [])):
             arrays[key] = torch.from_numpy(f[key][()])

@@ -14,7 +14,7 @@ import rerun.blueprint as rrb
 
 from data.datasets import open_checked
 from worldmodel.api import DAFTWorldModel
-from worldmodel.datamodule import read_arrays
+from worldmodel.datamodule import feature_names, read_arrays
 from worldmodel.graphs import ClassTemplateGraph, DAFTGraphs, InteractionPatternGraph
 
 APP_ID = "daft-worldmodel"
@@ -105,7 +105,7 @@ def record(ckpt: str, data: str, episodes: str, out: str, features_key: str | No
     was trained on."""
     model = DAFTWorldModel.load(ckpt)
     spec = model.spec
-    pixel_model = spec.attribute_names == tuple(f"f{i}" for i in range(len(spec.attribute_names)))
+    pixel_model = spec.attribute_names == feature_names(spec.num_attributes)
     if features_key is None and pixel_model:
         raise ValueError("this model was trained on per-object features; name them with --features-key (e.g. slots)")
     if features_key is not None and not pixel_model:
