@@ -63,36 +63,32 @@ def scene_theta(model: DAFTWorldModel, ep: dict[str, torch.Tensor], context: int
     """Each scene's theta (E, K, D) from its first ``context`` steps (``infer``), None without latent parameters."""
     if not (model.has_interactions and model.core.latent_parameters):
         return None
-    classes = ep["classes"][:, 0]
+    classes = ep["classes"][:, context]
     return torch.stack([model.infer(ep["objects"][e, None, : context + 1], classes[e], ep["valid"][e, None, : context + 1]).theta
                         for e in range(len(classes))])
 
 
 def final_error(predicted: torch.Tensor, ep: dict[str, torch.Tensor], context: int, horizon: int, spec: DataSpec) -> float:
-    """Squared error of the last predicted state (E, K, S), standardised with ``spec``, over present objects."""
+    """Squared error of the last predicted state (E, K, S), standardised with ``spec``, over the objects present
+    at both ends of the open loop (slots can come and go in pixel mode)."""
     error = ((predicted - ep["objects"][:, context + horizon]) / torch.tensor(spec.state_std)) ** 2  # (E, K, S)
-    return float(error.mean(-1)[ep["valid"][:, 0]].mean())
+    return float(error.mean(-1)[ep["valid"][:, context] & ep["valid"][:, context + horizon]].mean())
 
 
-def prediction_error(
-    model: DAFTWorldModel, arrays: dict[str, np.ndarray], episodes: int, context: int, horizon: int, spec: DataSpec
-) -> float:
-    """Mean squared error of the state ``horizon`` steps after the first ``context`` steps, standardised with
-    ``spec``'s statistics (one scale for every model: the DAFT cores keep the step-1 data's own)."""
-    ep = held_out(arrays, episodes, context, horizon)
-    classes, valid = ep["classes"][:, 0], ep["valid"][:, 0]  # (E, K): objects stay for a whole episode
+def prediction_error(model: DAFTWorldModel, ep: dict[str, torch.Tensor], context: int, horizon: int, spec: DataSpec) -> float:
+    """Mean squared error of the state ``horizon`` steps after the first ``context`` steps of the episodes ``ep``
+    (E, T + 1, ...), standardised with ``spec``'s statistics (one scale for every model: the DAFT cores keep the
+    step-1 data's own)."""
+    classes, valid = ep["classes"][:, context], ep["valid"][:, context]  # (E, K)
     predicted, _ = model.rollout(ep["objects"][:, context], classes, ep["actions"][:, context : context + horizon], valid,
                                  theta=scene_theta(model, ep, context))
     return final_error(predicted[:, -1], ep, context, horizon, spec)
 
 
-def edge_diagnostics(
-    model: DAFTWorldModel, arrays: dict[str, np.ndarray], episodes: int, context: int, horizon: int, spec: DataSpec
-) -> dict[str, float]:
+def edge_diagnostics(model: DAFTWorldModel, ep: dict[str, torch.Tensor], context: int, horizon: int, spec: DataSpec) -> dict[str, float]:
     """A step-2.2 model's open loop with the true contacts as edges and with none, and the F1 of its prior's
     open-loop edges against the true contacts and against the contacts of its own predicted positions."""
-    ep = held_out(arrays, episodes, context, horizon)
-    core, classes, valid = model.core, ep["classes"][:, 0], ep["valid"][:, 0]
+    core, classes, valid = model.core, ep["classes"][:, context], ep["valid"][:, context]
     window = slice(context, context + horizon)
     pairs = transition_pairs(ep["valid"][:, context : context + horizon + 1])  # (E, H, K, K)
     contacts = ep["contacts"][:, window] & pairs
@@ -144,14 +140,14 @@ def run_seed(seed: int, args: argparse.Namespace) -> dict[str, dict[str, float]]
             continue
         ckpts[f"{architecture.upper()} baseline"] = trained(lambda: BaselineLearning(data.data_spec, architecture), data,
                                                             args.steps2 + args.steps3, out / architecture, seed, args.resume)
-    results = {name: {split: prediction_error(DAFTWorldModel.load(ckpt), arrays, args.test_episodes, args.context,
-                                              args.horizon, data.spec)
-                      for split, arrays in test_arrays.items()}
+    test = {split: held_out(arrays, args.test_episodes, args.context, args.horizon) for split, arrays in test_arrays.items()}
+    results = {name: {split: prediction_error(DAFTWorldModel.load(ckpt), ep, args.context, args.horizon, data.spec)
+                      for split, ep in test.items()}
                for name, ckpt in ckpts.items()}
     if "DAFT" in ckpts:
         model = DAFTWorldModel.load(ckpts["DAFT"])
-        results["DAFT edges"] = {split: edge_diagnostics(model, arrays, args.test_episodes, args.context, args.horizon, data.spec)
-                                 for split, arrays in test_arrays.items()}
+        results["DAFT edges"] = {split: edge_diagnostics(model, ep, args.context, args.horizon, data.spec)
+                                 for split, ep in test.items()}
     return results
 
 

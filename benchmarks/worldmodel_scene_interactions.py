@@ -1,13 +1,16 @@
-"""Step 2.2 on a simulator's scenes, symbolic mode: interaction edges against the simulator's contacts, theta
-against the hidden masses (and frictions).
+"""Step 2.2 on a simulator's scenes, symbolic or pixel mode: interaction edges against the simulator's contacts,
+theta against the hidden masses (and frictions), and the open-loop error of DAFT, its ablations and two baselines.
 
-    python benchmarks/worldmodel_scene_interactions.py --single S.h5 --multi M.h5 --test T.h5 \\
+    python benchmarks/worldmodel_scene_interactions.py --single S.h5 --multi M.h5 --test T.h5 [T2.h5 ...] \\
         --attributes x y z colour --hidden mass --seeds 0 [--out outputs/benchmarks/scene_interactions]
+    python benchmarks/worldmodel_scene_interactions.py --features slots --single ES.h5 --multi EM.h5 --test ET.h5 \\
+        --hidden mass friction --theta-dim 2      # pixel mode, on files written by `daft-perception encode`
 
 Per seed: step 1 on the single-object file and step 2.1 on the multi-object file (``worldmodel_recovery.chain``)
-on ``--attributes`` only, so that the hidden attributes can reach the model only as its latent parameters theta;
-then step 2.2 on the multi-object file. On every held-out episode, ``DAFTWorldModel.infer`` gives theta and the
-interaction edges from that episode alone:
+on ``--attributes`` only, so that the hidden attributes can reach the model only as its latent parameters theta
+(pixel mode: on the slots ``--features``, each slot an object, the ground truth following the object it was
+matched to); then step 2.2 on the multi-object file. On every episode of each ``--test`` file,
+``DAFTWorldModel.infer`` gives theta and the interaction edges from that episode alone:
 
 - interaction-edge F1 of the posterior edges against the file's ``contacts``, pooled over pairs and steps, and
   the all-ones graph's (every pair that exists interacts);
@@ -15,8 +18,15 @@ interaction edges from that episode alone:
   it the linear reference of ``worldmodel_interactions.py`` (a least-squares read-out from the observed
   attributes' trajectory statistics, fitted on the multi-object file with the true values).
 
-Prints a markdown table and writes ``results_<seeds>.json``; ``--resume`` reuses the step-1, step-2.1 and step-2.2
-checkpoints already in ``--out`` and continues those a kill left unfinished.
+Prediction (``--models``): the models of ``worldmodel_comparison.py`` trained on the same files (the step-2.2
+ablations on the same step 2.1, "no class templates" from its own step 1, the GNN and MLP baselines on the
+multi-object file for as many steps as steps 2.1 and 2.2 together), and the step-2.1 model (no interactions).
+Each sees the first ``--context`` steps of a test episode (step-2.2 models infer theta from them) and predicts the
+next ``--horizon`` states open loop; the error is that of the last state in the multi-object file's standard
+deviations, beside that of predicting no change.
+
+Prints markdown tables and writes ``results_<seeds>.json``; ``--resume`` reuses the checkpoints already in
+``--out`` and continues those a kill left unfinished.
 """
 
 from __future__ import annotations
@@ -28,49 +38,73 @@ from pathlib import Path
 import h5py
 import numpy as np
 import torch
+from worldmodel_comparison import ABLATIONS, final_error, prediction_error
 from worldmodel_interactions import linear_reference, trajectory_features
 from worldmodel_recovery import chain, trained
 
 from worldmodel.api import DAFTWorldModel
-from worldmodel.datamodule import SymbolicTrajectoryData
+from worldmodel.baselines import BaselineLearning
+from worldmodel.datamodule import SymbolicTrajectoryData, read_arrays
 from worldmodel.interactions import transition_pairs
 from worldmodel.metrics import interaction_f1, theta_correlation
 from worldmodel.training_interactions import InteractionLearning
 
+STEP21 = "step 2.1 (no interactions)"
+MODELS = (STEP21, *ABLATIONS, "no class templates", "GNN baseline", "MLP baseline")
+EPISODE_KEYS = ("objects", "valid", "classes", "actions", "contacts", "hidden")
 
-def episodes(path: str, attributes: list[str], hidden: list[str]) -> list[dict[str, np.ndarray]]:
-    """The file's episodes: observed ``objects`` (T + 1, K, n), ``hidden`` (K, h) at the first frame, ``valid``
-    (T + 1, K), ``classes`` (K,) and ``contacts`` (T, K, K) of each transition."""
+
+def hidden_values(f: h5py.File, hidden: list[str], slots: bool) -> torch.Tensor:
+    """The hidden attributes (N, K, h) of each object, or in pixel mode of the object each slot was matched to
+    (NaN for a slot matched to none)."""
+    names = json.loads(f.attrs["attribute_names"])
+    missing = [a for a in hidden if a not in names]
+    if missing:
+        raise ValueError(f"{f.filename} has no attribute {missing}; it has {names}")
+    values = torch.from_numpy(f["objects"][()][..., [names.index(a) for a in hidden]])  # (N, O, h)
+    if not slots:
+        return values
+    matched = torch.from_numpy(f["matched_objects"][()])  # (N, K)
+    gathered = torch.gather(values, 1, matched.clamp_min(0)[..., None].expand(-1, -1, len(hidden)))
+    return torch.where((matched >= 0)[..., None], gathered, torch.nan)
+
+
+def episodes(path: str, data_options: dict, hidden: list[str]) -> list[dict[str, torch.Tensor]]:
+    """The file's episodes as the model reads them, each a dict of ``EPISODE_KEYS`` per frame (T + 1, ...):
+    ``objects`` (T + 1, K, S), ``valid``, ``classes`` (T + 1, K), ``actions``, ``contacts`` (T + 1, K, K) and
+    ``hidden`` (T + 1, K, h); the last frame's action and contacts belong to no transition."""
+    features_key = data_options.get("features_key")
+    arrays, _, _ = read_arrays(path, data_options.get("attributes"), features_key, data_options.get("attribute_dim", 1),
+                               contacts=True)
     with h5py.File(path, "r") as f:
-        names = json.loads(f.attrs["attribute_names"])
-        missing = [a for a in attributes + hidden if a not in names]
-        if missing:
-            raise ValueError(f"{path} has no attribute {missing}; it has {names}")
-        objects, valid, classes, contacts = (f[k][()] for k in ("objects", "valid", "classes", "contacts"))
+        arrays["hidden"] = hidden_values(f, hidden, features_key is not None)
         ends = f["episode_ends"][()]
-    observed, secret = [names.index(a) for a in attributes], [names.index(a) for a in hidden]
-    return [{"objects": objects[a:b][..., observed], "hidden": objects[a][:, secret], "valid": valid[a:b],
-             "classes": classes[a], "contacts": contacts[a : b - 1]}
-            for a, b in zip(np.concatenate([[0], ends[:-1]]), ends)]
+    return [{key: arrays[key][a:b] for key in EPISODE_KEYS} for a, b in zip(np.concatenate([[0], ends[:-1]]), ends)]
 
 
-def present(eps: list[dict[str, np.ndarray]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(trajectory_features (n, F), hidden values (n, h), class (n,))`` of the objects present at the start."""
-    rows = [(trajectory_features(e["objects"])[e["valid"][0]], e["hidden"][e["valid"][0]], e["classes"][e["valid"][0]])
-            for e in eps]
+def known(e: dict[str, torch.Tensor]) -> torch.Tensor:
+    """(K,) the objects present at an episode's start whose hidden values are known (pixel mode: matched slots)."""
+    return e["valid"][0] & e["hidden"][0].isfinite().all(-1)
+
+
+def present(eps: list[dict[str, torch.Tensor]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(trajectory_features (n, F), hidden values (n, h), class (n,))`` of the ``known`` objects."""
+    rows = [(trajectory_features(e["objects"].numpy())[known(e)], e["hidden"][0][known(e)].numpy(),
+             e["classes"][0][known(e)].numpy()) for e in eps]
     return tuple(np.concatenate(parts) for parts in zip(*rows))
 
 
-def scores(model: DAFTWorldModel, eps: list[dict[str, np.ndarray]], train: list[dict[str, np.ndarray]],
-           hidden: list[str]) -> dict:
+def recovery(model: DAFTWorldModel, eps: list[dict[str, torch.Tensor]], train: list[dict[str, torch.Tensor]],
+             hidden: list[str]) -> dict:
+    """Edge F1 against the contacts and theta correlation with the hidden values, each episode its own scene."""
     thetas, edges, contacts, masks = [], [], [], []
     for e in eps:
-        valid = torch.from_numpy(e["valid"])
-        found = model.infer(torch.from_numpy(e["objects"])[None], torch.from_numpy(e["classes"]), valid[None])
-        thetas.append(found.theta[valid[0]].numpy())
+        first = e["valid"].to(torch.int64).argmax(0)  # (K,) a slot's first present frame (pixel mode: slots come and go)
+        found = model.infer(e["objects"][None], e["classes"].gather(0, first[None])[0], e["valid"][None])
+        thetas.append(found.theta[known(e)].numpy())
         edges.append(found.edges[0].flatten())
-        contacts.append(torch.from_numpy(e["contacts"]).flatten())
-        masks.append(transition_pairs(valid[None])[0].flatten())
+        contacts.append(e["contacts"][:-1].flatten())
+        masks.append(transition_pairs(e["valid"][None])[0].flatten())
     edges, contacts, masks = torch.cat(edges), torch.cat(contacts), torch.cat(masks)
     features, truth, classes = present(eps)
     train_features, train_truth, train_classes = present(train)
@@ -83,28 +117,96 @@ def scores(model: DAFTWorldModel, eps: list[dict[str, np.ndarray]], train: list[
                                  for i, name in enumerate(hidden)}}
 
 
-def run_seed(seed: int, args: argparse.Namespace) -> dict:
-    out = args.out / f"seed{seed}"
+def stacked(eps: list[dict[str, torch.Tensor]], length: int, path: str) -> dict[str, torch.Tensor]:
+    """The first ``length`` frames of every episode that has them, stacked (E, length, ...)."""
+    long = [e for e in eps if len(e["objects"]) >= length]
+    if not long:
+        raise ValueError(f"{path}: no episode has the {length} frames --context + --horizon + 1 need")
+    return {key: torch.stack([e[key][:length] for e in long]) for key in EPISODE_KEYS}
+
+
+def train_models(args: argparse.Namespace, out: Path, seed: int, data_options: dict) -> tuple[dict[str, Path], dict]:
+    """Checkpoints by model name (``DAFT`` always), and the step-2.1 model's binding accuracy and errors."""
     step1_options = {"sparsity_weight": args.sparsity, "sparsity_warmup": args.warmup}
-    ckpt2, step21 = chain(args.single, args.multi, args.test, out, seed, args.steps1, args.steps2, {"attributes": args.attributes},
-                          step1_options, window=args.eval_window, resume=args.resume)
-    data = SymbolicTrajectoryData(args.multi, window=args.window, batch_size=64, attributes=args.attributes,
-                                  val_fraction=0.0)
-    ckpt3 = trained(lambda: InteractionLearning(data.data_spec, str(ckpt2), theta_dim=args.theta_dim), data, args.steps3,
-                    out / "step22", seed, args.resume)
-    model = DAFTWorldModel.load(ckpt3)
+    data3 = SymbolicTrajectoryData(args.multi, window=args.window, batch_size=64, val_fraction=0.0, **data_options)
+
+    def step22(step2: Path, directory: Path, switches: dict) -> Path:
+        return trained(lambda: InteractionLearning(data3.data_spec, str(step2), theta_dim=args.theta_dim, **switches),
+                       data3, args.steps3, directory, seed, args.resume)
+
+    def daft_chain(root: Path, options: dict) -> tuple[Path, dict]:
+        return chain(args.single, args.multi, args.test[0], root, seed, args.steps1, args.steps2, data_options, options,
+                     window=args.eval_window, resume=args.resume)
+
+    step2, step21 = daft_chain(out, step1_options)
+    ckpts = {STEP21: step2}
+    for name, switches in ABLATIONS.items():
+        if name == "DAFT" or name in args.models:
+            ckpts[name] = step22(step2, out / ("step22" if name == "DAFT" else f"step22_{name.replace(' ', '_')}"), switches)
+    if "no class templates" in args.models:
+        flat, _ = daft_chain(out / "flat", step1_options | {"template_factorisation": False})
+        ckpts["no class templates"] = step22(flat, out / "flat" / "step22", {})
+    data = SymbolicTrajectoryData(args.multi, window=1, batch_size=256, val_fraction=0.0, **data_options)
+    slots = max(read_arrays(p, data_options.get("attributes"), data_options.get("features_key"),
+                            data_options.get("attribute_dim", 1))[0]["valid"].shape[-1] for p in (args.multi, *args.test))
+    for architecture in ("gnn", "mlp"):
+        if f"{architecture.upper()} baseline" in args.models:
+            options = {"max_objects": slots} if architecture == "mlp" else {}
+            ckpts[f"{architecture.upper()} baseline"] = trained(
+                lambda: BaselineLearning(data.data_spec, architecture, **options), data, args.steps2 + args.steps3,
+                out / architecture, seed, args.resume)
+    return ckpts, step21
+
+
+def run_seed(seed: int, args: argparse.Namespace, data_options: dict) -> dict:
+    out = args.out / f"seed{seed}"
+    ckpts, step21 = train_models(args, out, seed, data_options)
+    model = DAFTWorldModel.load(ckpts["DAFT"])
     model.graphs().save(out / "learned_graphs.json")
-    test, train = episodes(args.test, args.attributes, args.hidden), episodes(args.multi, args.attributes, args.hidden)
-    return {"seed": seed, "binding_acc": step21["binding_acc"], **scores(model, test, train, args.hidden)}
+    train = episodes(args.multi, data_options, args.hidden)
+    spec = SymbolicTrajectoryData(args.multi, window=1, val_fraction=0.0, **data_options).spec
+    result = {"seed": seed, "binding_acc": step21["binding_acc"], "recovery": {}, "prediction": {}}
+    for path in args.test:
+        eps = episodes(path, data_options, args.hidden)
+        result["recovery"][path] = recovery(model, eps, train, args.hidden)
+        ep = stacked(eps, args.context + args.horizon + 1, path)
+        errors = {"no change": final_error(ep["objects"][:, args.context], ep, args.context, args.horizon, spec)}
+        for name, ckpt in ckpts.items():
+            errors[name] = prediction_error(DAFTWorldModel.load(ckpt), ep, args.context, args.horizon, spec)
+        result["prediction"][path] = errors
+    return result
+
+
+def print_tables(results: list[dict], args: argparse.Namespace) -> None:
+    print("| seed | test file | binding acc | edge F1 / all ones | "
+          + " | ".join(f"theta vs {h} per class (linear reference)" for h in args.hidden)
+          + " |\n|---|---|---|---|" + "---|" * len(args.hidden))
+    for r in results:
+        for path, found in r["recovery"].items():
+            cells = [" / ".join(f"{v:.2f}" for v in found["theta_corr"][h].values()) + " ("
+                     + " / ".join(f"{v:.2f}" for v in found["linear_reference"][h].values()) + ")" for h in args.hidden]
+            print(f"| {r['seed']} | {Path(path).name} | {r['binding_acc']:.3f} | {found['edge_f1']:.3f} / "
+                  f"{found['edge_f1_all_ones']:.3f} | " + " | ".join(cells) + " |")
+    print(f"\n{args.horizon}-step open-loop error after {args.context} observed steps (standardised MSE), "
+          f"seeds {args.seeds}\n\n| model | " + " | ".join(Path(p).name for p in args.test) + " |\n|---|"
+          + "---|" * len(args.test))
+    for name in results[0]["prediction"][args.test[0]]:
+        cells = [" / ".join(f"{r['prediction'][p][name]:.3f}" for r in results) for p in args.test]
+        print(f"| {name} | " + " | ".join(cells) + " |")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--single", required=True, help="single-object trajectory file (step 1)")
     parser.add_argument("--multi", required=True, help="multi-object trajectory file (steps 2.1 and 2.2)")
-    parser.add_argument("--test", required=True, help="held-out multi-object file")
-    parser.add_argument("--attributes", nargs="+", required=True, help="the attributes the model observes")
+    parser.add_argument("--test", nargs="+", required=True, help="held-out multi-object files (the first also scores step 2.1)")
+    mode = parser.add_mutually_exclusive_group(required=True)
+    mode.add_argument("--attributes", nargs="+", help="symbolic mode: the attributes the model observes")
+    mode.add_argument("--features", metavar="KEY", help="pixel mode: the per-slot features of `daft-perception encode` files")
+    parser.add_argument("--attribute-dim", type=int, default=4, help="numbers per attribute in pixel mode")
     parser.add_argument("--hidden", nargs="+", required=True, help="attributes to compare theta with (not observed)")
+    parser.add_argument("--models", nargs="*", choices=MODELS, default=list(MODELS), metavar="NAME",
+                        help=f"models to train and score besides DAFT, of {MODELS}")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--out", type=Path, default=Path("outputs/benchmarks/scene_interactions"))
     parser.add_argument("--steps1", type=int, default=1500)
@@ -114,20 +216,19 @@ def main() -> None:
     parser.add_argument("--warmup", type=int, default=1500, help="sparsity warm-up steps of step 1")
     parser.add_argument("--window", type=int, default=8, help="training window of step 2.2")
     parser.add_argument("--eval-window", type=int, default=10, help="open-loop steps of the step-2.1 evaluation")
+    parser.add_argument("--context", type=int, default=10, help="observed steps before the open-loop prediction")
+    parser.add_argument("--horizon", type=int, default=10)
     parser.add_argument("--theta-dim", type=int, default=1)
     parser.add_argument("--resume", action="store_true", help="reuse the checkpoints already in --out, continuing those a kill left unfinished")
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
-    if set(args.attributes) & set(args.hidden):
+    if set(args.attributes or []) & set(args.hidden):
         parser.error(f"an attribute cannot be both observed and hidden: {sorted(set(args.attributes) & set(args.hidden))}")
+    data_options = ({"attributes": args.attributes} if args.features is None
+                    else {"features_key": args.features, "attribute_dim": args.attribute_dim})
     torch.set_num_threads(args.threads)
-    results = [run_seed(seed, args) for seed in args.seeds]
-    print("| seed | binding acc | edge F1 / all ones | " + " | ".join(f"theta vs {h} per class (linear reference)" for h in args.hidden)
-          + " |\n|---|---|---|" + "---|" * len(args.hidden))
-    for r in results:
-        cells = [" / ".join(f"{v:.2f}" for v in r["theta_corr"][h].values()) + " ("
-                 + " / ".join(f"{v:.2f}" for v in r["linear_reference"][h].values()) + ")" for h in args.hidden]
-        print(f"| {r['seed']} | {r['binding_acc']:.3f} | {r['edge_f1']:.3f} / {r['edge_f1_all_ones']:.3f} | " + " | ".join(cells) + " |")
+    results = [run_seed(seed, args, data_options) for seed in args.seeds]
+    print_tables(results, args)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / f"results_{'_'.join(map(str, args.seeds))}.json").write_text(json.dumps(results, indent=1))
 
