@@ -72,14 +72,15 @@ def fit(module: L.LightningModule, data: SymbolicTrajectoryData, steps: int, ckp
     """Train for ``steps`` optimiser steps (no validation), continuing from ``ckpt_path`` when given; keep the
     last checkpoint and return its path."""
     L.seed_everything(seed, verbose=False)
-    # no version counter: a fresh fit replaces an old last.ckpt, which is what --resume looks for
-    checkpoint = L.pytorch.callbacks.ModelCheckpoint(dirpath=ckpt_dir, save_last=True, save_top_k=0, enable_version_counter=False)
+    # Lightning writes save_last only beside a top-k save, so the one kept "top-k" file (no monitor: the latest,
+    # at every epoch end) is last.ckpt itself, what --resume looks for; no version counter: a fresh fit replaces it
+    checkpoint = L.pytorch.callbacks.ModelCheckpoint(dirpath=ckpt_dir, filename="last", save_top_k=1, enable_version_counter=False)
     trainer = L.Trainer(
         max_steps=steps, logger=False, callbacks=[checkpoint], enable_progress_bar=False,
         enable_model_summary=False, gradient_clip_val=1.0, limit_val_batches=0,
     )
     trainer.fit(module, data, ckpt_path=ckpt_path, weights_only=True if ckpt_path else None)
-    return Path(checkpoint.last_model_path)
+    return Path(checkpoint.best_model_path)
 
 
 def trained(make_module: Callable[[], L.LightningModule], data, steps: int, ckpt_dir: Path, seed: int, resume: bool) -> Path:
