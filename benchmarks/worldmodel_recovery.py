@@ -89,7 +89,10 @@ def trained(make_module: Callable[[], L.LightningModule], data, steps: int, ckpt
     last = ckpt_dir / "last.ckpt"
     if not (resume and last.exists()):
         return fit(make_module(), data, steps, ckpt_dir, seed)
-    done = torch.load(last, map_location="cpu", weights_only=True)["global_step"]
+    try:  # a kill while Lightning rewrote it (each epoch, in place) can leave it truncated
+        done = torch.load(last, map_location="cpu", weights_only=True)["global_step"]
+    except (RuntimeError, EOFError, KeyError) as error:
+        raise SystemExit(f"{last}: unreadable checkpoint ({type(error).__name__}); delete it to fit that step again") from error
     if done > steps:
         print(f"{last}: reusing a fit of {done} steps, more than the {steps} asked for", flush=True)
     if done >= steps:

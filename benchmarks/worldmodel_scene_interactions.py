@@ -47,10 +47,11 @@ from worldmodel.baselines import BaselineLearning
 from worldmodel.datamodule import SymbolicTrajectoryData, read_arrays
 from worldmodel.interactions import transition_pairs
 from worldmodel.metrics import interaction_f1, theta_correlation
+from worldmodel.spec import DataSpec
 from worldmodel.training_interactions import InteractionLearning
 
 STEP21 = "step 2.1 (no interactions)"
-MODELS = (STEP21, *ABLATIONS, "no class templates", "GNN baseline", "MLP baseline")
+MODELS = (*(name for name in ABLATIONS if name != "DAFT"), "no class templates", "GNN baseline", "MLP baseline")  # besides DAFT and step 2.1
 EPISODE_KEYS = ("objects", "valid", "classes", "actions", "contacts", "hidden")
 
 
@@ -125,8 +126,9 @@ def stacked(eps: list[dict[str, torch.Tensor]], length: int, path: str) -> dict[
     return {key: torch.stack([e[key][:length] for e in long]) for key in EPISODE_KEYS}
 
 
-def train_models(args: argparse.Namespace, out: Path, seed: int, data_options: dict) -> tuple[dict[str, Path], dict]:
-    """Checkpoints by model name (``DAFT`` always), and the step-2.1 model's binding accuracy and errors."""
+def train_models(args: argparse.Namespace, out: Path, seed: int, data_options: dict) -> tuple[dict[str, Path], dict, DataSpec]:
+    """Checkpoints by model name (``DAFT`` and step 2.1 always), the step-2.1 model's binding accuracy and errors,
+    and the multi-object data's spec (the one scale of every model's errors)."""
     step1_options = {"sparsity_weight": args.sparsity, "sparsity_warmup": args.warmup}
     data3 = SymbolicTrajectoryData(args.multi, window=args.window, batch_size=64, val_fraction=0.0, **data_options)
 
@@ -147,24 +149,27 @@ def train_models(args: argparse.Namespace, out: Path, seed: int, data_options: d
         flat, _ = daft_chain(out / "flat", step1_options | {"template_factorisation": False})
         ckpts["no class templates"] = step22(flat, out / "flat" / "step22", {})
     data = SymbolicTrajectoryData(args.multi, window=1, batch_size=256, val_fraction=0.0, **data_options)
-    slots = max(read_arrays(p, data_options.get("attributes"), data_options.get("features_key"),
-                            data_options.get("attribute_dim", 1))[0]["valid"].shape[-1] for p in (args.multi, *args.test))
     for architecture in ("gnn", "mlp"):
         if f"{architecture.upper()} baseline" in args.models:
-            options = {"max_objects": slots} if architecture == "mlp" else {}
+            options = {"max_objects": max_objects(args, data_options)} if architecture == "mlp" else {}
             ckpts[f"{architecture.upper()} baseline"] = trained(
                 lambda: BaselineLearning(data.data_spec, architecture, **options), data, args.steps2 + args.steps3,
                 out / architecture, seed, args.resume)
-    return ckpts, step21
+    return ckpts, step21, data.spec
+
+
+def max_objects(args: argparse.Namespace, data_options: dict) -> int:
+    """The most objects (pixel mode: slots) of any training or test file: the MLP baseline's fixed slot count."""
+    return max(read_arrays(path, data_options.get("attributes"), data_options.get("features_key"),
+                           data_options.get("attribute_dim", 1))[0]["valid"].shape[-1] for path in (args.multi, *args.test))
 
 
 def run_seed(seed: int, args: argparse.Namespace, data_options: dict) -> dict:
     out = args.out / f"seed{seed}"
-    ckpts, step21 = train_models(args, out, seed, data_options)
+    ckpts, step21, spec = train_models(args, out, seed, data_options)
     model = DAFTWorldModel.load(ckpts["DAFT"])
     model.graphs().save(out / "learned_graphs.json")
     train = episodes(args.multi, data_options, args.hidden)
-    spec = SymbolicTrajectoryData(args.multi, window=1, val_fraction=0.0, **data_options).spec
     result = {"seed": seed, "binding_acc": step21["binding_acc"], "recovery": {}, "prediction": {}}
     for path in args.test:
         eps = episodes(path, data_options, args.hidden)
@@ -206,7 +211,7 @@ def main() -> None:
     parser.add_argument("--attribute-dim", type=int, default=4, help="numbers per attribute in pixel mode")
     parser.add_argument("--hidden", nargs="+", required=True, help="attributes to compare theta with (not observed)")
     parser.add_argument("--models", nargs="*", choices=MODELS, default=list(MODELS), metavar="NAME",
-                        help=f"models to train and score besides DAFT, of {MODELS}")
+                        help=f"models to train and score besides DAFT and step 2.1, of {MODELS}")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--out", type=Path, default=Path("outputs/benchmarks/scene_interactions"))
     parser.add_argument("--steps1", type=int, default=1500)
