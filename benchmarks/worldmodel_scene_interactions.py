@@ -118,11 +118,9 @@ def recovery(model: DAFTWorldModel, eps: list[dict[str, torch.Tensor]], train: l
                                  for i, name in enumerate(hidden)}}
 
 
-def stacked(eps: list[dict[str, torch.Tensor]], length: int, path: str) -> dict[str, torch.Tensor]:
+def stacked(eps: list[dict[str, torch.Tensor]], length: int) -> dict[str, torch.Tensor]:
     """The first ``length`` frames of every episode that has them, stacked (E, length, ...)."""
     long = [e for e in eps if len(e["objects"]) >= length]
-    if not long:
-        raise ValueError(f"{path}: no episode has the {length} frames --context + --horizon + 1 need")
     return {key: torch.stack([e[key][:length] for e in long]) for key in EPISODE_KEYS}
 
 
@@ -174,7 +172,7 @@ def run_seed(seed: int, args: argparse.Namespace, data_options: dict) -> dict:
     for path in args.test:
         eps = episodes(path, data_options, args.hidden)
         result["recovery"][path] = recovery(model, eps, train, args.hidden)
-        ep = stacked(eps, args.context + args.horizon + 1, path)
+        ep = stacked(eps, args.context + args.horizon + 1)
         errors = {"no change": final_error(ep["objects"][:, args.context], ep, args.context, args.horizon, spec)}
         for name, ckpt in ckpts.items():
             errors[name] = prediction_error(DAFTWorldModel.load(ckpt), ep, args.context, args.horizon, spec)
@@ -229,6 +227,12 @@ def main() -> None:
     args = parser.parse_args()
     if set(args.attributes or []) & set(args.hidden):
         parser.error(f"an attribute cannot be both observed and hidden: {sorted(set(args.attributes) & set(args.hidden))}")
+    for path in args.test:  # before hours of training, not after
+        with h5py.File(path, "r") as f:
+            longest = int(np.diff(f["episode_ends"][()], prepend=0).max())
+        if longest < args.context + args.horizon + 1:
+            parser.error(f"{path}: its longest episode has {longest} frames, fewer than --context + --horizon + 1 = "
+                         f"{args.context + args.horizon + 1}")
     data_options = ({"attributes": args.attributes} if args.features is None
                     else {"features_key": args.features, "attribute_dim": args.attribute_dim})
     torch.set_num_threads(args.threads)
