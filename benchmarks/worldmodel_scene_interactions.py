@@ -124,9 +124,12 @@ def stacked(eps: list[dict[str, torch.Tensor]], length: int) -> dict[str, torch.
     return {key: torch.stack([e[key][:length] for e in long]) for key in EPISODE_KEYS}
 
 
-def train_models(args: argparse.Namespace, out: Path, seed: int, data_options: dict) -> tuple[dict[str, Path], dict, DataSpec]:
+def train_models(
+    args: argparse.Namespace, out: Path, seed: int, data_options: dict, max_objects: int
+) -> tuple[dict[str, Path], dict, DataSpec]:
     """Checkpoints by model name (``DAFT`` and step 2.1 always), the step-2.1 model's binding accuracy and errors,
-    and the multi-object data's spec (the one scale of every model's errors)."""
+    and the multi-object data's spec (the one scale of every model's errors). ``max_objects``: the MLP baseline's
+    fixed slot count, the most objects (pixel mode: slots) of any file."""
     step1_options = {"sparsity_weight": args.sparsity, "sparsity_warmup": args.warmup}
     data3 = SymbolicTrajectoryData(args.multi, window=args.window, batch_size=64, val_fraction=0.0, **data_options)
 
@@ -149,28 +152,23 @@ def train_models(args: argparse.Namespace, out: Path, seed: int, data_options: d
     data = SymbolicTrajectoryData(args.multi, window=1, batch_size=256, val_fraction=0.0, **data_options)
     for architecture in ("gnn", "mlp"):
         if f"{architecture.upper()} baseline" in args.models:
-            options = {"max_objects": max_objects(args, data_options)} if architecture == "mlp" else {}
+            options = {"max_objects": max_objects} if architecture == "mlp" else {}
             ckpts[f"{architecture.upper()} baseline"] = trained(
                 lambda: BaselineLearning(data.data_spec, architecture, **options), data, args.steps2 + args.steps3,
                 out / architecture, seed, args.resume)
     return ckpts, step21, data.spec
 
 
-def max_objects(args: argparse.Namespace, data_options: dict) -> int:
-    """The most objects (pixel mode: slots) of any training or test file: the MLP baseline's fixed slot count."""
-    return max(read_arrays(path, data_options.get("attributes"), data_options.get("features_key"),
-                           data_options.get("attribute_dim", 1))[0]["valid"].shape[-1] for path in (args.multi, *args.test))
-
-
-def run_seed(seed: int, args: argparse.Namespace, data_options: dict) -> dict:
+def run_seed(seed: int, args: argparse.Namespace, data_options: dict, files: dict[str, list[dict[str, torch.Tensor]]]) -> dict:
+    """Train (or reuse) one seed's models and score them on ``files``, the ``episodes`` of every file by path."""
     out = args.out / f"seed{seed}"
-    ckpts, step21, spec = train_models(args, out, seed, data_options)
+    ckpts, step21, spec = train_models(args, out, seed, data_options, max(eps[0]["valid"].shape[-1] for eps in files.values()))
     model = DAFTWorldModel.load(ckpts["DAFT"])
     model.graphs().save(out / "learned_graphs.json")
-    train = episodes(args.multi, data_options, args.hidden)
+    train = files[args.multi]
     result = {"seed": seed, "binding_acc": step21["binding_acc"], "recovery": {}, "prediction": {}}
     for path in args.test:
-        eps = episodes(path, data_options, args.hidden)
+        eps = files[path]
         result["recovery"][path] = recovery(model, eps, train, args.hidden)
         ep = stacked(eps, args.context + args.horizon + 1)
         errors = {"no change": final_error(ep["objects"][:, args.context], ep, args.context, args.horizon, spec)}
@@ -236,7 +234,11 @@ def main() -> None:
     data_options = ({"attributes": args.attributes} if args.features is None
                     else {"features_key": args.features, "attribute_dim": args.attribute_dim})
     torch.set_num_threads(args.threads)
-    results = [run_seed(seed, args, data_options) for seed in args.seeds]
+    try:  # read once, and before any training: a wrong attribute or file fails here
+        files = {path: episodes(path, data_options, args.hidden) for path in (args.multi, *args.test)}
+    except (OSError, ValueError) as error:
+        parser.error(str(error))
+    results = [run_seed(seed, args, data_options, files) for seed in args.seeds]
     print_tables(results, args)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / f"results_{'_'.join(map(str, args.seeds))}.json").write_text(json.dumps(results, indent=1))
