@@ -173,11 +173,12 @@ def add_step1_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--steps2", type=int, default=500, help="optimiser steps of step 2.1")
     parser.add_argument("--sparsity1", type=float, default=0.005, help="step-1 mask sparsity weight (as worldmodel_recovery.py)")
     parser.add_argument("--warmup1", type=int, default=1500, help="step-1 sparsity warm-up steps (as worldmodel_recovery.py)")
+    parser.add_argument("--residual", action="store_true", help="predictors output each attribute's change (ClassLearning)")
 
 
 def class_learning(data_spec: dict, args: argparse.Namespace, **switches) -> ClassLearning:
     """A step-1 module with the sparsity options of ``add_step1_arguments``."""
-    return ClassLearning(data_spec, sparsity_weight=args.sparsity1, sparsity_warmup=args.warmup1, **switches)
+    return ClassLearning(data_spec, sparsity_weight=args.sparsity1, sparsity_warmup=args.warmup1, residual=args.residual, **switches)
 
 
 def run_seed(seed: int, args: argparse.Namespace) -> dict:

@@ -152,7 +152,7 @@ def synthetic(seed: int, args: argparse.Namespace) -> dict:
         if not (args.resume and Path(files[name]).exists()):
             write_hdf5(files[name], world, world.generate(episodes, 30, objects, data_seed, max_objects=4), data_seed)
     ckpt, scores = chain(files["single"], files["multi"], files["test"], out, seed, args.steps1, args.steps2, {},
-                         {"sparsity_weight": args.sparsity, "sparsity_warmup": args.warmup}, resume=args.resume)
+                         {"sparsity_weight": args.sparsity, "sparsity_warmup": args.warmup, "residual": args.residual}, resume=args.resume)
     model = DAFTWorldModel.load(ckpt)
     model.graphs().save(out / "learned_graphs.json")
     save_figure(model.graphs(), out / "learned_graphs.png", world.graphs())
@@ -170,6 +170,7 @@ def main() -> None:
     parser.add_argument("--steps2", type=int, default=3000, help="optimiser steps of step 2.1")
     parser.add_argument("--sparsity", type=float, default=0.005)
     parser.add_argument("--warmup", type=int, default=1500, help="sparsity warm-up steps of step 1")
+    parser.add_argument("--residual", action="store_true", help="predictors output each attribute's change (ClassLearning)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--eval-window", type=int, default=10,
                         help="open-loop steps of the scene evaluation (at most the shortest test episode)")
@@ -214,7 +215,7 @@ def main() -> None:
         for seed in args.seeds:
             out = args.out / (f"{scene}_seed{seed}" if features is None else f"{scene}_{features}_seed{seed}")
             ckpt, scores = chain(*files, out, seed, args.steps1, args.steps2, data_options,
-                                 {"sparsity_weight": args.sparsity, "sparsity_warmup": args.warmup}, args.eval_window,
+                                 {"sparsity_weight": args.sparsity, "sparsity_warmup": args.warmup, "residual": args.residual}, args.eval_window,
                                  args.resume)
             learned = DAFTWorldModel.load(ckpt).graphs()
             learned.save(out / "learned_graphs.json")

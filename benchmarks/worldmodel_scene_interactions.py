@@ -130,7 +130,7 @@ def train_models(
     """Checkpoints by model name (``DAFT`` and step 2.1 always), the step-2.1 model's binding accuracy and errors,
     and the multi-object data's spec (the one scale of every model's errors). ``max_objects``: the MLP baseline's
     fixed slot count, the most objects (pixel mode: slots) of any file."""
-    step1_options = {"sparsity_weight": args.sparsity, "sparsity_warmup": args.warmup}
+    step1_options = {"sparsity_weight": args.sparsity, "sparsity_warmup": args.warmup, "residual": args.residual}
     data3 = SymbolicTrajectoryData(args.multi, window=args.window, batch_size=64, val_fraction=0.0, **data_options)
 
     def step22(step2: Path, directory: Path, switches: dict) -> Path:
@@ -215,6 +215,7 @@ def main() -> None:
     parser.add_argument("--steps3", type=int, default=1500)
     parser.add_argument("--sparsity", type=float, default=0.005, help="step-1 mask sparsity weight")
     parser.add_argument("--warmup", type=int, default=1500, help="sparsity warm-up steps of step 1")
+    parser.add_argument("--residual", action="store_true", help="predictors output each attribute's change (ClassLearning)")
     parser.add_argument("--window", type=int, default=8, help="training window of step 2.2")
     parser.add_argument("--eval-window", type=int, default=10, help="open-loop steps of the step-2.1 evaluation")
     parser.add_argument("--context", type=int, default=10, help="observed steps before the open-loop prediction")

@@ -68,8 +68,8 @@ def test_without_latent_parameters_theta_is_zero_and_reaches_nothing():
     assert torch.equal(given.states, out.states)  # the theta mask is off for good
 
 
-def test_the_template_ablation_is_carried_through_the_training_steps(tmp_path):
-    step1 = ClassLearning(make_spec(), mlp_hidden=8, gru_hidden=8, template_factorisation=False)
+def test_the_template_ablation_and_the_residual_output_are_carried_through_the_training_steps(tmp_path):
+    step1 = ClassLearning(make_spec(), mlp_hidden=8, gru_hidden=8, template_factorisation=False, residual=True)
     path1, path2 = tmp_path / "step1.ckpt", tmp_path / "step2.ckpt"
     torch.save({CORE_KEY: step1.core_config, "state_dict": step1.state_dict()}, path1)
     step2 = ActionBindingLearning(make_spec(), str(path1))
@@ -78,3 +78,4 @@ def test_the_template_ablation_is_carried_through_the_training_steps(tmp_path):
     template = step22.core.graphs().class_templates[0]
     assert template.state.all() and template.action.all() and template.theta.all()  # theta fixed on as well
     assert not step22.core.masks.theta.logits.requires_grad
+    assert step2.core.residual and step22.core.residual

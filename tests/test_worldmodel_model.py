@@ -51,6 +51,30 @@ def test_an_attribute_sees_only_its_parents(core):
     assert not torch.allclose(other.states, base.states)
 
 
+def test_residual_output_adds_the_change_through_the_self_edge():
+    torch.manual_seed(0)
+    core = FactoredWorldModel(make_spec(), mlp_hidden=8, gru_hidden=8, residual=True).eval()
+    with torch.no_grad():
+        core.masks.state.logits.fill_(-5.0)
+        core.masks.state.logits[0, 0, 0] = 5.0  # class 0: a0 -> a0, no other self edge
+        core.masks.state.logits[0, 1, 2] = 5.0  # a2 -> a1
+        last = core.dynamics.decode[-1]
+        last.weight.zero_()
+        last.bias.zero_()  # the predicted change is zero
+    classes = torch.zeros(4, 3, dtype=torch.long)
+    states, actions = torch.randn(4, 3, N_ATTR, 1), torch.randn(4, 3)
+    out = one_step(core, states, classes, actions).states[:, 0]  # (B, K, n, 1)
+    assert torch.equal(out[:, :, 0], states[:, :, 0])  # kept through its self edge
+    assert torch.equal(out[:, :, 1:], torch.zeros_like(out[:, :, 1:]))  # no self edge: no own value either
+    torch.manual_seed(0)
+    core = FactoredWorldModel(make_spec(), mlp_hidden=8, gru_hidden=8, residual=True).eval()
+    with torch.no_grad():
+        core.masks.state.logits.fill_(-5.0)
+    perturbed = states.clone()
+    perturbed[:, :, 0] += 3.0
+    assert torch.equal(one_step(core, perturbed, classes, actions).states, one_step(core, states, classes, actions).states)
+
+
 def test_objects_do_not_see_each_other_without_interactions(core):
     classes = torch.tensor([[0, 1, 0]])
     states, actions = torch.randn(1, 3, N_ATTR, 1), torch.randn(1, 3)

@@ -126,10 +126,11 @@ class FactoredWorldModel(WorldModelCore):
         context_dim: int = 0,
         recurrent: bool = False,
         template_factorisation: bool = True,
+        residual: bool = False,
     ) -> None:
         super().__init__(spec)
         n, d, k, a = self.spec.num_attributes, self.spec.attribute_dim, self.spec.num_classes, self.spec.action_size
-        self.context_dim, self.recurrent = context_dim, recurrent
+        self.context_dim, self.recurrent, self.residual = context_dim, recurrent, residual
         self.masks = ClassTemplateMasks(k, n, init_logit, tau, straight_through)
         if not template_factorisation:  # ablation: every attribute sees every attribute, action and its class
             for mask in self.masks.learned():
@@ -188,6 +189,8 @@ class FactoredWorldModel(WorldModelCore):
                 raise ValueError(f"this model needs a context of size {self.context_dim} per attribute")
             inputs.append(context)
         next_states, h_dyn = self.dynamics(torch.cat(inputs, dim=-1), None if hidden is None else hidden.dynamics)
+        if self.residual:
+            next_states = next_states + torch.diagonal(masks.state, dim1=-2, dim2=-1)[..., None] * states
         reward_inputs = torch.cat(
             [
                 rearrange(masks.reward_state[..., None] * states, "b k n d -> b k (n d)"),

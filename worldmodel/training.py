@@ -182,6 +182,7 @@ class ClassLearning(WorldModelModule):
         init_logit, tau, straight_through: mask options (``BernoulliMask``).
         recurrent: carry the GRU state across steps (``FactoredWorldModel``).
         template_factorisation: ``False`` for the ablation without class template graphs (masks fixed on).
+        residual: predict each attribute's change (``FactoredWorldModel``); later steps keep this choice.
     """
 
     def __init__(
@@ -200,6 +201,7 @@ class ClassLearning(WorldModelModule):
         straight_through: bool = False,
         recurrent: bool = False,
         template_factorisation: bool = True,
+        residual: bool = False,
     ) -> None:
         super().__init__(reward_weight, lr, likelihood)
         self.save_hyperparameters()
@@ -207,7 +209,7 @@ class ClassLearning(WorldModelModule):
         self.core_config = {
             "spec": data_spec, "mlp_hidden": mlp_hidden, "gru_hidden": gru_hidden,
             "init_logit": init_logit, "tau": tau, "straight_through": straight_through,
-            "recurrent": recurrent, "template_factorisation": template_factorisation,
+            "recurrent": recurrent, "template_factorisation": template_factorisation, "residual": residual,
         }
         self.core = FactoredWorldModel(**self.core_config)
 
