@@ -111,6 +111,12 @@ class FactoredWorldModel(WorldModelCore):
             the sparsity penalty would remove true edges.
         template_factorisation: learn the class template masks; ``False`` is the ablation that fixes them all
             on (every attribute predicted from all attributes, the action and the reward from everything).
+        residual: predict the change of each attribute, added to its current value through the attribute's
+            self edge (so a pruned self edge still removes the attribute's own value). With the next value itself
+            as the output, a constant has to be rebuilt through the MLP at every step and the errors add up in
+            open loop: the sprites' constant colour reached an error of 0.2 to 0.4 standard deviations after 10
+            steps in 2 of 3 seeds, and under 0.001 with this (worldmodel README). Off by default until the
+            synthetic and stacking benchmarks are measured with it.
     """
 
     def __init__(
