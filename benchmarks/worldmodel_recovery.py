@@ -123,6 +123,12 @@ def held_out(ckpt: Path, test_path: str, data_options: dict, window: int) -> dic
             "mse_open_loop": metrics["test/open_loop_mse"], "copy_1": no_change_1 / windows, "copy_open_loop": float(no_change[-1])}
 
 
+def class_learning_options(args: argparse.Namespace) -> dict:
+    """``ClassLearning`` options from the step-1 arguments (``--sparsity``, ``--warmup``, ``--residual``), shared
+    with ``worldmodel_scene_interactions.py``."""
+    return {"sparsity_weight": args.sparsity, "sparsity_warmup": args.warmup, "residual": args.residual}
+
+
 def chain(
     single: str, multi: str, test: str, out: Path, seed: int, steps1: int, steps2: int,
     data_options: dict, step1_options: dict, window: int = 10, resume: bool = False,
@@ -152,7 +158,7 @@ def synthetic(seed: int, args: argparse.Namespace) -> dict:
         if not (args.resume and Path(files[name]).exists()):
             write_hdf5(files[name], world, world.generate(episodes, 30, objects, data_seed, max_objects=4), data_seed)
     ckpt, scores = chain(files["single"], files["multi"], files["test"], out, seed, args.steps1, args.steps2, {},
-                         {"sparsity_weight": args.sparsity, "sparsity_warmup": args.warmup, "residual": args.residual}, resume=args.resume)
+                         class_learning_options(args), resume=args.resume)
     model = DAFTWorldModel.load(ckpt)
     model.graphs().save(out / "learned_graphs.json")
     save_figure(model.graphs(), out / "learned_graphs.png", world.graphs())
@@ -215,7 +221,7 @@ def main() -> None:
         for seed in args.seeds:
             out = args.out / (f"{scene}_seed{seed}" if features is None else f"{scene}_{features}_seed{seed}")
             ckpt, scores = chain(*files, out, seed, args.steps1, args.steps2, data_options,
-                                 {"sparsity_weight": args.sparsity, "sparsity_warmup": args.warmup, "residual": args.residual}, args.eval_window,
+                                 class_learning_options(args), args.eval_window,
                                  args.resume)
             learned = DAFTWorldModel.load(ckpt).graphs()
             learned.save(out / "learned_graphs.json")

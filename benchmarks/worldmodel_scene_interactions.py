@@ -40,7 +40,7 @@ import numpy as np
 import torch
 from worldmodel_comparison import ABLATIONS, final_error, prediction_error
 from worldmodel_interactions import linear_reference, trajectory_features
-from worldmodel_recovery import chain, trained
+from worldmodel_recovery import chain, class_learning_options, trained
 
 from worldmodel.api import DAFTWorldModel
 from worldmodel.baselines import BaselineLearning
@@ -130,7 +130,6 @@ def train_models(
     """Checkpoints by model name (``DAFT`` and step 2.1 always), the step-2.1 model's binding accuracy and errors,
     and the multi-object data's spec (the one scale of every model's errors). ``max_objects``: the MLP baseline's
     fixed slot count, the most objects (pixel mode: slots) of any file."""
-    step1_options = {"sparsity_weight": args.sparsity, "sparsity_warmup": args.warmup, "residual": args.residual}
     data3 = SymbolicTrajectoryData(args.multi, window=args.window, batch_size=64, val_fraction=0.0, **data_options)
 
     def step22(step2: Path, directory: Path, switches: dict) -> Path:
@@ -141,13 +140,13 @@ def train_models(
         return chain(args.single, args.multi, args.test[0], root, seed, args.steps1, args.steps2, data_options, options,
                      window=args.eval_window, resume=args.resume)
 
-    step2, step21 = daft_chain(out, step1_options)
+    step2, step21 = daft_chain(out, class_learning_options(args))
     ckpts = {STEP21: step2}
     for name, switches in ABLATIONS.items():
         if name == "DAFT" or name in args.models:
             ckpts[name] = step22(step2, out / ("step22" if name == "DAFT" else f"step22_{name.replace(' ', '_')}"), switches)
     if "no class templates" in args.models:
-        flat, _ = daft_chain(out / "flat", step1_options | {"template_factorisation": False})
+        flat, _ = daft_chain(out / "flat", class_learning_options(args) | {"template_factorisation": False})
         ckpts["no class templates"] = step22(flat, out / "flat" / "step22", {})
     data = SymbolicTrajectoryData(args.multi, window=1, batch_size=256, val_fraction=0.0, **data_options)
     for architecture in ("gnn", "mlp"):
