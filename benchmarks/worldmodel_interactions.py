@@ -41,7 +41,7 @@ from worldmodel.interactions import transition_pairs
 from worldmodel.metrics import graphs_recovery, interaction_f1, structural_hamming_distance, theta_correlation
 from worldmodel.synthetic import SyntheticWorld, write_hdf5
 from worldmodel.training import ActionBindingLearning, ClassLearning
-from worldmodel.training_interactions import EDGE_ESTIMATORS, InteractionLearning, edge_scores
+from worldmodel.training_interactions import EDGE_ESTIMATORS, PRIOR_FITS, InteractionLearning, edge_scores
 
 CLASSES, ATTRIBUTES, STEPS = 2, 4, 20  # per world; steps per episode
 UNSEEN_THETA = (1.0, 1.5)  # |theta| of the held-out split with unseen parameter values
@@ -191,7 +191,7 @@ def run_seed(seed: int, args: argparse.Namespace) -> dict:
     data3 = SymbolicTrajectoryData(files["multi"], window=8, batch_size=64, val_fraction=0.0)
     options = {"edge_estimator": args.edge_estimator, "edge_weight": args.edge_weight, "mask_lr": args.mask_lr,
                "sparsity_weight": args.sparsity_weight, "theta_kl_weight": args.theta_kl_weight,
-               "held_out_theta": not args.whole_window_theta}
+               "held_out_theta": not args.whole_window_theta, "prior_fit": args.prior_fit}
     ckpt3 = trained(lambda: InteractionLearning(data3.data_spec, str(ckpt2), **options),
                     data3, args.steps3, out / f"step22_{args.edge_estimator}", seed, args.resume)
     model = DAFTWorldModel.load(ckpt3)
@@ -218,6 +218,7 @@ def main() -> None:
     parser.add_argument("--steps3", type=int, default=2000, help="optimiser steps of step 2.2")
     parser.add_argument("--edge-estimator", choices=EDGE_ESTIMATORS, default="counterfactual")
     parser.add_argument("--edge-weight", type=float, default=0.03)
+    parser.add_argument("--prior-fit", choices=PRIOR_FITS, default="posterior", help="how the counterfactual prior learns (InteractionLearning)")
     parser.add_argument("--mask-lr", type=float, default=3e-3, help="learning rate of the pattern and theta masks")
     parser.add_argument("--sparsity-weight", type=float, default=0.005, help="price of a pattern or theta mask edge")
     parser.add_argument("--theta-kl-weight", type=float, default=0.0, help="weight of the latent parameter KL")

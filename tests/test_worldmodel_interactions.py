@@ -231,6 +231,28 @@ def test_counterfactual_training_draws_hard_edges_and_keeps_the_ablation_all_on(
         assert torch.equal(out.edges.bool(), mask) == (not dynamic_edges)  # uniform draws while warming up
 
 
+@pytest.mark.parametrize("prior_fit", ["posterior", "regression"])
+def test_an_edge_that_changes_nothing_is_switched_off(tmp_path, prior_fit):
+    torch.manual_seed(0)
+    multi, path2, _ = untrained_step21(tmp_path, objects=3)
+    data = SymbolicTrajectoryData(str(multi), window=4, batch_size=8, val_fraction=0.0)
+    module = InteractionLearning(data.data_spec, str(path2), encoder_hidden=8, encoder_gru_hidden=8, theta_hidden=8,
+                                 edge_warmup=0, prior_fit=prior_fit)
+    module.core.patterns.fix(False)  # no messages: every edge's effect is exactly zero, its cost the edge price
+    train(module, data, 150)
+    data.setup("fit")
+    batch = next(iter(data.train_dataloader()))
+    with torch.no_grad():
+        states, _ = module.prepare(batch)
+        encoding = module.core.encode_edges(states, batch.classes, batch.valid)
+    prior, posterior = encoding.prior_logits[encoding.mask], encoding.posterior_logits[encoding.mask]
+    assert (posterior < 0).all()
+    # cross-entropy keeps driving the prior of a useless edge down (at most -3.6 seen); the regression holds it
+    # near its goal, a logit of -0.3 (at most -0.20 seen), which a shared encoder's errors cross easily
+    goal = -module.edge_weight / module.edge_tau
+    assert (prior.max() < 5 * goal) == (prior_fit == "posterior"), prior
+
+
 def test_edge_estimator_options_are_checked(tmp_path):
     multi, path2, _ = untrained_step21(tmp_path)
     spec = SymbolicTrajectoryData(str(multi), window=4, val_fraction=0.0).data_spec
@@ -238,6 +260,8 @@ def test_edge_estimator_options_are_checked(tmp_path):
         InteractionLearning(spec, str(path2), edge_estimator="reinforce")
     with pytest.raises(ValueError, match="edge_tau must be positive"):
         InteractionLearning(spec, str(path2), edge_tau=0.0)
+    with pytest.raises(ValueError, match="prior_fit must be one of"):
+        InteractionLearning(spec, str(path2), prior_fit="mean")
 
 
 @pytest.mark.parametrize("estimator", ["counterfactual", "relaxed"])

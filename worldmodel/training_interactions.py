@@ -6,6 +6,7 @@ import dataclasses
 from typing import Any
 
 import torch
+import torch.nn.functional as F
 from einops import rearrange, repeat
 
 from worldmodel.datamodule import TrajectoryBatch
@@ -19,6 +20,7 @@ from worldmodel.training import CORE_KEY, WorldModelModule, core_weights, read_c
 FIRST_DYNAMICS_LAYER = "dynamics.encode.0.weight"  # (n, inputs, hidden): grows by the context inputs
 NEW_MODULES = ("patterns.", "edge_encoder.", "theta_encoder.")
 EDGE_ESTIMATORS = ("counterfactual", "relaxed")
+PRIOR_FITS = ("regression", "posterior")
 
 
 def edge_scores(encoding: EdgeEncoding, contacts: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -49,11 +51,11 @@ class InteractionLearning(WorldModelModule):
 
     - ``"counterfactual"`` (default): the decoder learns from hard edges drawn from the posterior (uniform
       ones for the first ``edge_warmup`` steps). For every pair, ``edge_effects`` measures what switching the
-      edge on rather than off changes in the receiver's loss, the other edges as drawn. The prior logits are
-      regressed onto ``-(effect + edge_weight) / edge_tau`` (the prior sees only the past, so it learns the
-      edges that pay on average, not the noise of one step) and the posterior logits onto the prior's plus
-      ``-(effect + edge_weight)``, the exact per-edge optimum of the ELBO given the prior (so the posterior
-      cannot turn its view of the future into a code for the receiver's next state).
+      edge on rather than off changes in the receiver's loss, the other edges as drawn. The posterior logits
+      are regressed onto the prior's plus ``-(effect + edge_weight)``, the exact per-edge optimum of the ELBO
+      given the prior (so the posterior cannot turn its view of the future into a code for the receiver's next
+      state), and the prior learns that optimum's edge probability by cross-entropy (``prior_fit``): the prior
+      that maximises the ELBO given the posterior, so it learns the edges that pay on average from the past.
     - ``"relaxed"``: dNRI's Gumbel-sigmoid edges with the ELBO's ``kl_weight`` KL(posterior || prior) and a
       price of ``edge_weight`` per expected edge. On our benchmark worlds (contacts in 5-11% of the pairs)
       its edges all switched off within 50 steps (edge F1 0.0 on seed 0, and in 2 of 3 seeds with the earlier
@@ -74,7 +76,15 @@ class InteractionLearning(WorldModelModule):
             puts no price on edges, and a decoder that reads the sender's position through the pattern masks
             can tell contacts apart by itself, so with every edge on it predicts as well and the edges mean
             nothing (F1 of the all-ones graph in every synthetic run without it).
-        edge_tau: nats per unit of prior logit (``"counterfactual"``); smaller makes the prior's edges surer.
+        edge_tau: nats per unit of prior logit (``"counterfactual"`` with ``prior_fit="regression"``); smaller
+            makes the prior's edges surer.
+        prior_fit: how the counterfactual prior learns: ``"posterior"`` (default), by the cross-entropy to the
+            posterior goal's edge probability; ``"regression"`` (the earlier estimator), by regression onto
+            ``-(effect + edge_weight) / edge_tau``. An edge that changes nothing (its pattern closed, say) has
+            the goal ``-edge_weight / edge_tau`` = -0.3 there, a logit that the shared encoder's errors cross
+            often; by cross-entropy it is driven down for good. On seeds 1 and 3 of the step-2.2 benchmark (same
+            step-1 and 2.1 checkpoints) that took edge F1 from 0.50 / 0.38 to 0.92 / 0.94 and the pattern SHD
+            from 4 / 3 to 0 / 0 (before, 91% and 99% of the false edges were between classes whose pattern had closed).
         edge_warmup: optimiser steps of uniform random edges (``"counterfactual"``), so that the predictors learn
             to read the interaction inputs before any edge is judged by them.
         kl_weight: weight of the edge KL (paper: 0.9; ``"relaxed"`` only, the counterfactual fits log it).
@@ -110,6 +120,7 @@ class InteractionLearning(WorldModelModule):
         edge_estimator: str = "counterfactual",
         edge_weight: float = 0.03,
         edge_tau: float = 0.1,
+        prior_fit: str = "posterior",
         edge_warmup: int = 300,
         kl_weight: float = 0.9,
         kl_warmup: int = 500,
@@ -137,6 +148,9 @@ class InteractionLearning(WorldModelModule):
             )
         if edge_estimator not in EDGE_ESTIMATORS:
             raise ValueError(f"edge_estimator must be one of {EDGE_ESTIMATORS}, got {edge_estimator!r}")
+        if prior_fit not in PRIOR_FITS:
+            raise ValueError(f"prior_fit must be one of {PRIOR_FITS}, got {prior_fit!r}")
+        self.prior_fit = prior_fit
         if edge_tau <= 0:
             raise ValueError(f"edge_tau must be positive, got {edge_tau}")
         self.kl_weight, self.kl_warmup, self.theta_kl_weight = kl_weight, kl_warmup, theta_kl_weight
@@ -231,9 +245,14 @@ class InteractionLearning(WorldModelModule):
         if not self.counterfactual:
             return self.ramp(self.kl_warmup) * (self.kl_weight * edge_kl + self.edge_weight * expected_edges), logs
         cost = self.edge_effects(batch, out.edges, out.theta.detach(), encoding.mask) + self.edge_weight  # (B, T, K, K)
-        prior_goal = -cost / self.edge_tau
         posterior_goal = encoding.prior_logits.detach() - cost
-        fit = (encoding.prior_logits - prior_goal) ** 2 + (encoding.posterior_logits - posterior_goal) ** 2
+        if self.prior_fit == "posterior":  # KL(q* || p) in p, q* = the posterior goal
+            prior_fit = F.binary_cross_entropy_with_logits(
+                encoding.prior_logits, torch.sigmoid(posterior_goal), reduction="none"
+            )
+        else:
+            prior_fit = (encoding.prior_logits + cost / self.edge_tau) ** 2
+        fit = prior_fit + (encoding.posterior_logits - posterior_goal) ** 2
         logs["train/edge_fit"] = (fit * encoding.mask).sum() / encoding.mask.sum().clamp_min(1)
         return logs["train/edge_fit"], logs
 
