@@ -21,6 +21,7 @@ model:
     init_from: outputs/worldmodel/synthetic_step2/checkpoints/last.ckpt
     edge_estimator: counterfactual  # or relaxed: dNRI's Gumbel-sigmoid edges (their edges die on sparse contacts)
     edge_weight: 0.03      # nats an interaction edge must save its receiver per step
+    prior_fit: posterior   # or regression, the earlier fit (edge F1 0.50 / 0.38 against 0.92 / 0.94 on two benchmark seeds)
     kl_weight: 0.9         # paper (relaxed only)
     sparsity_weight: 0.005 # per edge, per object-step (the paper's 0.2 is for a loss summed over a batch)
 data:
