@@ -232,6 +232,31 @@ def test_counterfactual_training_draws_hard_edges_and_keeps_the_ablation_all_on(
 
 
 @pytest.mark.parametrize("prior_fit", ["posterior", "regression"])
+def test_the_prior_fit_pulls_each_prior_logit_towards_its_goal(tmp_path, prior_fit, monkeypatch):
+    torch.manual_seed(0)
+    multi, path2, _ = untrained_step21(tmp_path, objects=3)
+    data = SymbolicTrajectoryData(str(multi), window=4, batch_size=4, val_fraction=0.0)
+    module = InteractionLearning(data.data_spec, str(path2), encoder_hidden=8, encoder_gru_hidden=8, theta_hidden=8,
+                                 edge_warmup=0, prior_fit=prior_fit).train()
+    data.setup("fit")
+    batch = next(iter(data.train_dataloader()))
+    *_, out = module.training_unroll(batch)
+    mask = out.encoding.mask
+    effects = torch.randn(mask.shape) * mask  # nats, both signs: edges that pay and edges that cost
+    monkeypatch.setattr(module, "edge_effects", lambda *args: effects)
+    prior = out.encoding.prior_logits
+    prior.retain_grad()
+    loss, _ = module.edge_loss(batch, out, torch.tensor(1.0))
+    loss.backward()
+    p, cost = prior.detach(), effects + module.edge_weight
+    if prior_fit == "posterior":  # cross-entropy towards the posterior goal's probability sigmoid(p - cost)
+        expected = torch.sigmoid(p) - torch.sigmoid(p - cost)
+    else:
+        expected = 2 * (p + cost / module.edge_tau)
+    assert torch.allclose(prior.grad, expected * mask / mask.sum(), atol=1e-7)
+
+
+@pytest.mark.parametrize("prior_fit", ["posterior", "regression"])
 def test_an_edge_that_changes_nothing_is_switched_off(tmp_path, prior_fit):
     torch.manual_seed(0)
     multi, path2, _ = untrained_step21(tmp_path, objects=3)

@@ -81,10 +81,12 @@ class InteractionLearning(WorldModelModule):
         prior_fit: how the counterfactual prior learns: ``"posterior"`` (default), by the cross-entropy to the
             posterior goal's edge probability; ``"regression"`` (the earlier estimator), by regression onto
             ``-(effect + edge_weight) / edge_tau``. An edge that changes nothing (its pattern closed, say) has
-            the goal ``-edge_weight / edge_tau`` = -0.3 there, a logit that the shared encoder's errors cross
-            often; by cross-entropy it is driven down for good. On seeds 1 and 3 of the step-2.2 benchmark (same
-            step-1 and 2.1 checkpoints) that took edge F1 from 0.50 / 0.38 to 0.92 / 0.94 and the pattern SHD
-            from 4 / 3 to 0 / 0 (before, 91% and 99% of the false edges were between classes whose pattern had closed).
+            the goal ``-edge_weight / edge_tau`` there (-0.3 at the defaults), a logit that the shared encoder's
+            errors cross often; by cross-entropy it is driven down for good (without bound: should such an
+            edge start to pay later, its prior recovers slowly). On seeds 1 and 3 of the step-2.2 benchmark
+            (same step-1 and 2.1 checkpoints) that took edge F1 from 0.50 / 0.38 to 0.92 / 0.94 and the
+            pattern SHD from 4 / 3 to 0 / 0; before, 91% and 99% of the false edges were between classes whose
+            pattern had closed.
         edge_warmup: optimiser steps of uniform random edges (``"counterfactual"``), so that the predictors learn
             to read the interaction inputs before any edge is judged by them.
         kl_weight: weight of the edge KL (paper: 0.9; ``"relaxed"`` only, the counterfactual fits log it).
@@ -150,11 +152,11 @@ class InteractionLearning(WorldModelModule):
             raise ValueError(f"edge_estimator must be one of {EDGE_ESTIMATORS}, got {edge_estimator!r}")
         if prior_fit not in PRIOR_FITS:
             raise ValueError(f"prior_fit must be one of {PRIOR_FITS}, got {prior_fit!r}")
-        self.prior_fit = prior_fit
         if edge_tau <= 0:
             raise ValueError(f"edge_tau must be positive, got {edge_tau}")
         self.kl_weight, self.kl_warmup, self.theta_kl_weight = kl_weight, kl_warmup, theta_kl_weight
         self.edge_estimator, self.edge_weight, self.edge_tau, self.edge_warmup = edge_estimator, edge_weight, edge_tau, edge_warmup
+        self.prior_fit = prior_fit
         self.sparsity_weight, self.sparsity_warmup, self.mask_lr = sparsity_weight, sparsity_warmup, mask_lr
         checkpoint = load_step21(init_from)
         previous = checkpoint[CORE_KEY]
@@ -246,13 +248,13 @@ class InteractionLearning(WorldModelModule):
             return self.ramp(self.kl_warmup) * (self.kl_weight * edge_kl + self.edge_weight * expected_edges), logs
         cost = self.edge_effects(batch, out.edges, out.theta.detach(), encoding.mask) + self.edge_weight  # (B, T, K, K)
         posterior_goal = encoding.prior_logits.detach() - cost
-        if self.prior_fit == "posterior":  # KL(q* || p) in p, q* = the posterior goal
-            prior_fit = F.binary_cross_entropy_with_logits(
-                encoding.prior_logits, torch.sigmoid(posterior_goal), reduction="none"
-            )
+        if self.prior_fit == "posterior":  # KL(q* || p), q* = the posterior goal: cross-entropy minus q*'s entropy
+            goal = torch.sigmoid(posterior_goal)
+            prior_term = (F.binary_cross_entropy_with_logits(encoding.prior_logits, goal, reduction="none")
+                          - F.binary_cross_entropy_with_logits(posterior_goal, goal, reduction="none"))
         else:
-            prior_fit = (encoding.prior_logits + cost / self.edge_tau) ** 2
-        fit = prior_fit + (encoding.posterior_logits - posterior_goal) ** 2
+            prior_term = (encoding.prior_logits + cost / self.edge_tau) ** 2
+        fit = prior_term + (encoding.posterior_logits - posterior_goal) ** 2
         logs["train/edge_fit"] = (fit * encoding.mask).sum() / encoding.mask.sum().clamp_min(1)
         return logs["train/edge_fit"], logs
 
