@@ -115,8 +115,9 @@ class FactoredWorldModel(WorldModelCore):
             self edge (so a pruned self edge still removes the attribute's own value). With the next value itself
             as the output, a constant has to be rebuilt through the MLP at every step and the errors add up in
             open loop: the sprites' constant colour reached an error of 0.2 to 0.4 standard deviations after 10
-            steps in 2 of 3 seeds, and under 0.001 with this (worldmodel README). Off by default: on seed 0 of
-            the synthetic step-2.2 benchmark its edge F1 was 0.53 against 0.80, and stacking is not measured.
+            steps in 2 of 3 seeds, and under 0.001 with this (worldmodel README). Off by default: on the synthetic
+            step-2.2 benchmark its edge F1 was 0.89 against 0.83 in seed 0 but 0.82 against 0.92 in seed 1, and
+            stacking is not measured.
     """
 
     def __init__(

@@ -6,12 +6,11 @@ import dataclasses
 from typing import Any
 
 import torch
-import torch.nn.functional as F
 from einops import rearrange, repeat
 
 from worldmodel.datamodule import TrajectoryBatch
 from worldmodel.interaction_model import InteractionUnroll, InteractionWorldModel
-from worldmodel.interactions import EdgeEncoding
+from worldmodel.interactions import EdgeEncoding, bernoulli_kl
 from worldmodel.metrics import interaction_f1
 from worldmodel.model import object_transitions
 from worldmodel.spec import DataSpec
@@ -248,10 +247,8 @@ class InteractionLearning(WorldModelModule):
             return self.ramp(self.kl_warmup) * (self.kl_weight * edge_kl + self.edge_weight * expected_edges), logs
         cost = self.edge_effects(batch, out.edges, out.theta.detach(), encoding.mask) + self.edge_weight  # (B, T, K, K)
         posterior_goal = encoding.prior_logits.detach() - cost
-        if self.prior_fit == "posterior":  # KL(q* || p), q* = the posterior goal: cross-entropy minus q*'s entropy
-            goal = torch.sigmoid(posterior_goal)
-            prior_term = (F.binary_cross_entropy_with_logits(encoding.prior_logits, goal, reduction="none")
-                          - F.binary_cross_entropy_with_logits(posterior_goal, goal, reduction="none"))
+        if self.prior_fit == "posterior":  # KL(q* || p) in p, q* = the posterior goal: the cross-entropy's gradient
+            prior_term = bernoulli_kl(posterior_goal, encoding.prior_logits)
         else:
             prior_term = (encoding.prior_logits + cost / self.edge_tau) ** 2
         fit = prior_term + (encoding.posterior_logits - posterior_goal) ** 2
