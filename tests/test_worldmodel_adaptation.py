@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from worldmodel import DAFTWorldModel, DataSpec, SceneInference
-from worldmodel.interaction_model import InteractionWorldModel, quiet_evidence
+from worldmodel.interaction_model import InteractionWorldModel
 from worldmodel.model import FactoredWorldModel
 from worldmodel.training import CORE_CLASS_KEY, CORE_KEY
 
@@ -24,11 +24,11 @@ def save(core, path, kind=None):
     return path
 
 
-@pytest.fixture(params=[False, True], ids=["all-evidence", "quiet-theta"])
-def model(tmp_path, request) -> DAFTWorldModel:
+@pytest.fixture
+def model(tmp_path) -> DAFTWorldModel:
     torch.manual_seed(0)
     config = {"spec": make_spec(), "mlp_hidden": 8, "gru_hidden": 8, "encoder_hidden": 8, "encoder_gru_hidden": 8,
-              "theta_hidden": 8, "theta_dim": 2, "quiet_theta": request.param}
+              "theta_hidden": 8, "theta_dim": 2}
     core = InteractionWorldModel(**config)
     core.config = config
     with torch.no_grad():
@@ -83,10 +83,6 @@ def test_infer_pools_theta_over_the_trajectories_of_a_scene(model):
     swapped = model.infer(torch.cat([second, first]), classes)  # no transition spans two trajectories
     assert torch.allclose(both.theta, swapped.theta, atol=1e-6)
     assert not torch.allclose(both.theta, model.infer(first, classes).theta)
-    core, states, valid = model.core, model.core.standardize(second), (classes >= 0).expand(1, 6, 4)
-    quiet = quiet_evidence(core.encode_edges(states, classes[None], valid)) if core.quiet_theta else None
-    alone = core.infer_theta(states, classes[None], valid, quiet=quiet)[0][0]
-    assert torch.allclose(model.infer(second, classes).theta, alone, atol=1e-6)
     with pytest.raises(ValueError, match=r"objects must be \(N, T \+ 1 >= 2, K, 3\)"):
         model.infer(torch.randn(2, 1, 4, N_ATTR), classes)
     with pytest.raises(ValueError, match=r"classes must be \(4,\)"):

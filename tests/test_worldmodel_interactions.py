@@ -11,8 +11,8 @@ from einops import repeat
 from worldmodel import ActionBindingLearning, ClassLearning, DataSpec, SymbolicTrajectoryData, SyntheticWorld
 from worldmodel.cli import main
 from worldmodel.figure import COLOURS, draw_edges_over_time, save_edges_over_time
-from worldmodel.interaction_model import InteractionWorldModel, quiet_evidence
-from worldmodel.interactions import DynamicGraphEncoder, EdgeEncoding, bernoulli_kl, pair_mask, sample_edges, transition_pairs
+from worldmodel.interaction_model import InteractionWorldModel
+from worldmodel.interactions import DynamicGraphEncoder, bernoulli_kl, pair_mask, sample_edges, transition_pairs
 from worldmodel.synthetic import write_hdf5
 from worldmodel.training import CORE_KEY
 from worldmodel.metrics import interaction_f1, theta_correlation
@@ -134,36 +134,6 @@ def test_training_theta_of_a_step_never_sees_the_state_it_predicts():
     core.train()
     core.held_out_theta = False  # the earlier estimator: the whole window
     assert core.unroll(states, classes, valid, torch.randn(B, T, 2)).theta.shape == (B, K, 2)
-
-
-def test_quiet_theta_ignores_the_transitions_an_edge_enters():
-    torch.manual_seed(0)
-    B, T, K = 2, 6, 3
-    logits = torch.full((B, T, K, K), -12.0)
-    logits[:, 2, 0, 1] = 12.0  # object 0 acts on object 1 at transition 2
-    mask = transition_pairs(torch.ones(B, T + 1, K, dtype=torch.bool))
-    mask[:, 4] = False  # masked pairs never count as acting
-    logits[:, 4] = 12.0
-    quiet = quiet_evidence(EdgeEncoding(logits, logits, mask, torch.zeros(B, T, K)))
-    assert quiet.shape == (B, T, K) and quiet.dtype == torch.float32
-    assert quiet[:, 2, 1].amax() < 1e-4 and quiet[:, 2, 0].amin() > 0.999  # the receiver only
-    assert quiet[:, [0, 1, 3, 4, 5]].amin() > 0.999
-
-    core = InteractionWorldModel(make_spec(), mlp_hidden=8, gru_hidden=8, theta_dim=2).eval()
-    classes = torch.tensor([[0, 1, -1]] * B)
-    valid = repeat(classes >= 0, "b k -> b t k", t=T + 1)
-    states = torch.randn(B, T + 1, K, N_ATTR, 1)
-    loud = torch.ones(B, T, K)
-    loud[:, [2, 3], 1] = 0.0  # both transitions that hold o^3 of object 1
-    moved = states.clone()
-    moved[:, 3, 1] += 1.0
-    for held_out in (False, True):
-        theta = core.infer_theta(states, classes, valid, held_out, quiet=loud)[0]
-        assert torch.allclose(core.infer_theta(moved, classes, valid, held_out, quiet=loud)[0], theta, atol=1e-6)
-        unweighted = core.infer_theta(moved, classes, valid, held_out)[0]
-        assert not torch.allclose(unweighted, core.infer_theta(states, classes, valid, held_out)[0], atol=1e-6)
-    scaled = core.infer_theta(states, classes, valid, quiet=0.01 * loud)[0]  # only relative weights matter
-    assert torch.allclose(scaled, core.infer_theta(states, classes, valid, quiet=loud)[0], atol=1e-5)
 
 
 def test_open_loop_unroll_infers_edges_from_the_prior_and_checks_inputs():

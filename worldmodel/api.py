@@ -10,7 +10,7 @@ from einops import rearrange
 
 from worldmodel.baselines import GNNWorldModel, MLPWorldModel
 from worldmodel.graphs import DAFTGraphs
-from worldmodel.interaction_model import InteractionWorldModel, quiet_evidence
+from worldmodel.interaction_model import InteractionWorldModel
 from worldmodel.model import FactoredWorldModel, WorldModelCore
 from worldmodel.spec import DataSpec
 from worldmodel.training import CORE_CLASS_KEY, CORE_KEY, core_weights
@@ -165,22 +165,18 @@ class DAFTWorldModel:
         if valid.shape != (N, T1, K):
             raise ValueError(f"valid must be {(N, T1, K)}, got {tuple(valid.shape)}")
         states = self.core.standardize(objects)  # (N, T + 1, K, n, d)
-        encoding = self.core.encode_edges(states, classes.expand(N, K), valid)
         # one long sequence for the theta encoder, with an empty frame between trajectories so that no
         # transition spans two of them
         gap_states = torch.cat([states, states.new_zeros(N, 1, *states.shape[2:])], 1)
         gap_valid = torch.cat([valid, valid.new_zeros(N, 1, K)], 1)
-        quiet = None
-        if self.core.quiet_theta:  # the two transitions into and out of each gap are not counted anyway
-            quiet = torch.cat([quiet_evidence(encoding), states.new_ones(N, 2, K)], 1)
-            quiet = rearrange(quiet, "n t k -> 1 (n t) k")[:, :-1]
         if self.core.latent_parameters:
             theta, _ = self.core.infer_theta(
-                rearrange(gap_states, "n t k a d -> 1 (n t) k a d"), classes[None], rearrange(gap_valid, "n t k -> 1 (n t) k"),
-                quiet=quiet,
+                rearrange(gap_states, "n t k a d -> 1 (n t) k a d"), classes[None], rearrange(gap_valid, "n t k -> 1 (n t) k")
             )
         else:  # the ablation without latent parameters: the prior mean
             theta = states.new_zeros(1, K, self.core.theta_dim)
+        batch_classes = classes.expand(N, K)
+        encoding = self.core.encode_edges(states, batch_classes, valid)
         probs = torch.sigmoid(encoding.posterior_logits) * encoding.mask
         return SceneInference(theta[0], (encoding.posterior_logits > 0) & encoding.mask, probs)
 

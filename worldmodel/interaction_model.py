@@ -40,9 +40,6 @@ class InteractionUnroll(Unroll):
     encoding: EdgeEncoding | None  # prior and posterior logits when the window was encoded
 
 
-EMPTY = 1e-6  # evidence weight under which an object counts as unobserved
-
-
 def following(x: torch.Tensor) -> torch.Tensor:
     """``x[:, t + 1]`` at every step ``t`` of the time axis 1, zero after the last."""
     return torch.cat([x[:, 1:], torch.zeros_like(x[:, :1])], dim=1)
@@ -68,44 +65,24 @@ class ThetaEncoder(nn.Module):
         self.head = nn.Linear(hidden, 2 * theta_dim)
 
     def forward(
-        self,
-        states: torch.Tensor,
-        onehot: torch.Tensor,
-        valid: torch.Tensor,
-        held_out: bool = False,
-        quiet: torch.Tensor | None = None,
+        self, states: torch.Tensor, onehot: torch.Tensor, valid: torch.Tensor, held_out: bool = False
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """``states`` (B, T + 1, K, F), ``onehot`` (B, K, k), ``valid`` (B, T + 1, K) -> mean, log-var (B, K, D),
-        or (B, T, K, D) with ``held_out``. ``quiet`` (B, T, K) in [0, 1] weighs each transition in the average
-        (``quiet_evidence``)."""
+        or (B, T, K, D) with ``held_out``."""
         steps = states.shape[1] - 1
         inputs = torch.cat(
             [states[:, :-1], states[:, 1:] - states[:, :-1], repeat(onehot, "b k c -> b t k c", t=steps)], dim=-1
         )
-        weight = object_transitions(valid).to(states.dtype)  # (B, T, K)
-        if quiet is not None:  # relative to the object's quietest transition, so that the weights' scale stays 1
-            weight = weight * quiet / (quiet * weight).amax(1, keepdim=True).clamp_min(EMPTY)
-        weight = weight[..., None]  # (B, T, K, 1)
+        weight = object_transitions(valid).to(states.dtype)[..., None]  # (B, T, K, 1)
         features = self.transition(inputs) * weight  # (B, T, K, H)
         total, count = features.sum(1, keepdim=True), weight.sum(1, keepdim=True)
         if not held_out:
-            mean, log_var = self.head(total[:, 0] / count[:, 0].clamp_min(EMPTY)).chunk(2, dim=-1)  # (B, K, D)
+            mean, log_var = self.head(total[:, 0] / count[:, 0].clamp_min(1)).chunk(2, dim=-1)  # (B, K, D)
             return mean, log_var
         left = count - weight - following(weight)  # (B, T, K, 1) transitions but t and t + 1
-        mean, log_var = self.head((total - features - following(features)) / left.clamp_min(EMPTY)).chunk(2, dim=-1)
-        evidence = (left > EMPTY).to(mean.dtype)  # with nothing left, the prior N(0, I)
+        mean, log_var = self.head((total - features - following(features)) / left.clamp_min(1)).chunk(2, dim=-1)
+        evidence = (left > 0).to(mean.dtype)  # with nothing left, the prior N(0, I)
         return mean * evidence, log_var * evidence
-
-
-def quiet_evidence(encoding: EdgeEncoding) -> torch.Tensor:
-    """``(B, T, K)``: the posterior probability that nothing acts on object ``i`` at transition ``t``, detached.
-
-    Theta describes the object's own dynamics. A transition where another object kicks it lets theta carry the
-    kick, and a kick at one step predicts the next ones (in the benchmark world a contact at ``t`` is still there
-    at ``t + 1`` with probability 0.32, against 0.08 overall), so holding out ``t`` and ``t + 1`` alone does not
-    stop it."""
-    free = torch.nn.functional.logsigmoid(-encoding.posterior_logits) * encoding.mask  # (B, T, K, K) [sender, receiver]
-    return free.sum(-2).exp().detach()
 
 
 class InteractionWorldModel(FactoredWorldModel):
@@ -121,8 +98,6 @@ class InteractionWorldModel(FactoredWorldModel):
             sees every attribute of an interacting object), and objects have no latent parameters.
         held_out_theta: in training, theta per step from the window's other transitions (``ThetaEncoder``);
             ``False`` pools the whole window, the state each step predicts included.
-        quiet_theta: weigh each transition in theta's average by the posterior probability that no edge enters
-            the object there (``quiet_evidence``; with dynamic edges only).
     """
 
     def __init__(
@@ -146,7 +121,6 @@ class InteractionWorldModel(FactoredWorldModel):
         latent_parameters: bool = True,
         held_out_theta: bool = True,
         residual: bool = False,
-        quiet_theta: bool = False,
     ) -> None:
         n, d, k = len(spec["attribute_names"]), spec["attribute_dim"], len(spec["class_names"])
         if theta_dim < 1:
@@ -159,7 +133,6 @@ class InteractionWorldModel(FactoredWorldModel):
         k = self.spec.num_classes
         self.theta_dim = theta_dim
         self.dynamic_edges, self.latent_parameters, self.held_out_theta = dynamic_edges, latent_parameters, held_out_theta
-        self.quiet_theta = quiet_theta and dynamic_edges
         # [receiver class, sender class, target attribute, source attribute]
         self.patterns = BernoulliMask((k, k, n, n), init_logit, tau, straight_through)
         if not pattern_factorisation:
@@ -187,19 +160,12 @@ class InteractionWorldModel(FactoredWorldModel):
         return EdgeEncoding(on, on, mask, states.new_zeros(mask.shape[:3]))
 
     def infer_theta(
-        self,
-        states: torch.Tensor,
-        classes: torch.Tensor,
-        valid: torch.Tensor,
-        held_out: bool = False,
-        quiet: torch.Tensor | None = None,
+        self, states: torch.Tensor, classes: torch.Tensor, valid: torch.Tensor, held_out: bool = False
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """``(theta (B, K, D), KL (B, K))`` from a window: a sample in training, the mean in evaluation. With
-        ``held_out``, theta (B, T, K, D) per transition, each from the others (``ThetaEncoder``), and their mean KL.
-        ``quiet`` (B, T, K): the weight of each transition (``quiet_evidence``)."""
+        ``held_out``, theta (B, T, K, D) per transition, each from the others (``ThetaEncoder``), and their mean KL."""
         onehot = self.onehot(classes, states.dtype)
-        flat = rearrange(states, "b t k n d -> b t k (n d)")
-        mean, log_var = self.theta_encoder(flat, onehot, valid, held_out, quiet)
+        mean, log_var = self.theta_encoder(rearrange(states, "b t k n d -> b t k (n d)"), onehot, valid, held_out)
         theta = mean + torch.randn_like(mean) * torch.exp(0.5 * log_var) if self.training else mean
         kl = 0.5 * (mean**2 + log_var.exp() - log_var - 1).sum(-1)  # (B, K) or (B, T, K)
         present = valid.any(1)  # (B, K)
@@ -248,19 +214,15 @@ class InteractionWorldModel(FactoredWorldModel):
         if edges is not None and edges.shape != (B, T, K, K):
             raise ValueError(f"edges must have shape {(B, T, K, K)}, got {tuple(edges.shape)}")
         observed = states.shape[1]
-        encoding = self.encode_edges(states[:, : T + 1], classes, valid) if edges is None and teacher_forcing else None
         theta_kl = states.new_zeros(B, K)
         if theta is None and observed > 1 and self.latent_parameters:
             held_out = self.held_out_theta and self.training and teacher_forcing
-            quiet = None
-            if self.quiet_theta:
-                seen = encoding if encoding is not None else self.encode_edges(states, classes, valid[:, :observed])
-                quiet = quiet_evidence(seen)
-            theta, theta_kl = self.infer_theta(states, classes, valid[:, :observed], held_out, quiet)
+            theta, theta_kl = self.infer_theta(states, classes, valid[:, :observed], held_out)
         elif theta is None:
             theta = states.new_zeros(B, K, self.theta_dim)
         elif theta.shape not in ((B, K, self.theta_dim), (B, T, K, self.theta_dim)):
             raise ValueError(f"theta must have shape {(B, K, self.theta_dim)} or {(B, T, K, self.theta_dim)}, got {tuple(theta.shape)}")
+        encoding = self.encode_edges(states[:, : T + 1], classes, valid) if edges is None and teacher_forcing else None
         if edges is None and not self.dynamic_edges:  # ablation: every pair that can interact does
             edges = transition_pairs(valid).to(states.dtype)
         elif edges is None and encoding is not None:

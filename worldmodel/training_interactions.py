@@ -112,7 +112,6 @@ class InteractionLearning(WorldModelModule):
             classes fell, by 0.02 to 0.07), and edge F1 in two of them. On the slow test's one-class
             world these defaults reach theta 0.82 but edge F1 0.60, against 0.81 and 0.79 with the earlier
             estimator (``False`` with ``theta_kl_weight=1``), which that test keeps.
-        quiet_theta: theta from the transitions where no edge enters the object (``quiet_evidence``).
     """
 
     def __init__(
@@ -141,7 +140,6 @@ class InteractionLearning(WorldModelModule):
         pattern_factorisation: bool = True,
         latent_parameters: bool = True,
         held_out_theta: bool = True,
-        quiet_theta: bool = False,
     ) -> None:
         super().__init__(reward_weight, lr, likelihood)
         self.save_hyperparameters()
@@ -165,7 +163,7 @@ class InteractionLearning(WorldModelModule):
             **previous, "theta_dim": theta_dim, "encoder_hidden": encoder_hidden,
             "encoder_gru_hidden": encoder_gru_hidden, "theta_hidden": theta_hidden, "dynamic_edges": dynamic_edges,
             "pattern_factorisation": pattern_factorisation, "latent_parameters": latent_parameters,
-            "held_out_theta": held_out_theta, "quiet_theta": quiet_theta,
+            "held_out_theta": held_out_theta,
         }
         self.core = InteractionWorldModel(**self.core_config)
         self.core.spec.compatible_with(DataSpec.from_dict(data_spec))
