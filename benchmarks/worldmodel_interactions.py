@@ -188,10 +188,10 @@ def run_seed(seed: int, args: argparse.Namespace) -> dict:
     ckpt1 = trained(lambda: class_learning(data1.data_spec, args), data1, args.steps1, out / "step1", seed, args.resume)
     data2 = SymbolicTrajectoryData(files["multi"], window=1, batch_size=256, val_fraction=0.0)
     ckpt2 = trained(lambda: ActionBindingLearning(data2.data_spec, str(ckpt1)), data2, args.steps2, out / "step2", seed, args.resume)
-    data3 = SymbolicTrajectoryData(files["multi"], window=8, batch_size=64, val_fraction=0.0)
+    data3 = SymbolicTrajectoryData(files["multi"], window=args.window3, batch_size=args.batch3, val_fraction=0.0)
     options = {"edge_estimator": args.edge_estimator, "edge_weight": args.edge_weight, "mask_lr": args.mask_lr,
                "sparsity_weight": args.sparsity_weight, "theta_kl_weight": args.theta_kl_weight,
-               "held_out_theta": not args.whole_window_theta, "prior_fit": args.prior_fit}
+               "held_out_theta": not args.whole_window_theta, "prior_fit": args.prior_fit, "mask_delay": args.mask_delay}
     ckpt3 = trained(lambda: InteractionLearning(data3.data_spec, str(ckpt2), **options),
                     data3, args.steps3, out / f"step22_{args.edge_estimator}", seed, args.resume)
     model = DAFTWorldModel.load(ckpt3)
@@ -216,6 +216,8 @@ def main() -> None:
     parser.add_argument("--test-episodes", type=int, default=60)
     add_step1_arguments(parser)
     parser.add_argument("--steps3", type=int, default=2000, help="optimiser steps of step 2.2")
+    parser.add_argument("--window3", type=int, default=8, help="steps per training window of step 2.2")
+    parser.add_argument("--batch3", type=int, default=64, help="windows per batch of step 2.2")
     parser.add_argument("--edge-estimator", choices=EDGE_ESTIMATORS, default="counterfactual")
     parser.add_argument("--edge-weight", type=float, default=0.03)
     parser.add_argument("--prior-fit", choices=PRIOR_FITS, default="posterior", help="how the counterfactual prior learns (InteractionLearning)")
@@ -223,6 +225,7 @@ def main() -> None:
     parser.add_argument("--sparsity-weight", type=float, default=0.005, help="price of a pattern or theta mask edge")
     parser.add_argument("--theta-kl-weight", type=float, default=0.0, help="weight of the latent parameter KL")
     parser.add_argument("--whole-window-theta", action="store_true", help="theta pooled over the whole window in training (the earlier estimator)")
+    parser.add_argument("--mask-delay", type=int, default=0, help="steps before the pattern and theta masks learn (InteractionLearning)")
     parser.add_argument("--resume", action="store_true", help="reuse the checkpoints already in --out, continuing those a kill left unfinished")
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
