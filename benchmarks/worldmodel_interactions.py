@@ -191,7 +191,7 @@ def run_seed(seed: int, args: argparse.Namespace) -> dict:
     data3 = SymbolicTrajectoryData(files["multi"], window=args.window3, batch_size=args.batch3, val_fraction=0.0)
     options = {"edge_estimator": args.edge_estimator, "edge_weight": args.edge_weight, "mask_lr": args.mask_lr,
                "sparsity_weight": args.sparsity_weight, "theta_kl_weight": args.theta_kl_weight,
-               "held_out_theta": not args.whole_window_theta, "prior_fit": args.prior_fit, "mask_delay": args.mask_delay}
+               "held_out_theta": not args.whole_window_theta, "prior_fit": args.prior_fit}
     ckpt3 = trained(lambda: InteractionLearning(data3.data_spec, str(ckpt2), **options),
                     data3, args.steps3, out / f"step22_{args.edge_estimator}", seed, args.resume)
     model = DAFTWorldModel.load(ckpt3)
@@ -225,7 +225,6 @@ def main() -> None:
     parser.add_argument("--sparsity-weight", type=float, default=0.005, help="price of a pattern or theta mask edge")
     parser.add_argument("--theta-kl-weight", type=float, default=0.0, help="weight of the latent parameter KL")
     parser.add_argument("--whole-window-theta", action="store_true", help="theta pooled over the whole window in training (the earlier estimator)")
-    parser.add_argument("--mask-delay", type=int, default=0, help="steps before the pattern and theta masks learn (InteractionLearning)")
     parser.add_argument("--resume", action="store_true", help="reuse the checkpoints already in --out, continuing those a kill left unfinished")
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()

@@ -278,20 +278,6 @@ def test_an_edge_that_changes_nothing_is_switched_off(tmp_path, prior_fit):
     assert (prior.max() < 5 * goal) == (prior_fit == "posterior"), prior
 
 
-def test_the_masks_learn_only_after_their_delay(tmp_path):
-    torch.manual_seed(0)
-    multi, path2, _ = untrained_step21(tmp_path, objects=3)
-    data = SymbolicTrajectoryData(str(multi), window=4, batch_size=8, val_fraction=0.0)
-    module = InteractionLearning(data.data_spec, str(path2), encoder_hidden=8, encoder_gru_hidden=8, theta_hidden=8,
-                                 edge_warmup=5, mask_delay=5, sparsity_warmup=0)
-    start = [logits.detach().clone() for logits in module.mask_parameters()]
-    encoder = module.core.edge_encoder.prior_head[0].weight.detach().clone()
-    train(module, data, 5)
-    assert all(torch.equal(a, b) for a, b in zip(start, module.mask_parameters(), strict=True))
-    assert not torch.equal(encoder, module.core.edge_encoder.prior_head[0].weight)  # the rest learns meanwhile
-    train(module, data, 8)  # a new trainer counts from 0 again: steps 5 to 7 move the masks
-    assert not any(torch.equal(a, b) for a, b in zip(start, module.mask_parameters(), strict=True))
-
 def test_edge_estimator_options_are_checked(tmp_path):
     multi, path2, _ = untrained_step21(tmp_path)
     spec = SymbolicTrajectoryData(str(multi), window=4, val_fraction=0.0).data_spec
@@ -301,8 +287,6 @@ def test_edge_estimator_options_are_checked(tmp_path):
         InteractionLearning(spec, str(path2), edge_tau=0.0)
     with pytest.raises(ValueError, match="prior_fit must be one of"):
         InteractionLearning(spec, str(path2), prior_fit="mean")
-    with pytest.raises(ValueError, match="mask_delay must be non-negative"):
-        InteractionLearning(spec, str(path2), mask_delay=-1)
 
 
 @pytest.mark.parametrize("estimator", ["counterfactual", "relaxed"])

@@ -99,10 +99,6 @@ class InteractionLearning(WorldModelModule):
         sparsity_weight: per-edge weight of the pattern and theta mask L1 (the paper's 0.2 is for a loss summed over
             a batch; per object-step it would price every interaction edge out of the model).
         sparsity_warmup: optimiser steps over which the sparsity weight ramps up from 0.
-        mask_delay: optimiser steps before the pattern and theta masks start to learn. During the edge warm-up the
-            edges are random, so a sparse pattern cannot tell a contact's message from a far object's, and its
-            gradient favours closing it; a delay of ``edge_warmup`` keeps the masks as they start until the edges
-            come from the posterior.
         reward_weight, likelihood, lr: as in the earlier steps.
         mask_lr: Adam learning rate of the pattern and theta mask logits; lower than in step 1, since the predictors
             must first learn to read the new inputs (at 2e-2 every pattern closed within 200 steps).
@@ -132,7 +128,6 @@ class InteractionLearning(WorldModelModule):
         theta_kl_weight: float = 0.0,
         sparsity_weight: float = 0.005,
         sparsity_warmup: int = 500,
-        mask_delay: int = 0,
         reward_weight: float = 1.0,
         likelihood: str = "gaussian",
         lr: float = 1e-3,
@@ -156,15 +151,12 @@ class InteractionLearning(WorldModelModule):
             raise ValueError(f"edge_estimator must be one of {EDGE_ESTIMATORS}, got {edge_estimator!r}")
         if prior_fit not in PRIOR_FITS:
             raise ValueError(f"prior_fit must be one of {PRIOR_FITS}, got {prior_fit!r}")
-        if mask_delay < 0:
-            raise ValueError(f"mask_delay must be non-negative, got {mask_delay}")
         if edge_tau <= 0:
             raise ValueError(f"edge_tau must be positive, got {edge_tau}")
         self.kl_weight, self.kl_warmup, self.theta_kl_weight = kl_weight, kl_warmup, theta_kl_weight
         self.edge_estimator, self.edge_weight, self.edge_tau, self.edge_warmup = edge_estimator, edge_weight, edge_tau, edge_warmup
         self.prior_fit = prior_fit
         self.sparsity_weight, self.sparsity_warmup, self.mask_lr = sparsity_weight, sparsity_warmup, mask_lr
-        self.mask_delay = mask_delay
         checkpoint = load_step21(init_from)
         previous = checkpoint[CORE_KEY]
         self.core_config = {
@@ -206,11 +198,6 @@ class InteractionLearning(WorldModelModule):
 
     def mask_parameters(self) -> tuple[torch.nn.Parameter, ...]:
         return self.core.patterns.logits, self.core.masks.theta.logits
-
-    def on_before_optimizer_step(self, optimizer: torch.optim.Optimizer) -> None:
-        if self.global_step < self.mask_delay:  # Adam skips a parameter without a gradient, its moments included
-            for logits in self.mask_parameters():
-                logits.grad = None
 
     @property
     def counterfactual(self) -> bool:
