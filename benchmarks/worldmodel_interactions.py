@@ -191,7 +191,8 @@ def run_seed(seed: int, args: argparse.Namespace) -> dict:
     data3 = SymbolicTrajectoryData(files["multi"], window=args.window3, batch_size=args.batch3, val_fraction=0.0)
     options = {"edge_estimator": args.edge_estimator, "edge_weight": args.edge_weight, "mask_lr": args.mask_lr,
                "sparsity_weight": args.sparsity_weight, "theta_kl_weight": args.theta_kl_weight,
-               "held_out_theta": not args.whole_window_theta, "prior_fit": args.prior_fit}
+               "held_out_theta": not args.whole_window_theta, "prior_fit": args.prior_fit,
+               "edge_warmup": args.edge_warmup}
     ckpt3 = trained(lambda: InteractionLearning(data3.data_spec, str(ckpt2), **options),
                     data3, args.steps3, out / f"step22_{args.edge_estimator}", seed, args.resume)
     model = DAFTWorldModel.load(ckpt3)
@@ -220,6 +221,7 @@ def main() -> None:
     parser.add_argument("--batch3", type=int, default=64, help="windows per batch of step 2.2")
     parser.add_argument("--edge-estimator", choices=EDGE_ESTIMATORS, default="counterfactual")
     parser.add_argument("--edge-weight", type=float, default=0.03)
+    parser.add_argument("--edge-warmup", type=int, default=300, help="steps of random edges before the posterior's (InteractionLearning)")
     parser.add_argument("--prior-fit", choices=PRIOR_FITS, default="posterior", help="how the counterfactual prior learns (InteractionLearning)")
     parser.add_argument("--mask-lr", type=float, default=3e-3, help="learning rate of the pattern and theta masks")
     parser.add_argument("--sparsity-weight", type=float, default=0.005, help="price of a pattern or theta mask edge")
