@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from worldmodel_interactions import STEPS, add_step1_arguments, by_episode, class_learning, make_world
+from worldmodel_interactions import BATCH3, STEPS, WINDOW3, add_step1_arguments, by_episode, class_learning, make_world
 from worldmodel_recovery import trained
 
 from worldmodel.api import DAFTWorldModel
@@ -119,7 +119,7 @@ def train_daft(files: dict, out: Path, seed: int, args: argparse.Namespace, temp
     data2 = SymbolicTrajectoryData(files["multi"], window=1, batch_size=256, val_fraction=0.0)
     ckpt2 = trained(lambda: ActionBindingLearning(data2.data_spec, str(ckpt1)), data2, args.steps2, out / "step2", seed,
                     args.resume)
-    data3 = SymbolicTrajectoryData(files["multi"], window=8, batch_size=64, val_fraction=0.0)
+    data3 = SymbolicTrajectoryData(files["multi"], window=WINDOW3, batch_size=BATCH3, val_fraction=0.0)
     variants = {name: switches for name, switches in ABLATIONS.items() if name in args.models}
     if not template_factorisation:
         variants = {"no class templates": {}}

@@ -44,6 +44,7 @@ from worldmodel.training import ActionBindingLearning, ClassLearning
 from worldmodel.training_interactions import EDGE_ESTIMATORS, PRIOR_FITS, InteractionLearning, edge_scores
 
 CLASSES, ATTRIBUTES, STEPS = 2, 4, 20  # per world; steps per episode
+WINDOW3, BATCH3 = 8, 64  # step 2.2's training windows: steps per window, windows per batch
 UNSEEN_THETA = (1.0, 1.5)  # |theta| of the held-out split with unseen parameter values
 
 
@@ -217,8 +218,8 @@ def main() -> None:
     parser.add_argument("--test-episodes", type=int, default=60)
     add_step1_arguments(parser)
     parser.add_argument("--steps3", type=int, default=2000, help="optimiser steps of step 2.2")
-    parser.add_argument("--window3", type=int, default=8, help="steps per training window of step 2.2")
-    parser.add_argument("--batch3", type=int, default=64, help="windows per batch of step 2.2")
+    parser.add_argument("--window3", type=int, default=WINDOW3, help="steps per training window of step 2.2")
+    parser.add_argument("--batch3", type=int, default=BATCH3, help="windows per batch of step 2.2")
     parser.add_argument("--edge-estimator", choices=EDGE_ESTIMATORS, default="counterfactual")
     parser.add_argument("--edge-weight", type=float, default=0.03)
     parser.add_argument("--edge-warmup", type=int, default=300, help="steps of random edges before the posterior's (InteractionLearning)")
