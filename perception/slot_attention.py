@@ -92,8 +92,13 @@ class SlotAttention(nn.Module):
         slots = slots + self.mlp(self.norm_mlp(slots))
         return slots, attn
 
-    def forward(self, inputs: Tensor, num_slots: int | None = None, init_slots: Tensor | None = None) -> SlotAttentionOutput:
-        """Bind K slots to the inputs (B, N, input_dim); ``init_slots`` (B, K, D) replaces the initialisation."""
+    def forward(self, inputs: Tensor, num_slots: int | None = None, init_slots: Tensor | None = None,
+                iters: int | None = None) -> SlotAttentionOutput:
+        """Bind K slots to the inputs (B, N, input_dim); ``init_slots`` (B, K, D) replaces the initialisation and
+        ``iters`` the number of iterations."""
+        iters = self.iters if iters is None else iters
+        if iters < 1:
+            raise ValueError(f"iters must be at least 1, got {iters}")
         b = inputs.shape[0]
         if init_slots is None:
             init_slots = self.initial_slots(b, num_slots)
@@ -103,7 +108,7 @@ class SlotAttention(nn.Module):
         k, v = self.to_k(inputs), self.to_v(inputs)  # (B, N, D)
         slots = init_slots
         with torch.set_grad_enabled(torch.is_grad_enabled() and not self.implicit_grad):
-            for _ in range(self.iters - 1):
+            for _ in range(iters - 1):
                 slots, _ = self.step(slots, k, v)
         if self.implicit_grad:
             slots = slots.detach()

@@ -97,11 +97,20 @@ def test_encode_sequence_carries_slots_from_frame_to_frame():
         seq.check_shapes()
         assert seq.slots.shape == (2, 4, 3, 16) and seq.masks.shape == (2, 4, 3, 1, 12, 16)
         first = model(frames[:, 0])
-        second = model(frames[:, 1], init_slots=first.slots)
+        second = model(frames[:, 1], init_slots=first.slots, iters=1)  # sequence_iters defaults to SAVi's one
+        model.hparams.sequence_iters = 3
+        second_3 = model(frames[:, 1], init_slots=first.slots)
+        seq_3 = model.encode_sequence(frames)
     assert torch.allclose(seq.slots[:, 0], first.slots, atol=1e-6)
     assert torch.allclose(seq.slots[:, 1], second.slots, atol=1e-5)
+    assert torch.allclose(seq_3.slots[:, 1], second_3.slots, atol=1e-5)
+    assert not torch.allclose(second.slots, second_3.slots, atol=1e-3)
     with pytest.raises(ValueError, match="B, T, C, H, W"):
         model.encode_sequence(frames[:, 0])
+    with pytest.raises(ValueError, match="sequence_iters"):
+        tiny(sequence_iters=0)
+    with pytest.raises(ValueError, match="iters must be at least 1"):
+        model(frames[:, 0], iters=0)
 
 
 def test_wrong_image_size_or_channels_is_a_clear_error():
