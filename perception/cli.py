@@ -10,7 +10,8 @@
     daft-perception show --ckpt CKPT --data FILE.h5 --episodes 0:2 --out slots.rrd
 
 ``fit``/``validate``/``test`` are a LightningCLI (any ``ObjectCentricModule`` subclass as ``model.class_path``);
-the last checkpoint is always kept (``checkpoint.save_last``). ``encode`` and ``show`` work for any model.
+the last checkpoint is written at every validation (``checkpoint.save_last``), also when ``checkpoint.monitor``
+keeps a best one. ``encode`` and ``show`` work for any model.
 """
 
 from __future__ import annotations
@@ -33,11 +34,24 @@ from perception.rerun_views import RerunCallback, show_episodes
 TOOLS = ("encode", "show")
 
 
+class LatestCheckpoint(ModelCheckpoint):
+    """``ModelCheckpoint`` whose ``last.ckpt`` is the state at the latest validation.
+
+    Lightning (2.6) writes ``last.ckpt`` only when it also saves a top-k checkpoint, so with a ``monitor`` the
+    "last" file stays at the best step and ``--ckpt_path last`` would resume from there, losing every later step.
+    """
+
+    def on_validation_end(self, trainer, pl_module) -> None:
+        super().on_validation_end(trainer, pl_module)
+        if self.save_last and not self._should_skip_saving_checkpoint(trainer):
+            self._save_last_checkpoint(trainer, self._monitor_candidates(trainer))
+
+
 class PerceptionCLI(LightningCLI):
-    """LightningCLI with an always-kept last checkpoint and a switchable Rerun callback."""
+    """LightningCLI with a last checkpoint at every validation and a switchable Rerun callback."""
 
     def add_arguments_to_parser(self, parser: LightningArgumentParser) -> None:
-        parser.add_lightning_class_args(ModelCheckpoint, "checkpoint")
+        parser.add_lightning_class_args(LatestCheckpoint, "checkpoint")
         parser.set_defaults({"checkpoint.save_last": True})
         parser.add_lightning_class_args(RerunCallback, "rerun")
 

@@ -49,6 +49,14 @@ def test_fit_keeps_last_and_resumes(run):
     assert resumed["global_step"] == 9  # 3 more steps, not 9 from scratch
 
 
+def test_last_checkpoint_follows_training_when_a_best_one_is_monitored(tmp_path):
+    # "max" MSE: the first validation stays the best, so stock Lightning would leave last.ckpt at step 3
+    tiny_fit(tmp_path, MODEL, "--checkpoint.monitor", "val/mse", "--checkpoint.mode", "max",
+             "--checkpoint.filename", "best-{step}")
+    assert torch.load(tmp_path / "ckpt" / "last.ckpt", weights_only=True)["global_step"] == 6
+    assert (tmp_path / "ckpt" / "best-step=3.ckpt").is_file()
+
+
 def test_validate_and_test_report_metrics(run, capsys):
     config, _, root = run
     main(["validate", "--config", str(config), "--ckpt_path", str(root / "ckpt" / "last.ckpt")])
