@@ -49,9 +49,10 @@ class SlotAttentionAutoEncoder(ObjectCentricModule):
         slot_mlp_dim: hidden width of the residual slot MLP.
         iters: Slot Attention iterations.
         sequence_iters: iterations on every frame after the first in ``encode_sequence``, whose slots start
-            from the previous frame's (SAVi uses one). On held-out sprite windows, three checkpoints, one
-            iteration keeps more objects in their slot than three (tracking 0.924 against 0.861 on average) for
-            slightly worse masks on those frames (FG-ARI 0.793 against 0.814; one checkpoint lost 0.08).
+            from the previous frame's (SAVi uses one). On held-out sprite windows, three checkpoints
+            (``benchmarks/perception_tracking.py``), one iteration keeps more objects in their slot than three
+            (tracking 0.927 against 0.862 on average) for slightly worse masks on those frames (FG-ARI 0.804
+            against 0.824; one checkpoint lost 0.08, two gained 0.01).
         feature_dim: size of the encoder's output vectors.
         encoder_channels: channels of the encoder conv layers.
         encoder_kernel: encoder kernel size.
