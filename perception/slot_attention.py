@@ -3,7 +3,9 @@
 * ``implicit_grad``: run all but the last iteration without gradient and take one differentiable step from the
   detached slots (first-order implicit differentiation, Chang et al., 2022).
 * ``learned_init``: learnable per-slot queries instead of samples from a shared Gaussian, trained with the
-  straight-through trick of BO-QSA (Jia et al., 2023) so the gradient reaches the queries.
+  straight-through trick of BO-QSA (Jia et al., 2023) so the gradient reaches the queries. That trick detaches
+  the slots before the last iteration too, so in training ``learned_init`` implies ``implicit_grad`` (on
+  sprites, seed 0, a run without ``implicit_grad`` gave the FG-ARI of the run with it at every validation).
 """
 
 from __future__ import annotations

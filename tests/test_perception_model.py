@@ -54,6 +54,18 @@ def test_learned_init_trains_the_queries_and_fixes_the_slot_count():
         sa(torch.randn(2, 10, 8), num_slots=4)
 
 
+def test_learned_init_implies_implicit_grad_in_training():
+    inputs = torch.randn(2, 10, 8)
+    grads = []
+    for implicit in (False, True):
+        torch.manual_seed(0)
+        sa = SlotAttention(3, 8, learned_init=True, implicit_grad=implicit).train()
+        sa(inputs).slots.square().sum().backward()
+        grads.append([p.grad for p in sa.parameters()])
+    for plain, implicit in zip(*grads, strict=True):
+        assert torch.allclose(plain, implicit)
+
+
 def test_output_contract_and_masks():
     model = tiny()
     image = torch.rand(2, 3, 12, 16)  # non-square on purpose

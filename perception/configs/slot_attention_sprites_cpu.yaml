@@ -19,7 +19,7 @@ model:
     decoder_channels: [32, 32]
     decoder_kernel: 5
     decoder_strides: [2, 2]   # broadcast 8x8 -> 16x16 -> 32x32
-    implicit_grad: true
+    implicit_grad: true     # implied by learned_init in training (BO-QSA's straight-through detaches too)
     learned_init: true
     num_classes: 3          # circle, square, triangle
     classifier_hidden: 64
