@@ -2,6 +2,7 @@
 
     python benchmarks/perception_quality.py --config perception/configs/slot_attention_sprites_cpu.yaml \\
         --minutes 30 --seeds 0 1 2 --out-dir outputs/quality_sprites
+    python benchmarks/perception_quality.py --config CFG --merge RUN0/results.json RUN1/results.json --out-dir DIR
 
 Each seed trains the config for ``--minutes`` of wall-clock time (``trainer.max_time``), recording the
 validation metrics (held-out episodes) against elapsed minutes, then scores the last checkpoint on validation
@@ -128,18 +129,24 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--out-dir", default="outputs/perception_quality")
+    parser.add_argument("--merge", nargs="+", metavar="RESULTS_JSON",
+                        help="train nothing: plot and summarise the runs of these results.json files (seeds run apart)")
     parser.add_argument("overrides", nargs="*", help="extra CLI overrides, e.g. --data.batch_size=16")
     args, unknown = parser.parse_known_args()
     torch.set_num_threads(args.threads)
     out_dir = Path(args.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    runs = []
-    for seed in args.seeds:
-        print(f"seed {seed}: training {args.minutes} min with {args.config}", flush=True)
-        runs.append(run_seed(args.config, seed, args.minutes, out_dir, [*args.overrides, *unknown]))
-        (out_dir / "results.json").write_text(json.dumps({"config": args.config, "minutes": args.minutes, "runs": runs}, indent=1))
+    if args.merge:
+        runs = [run for path in args.merge for run in json.loads(Path(path).read_text())["runs"]]
+        (out_dir / "results.json").write_text(json.dumps({"config": args.config, "merged": args.merge, "runs": runs}, indent=1))
+    else:
+        runs = []
+        for seed in args.seeds:
+            print(f"seed {seed}: training {args.minutes} min with {args.config}", flush=True)
+            runs.append(run_seed(args.config, seed, args.minutes, out_dir, [*args.overrides, *unknown]))
+            (out_dir / "results.json").write_text(json.dumps({"config": args.config, "minutes": args.minutes, "runs": runs}, indent=1))
     plot(runs, out_dir / "fg_ari_vs_minutes.png", f"{Path(args.config).stem}, {args.threads} thread(s)")
-    print(f"\n{args.config}: {len(runs)} seed(s), {args.minutes} min each; steps {[r['steps'] for r in runs]}")
+    print(f"\n{args.config}: {len(runs)} seed(s); steps {[r['steps'] for r in runs]}")
     for key in METRICS:
         print(f"  final {key:<16} {summary([r['final_val'].get(key, float('nan')) for r in runs])}")
     for label, part in (("", "test"), ("best checkpoint ", "best_test")):
