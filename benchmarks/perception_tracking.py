@@ -29,8 +29,8 @@ def score(model, windows) -> tuple[float, float]:
     """(tracking, FG-ARI of the carried-over frames) of ``model.encode_sequence``, averaged over window batches."""
     tracking, ari = [], []
     for batch in windows:
-        tracking.append(model.evaluate_sequences(batch, "val")["tracking"].item())
         out = model.encode_sequence(batch["image"])
+        tracking.append(model.sequence_metrics(out, batch)["tracking"].item())
         later = (rearrange(x[:, 1:], "b t h w -> (b t) h w") for x in (batch["masks"], out.pred_ids))
         ari.append(fg_ari(*later, out.slots.shape[-2]).mean().item())
     return float(np.mean(tracking)), float(np.mean(ari))

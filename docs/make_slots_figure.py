@@ -11,22 +11,17 @@ To run: python docs/make_slots_figure.py --ckpt CKPT --data datasets/perception/
 from __future__ import annotations
 
 import argparse
-import json
 
 import cv2
 import numpy as np
 import torch
-from einops import rearrange
 from make_scene_figure import mask_colours, panel
+from torch.utils.data import default_collate
 
-from data.datasets.store import open_checked, read_attrs
+from data import TrajectoryDataset
 from perception.checkpoint import load_model
 from perception.datamodule import resize_frames
-
-
-def to_rgb(image: torch.Tensor) -> np.ndarray:
-    """(3, H, W) float in [0, 1] -> (H, W, 3) uint8."""
-    return (rearrange(image.clamp(0, 1), "c h w -> h w c").numpy() * 255).round().astype(np.uint8)
+from perception.rerun_views import to_hwc
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -40,12 +35,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", required=True)
     args = parser.parse_args(argv)
     model = load_model(args.ckpt)
-    class_names = [*json.loads(read_attrs(args.data)["class_names"]), "empty"]
+    dataset = TrajectoryDataset(args.data, keys=("images", "masks"))
+    class_names = [*dataset.class_names, "empty"]
     frames = sorted(set(args.frames))
-    with open_checked(args.data) as f:
-        item = {"image": rearrange(torch.from_numpy(f["images"][frames]).float() / 255, "b h w c -> b c h w"),
-                "masks": torch.from_numpy(f["masks"][frames].astype(np.int64))}
-    item = resize_frames(item, model.image_shape[1:], args.interpolation)
+    item = resize_frames(default_collate([dataset[i] for i in frames]), model.image_shape[1:], args.interpolation)
     with torch.no_grad():
         out = model(item["image"])
     num_slots = out.masks.shape[1]
@@ -54,11 +47,11 @@ def main(argv: list[str] | None = None) -> None:
     for b in range(len(frames)):
         # FG-ARI scores only the objects' pixels; the background's split between slots is left black
         on_objects = np.where(item["masks"][b].numpy() > 0, out.pred_ids[b].numpy() + 1, 0).astype(np.uint8)
-        tiles = [panel(to_rgb(item["image"][b]), f"frame {frames[b]}", args.scale),
-                 panel(to_rgb(out.recon[b]), "reconstruction", args.scale),
+        tiles = [panel(to_hwc(item["image"][b]), f"frame {frames[b]}", args.scale),
+                 panel(to_hwc(out.recon[b]), "reconstruction", args.scale),
                  panel(mask_colours(item["masks"][b].numpy().astype(np.uint8), int(item["masks"][b].max())), "true masks", args.scale),
                  panel(mask_colours(on_objects, num_slots), "slot per object px", args.scale)]
-        tiles += [panel(to_rgb(out.masks[b, k] * out.slot_rgb[b, k]), f"{k}: {class_names[classes[b, k]]}", args.scale)
+        tiles += [panel(to_hwc(out.masks[b, k] * out.slot_rgb[b, k]), f"{k}: {class_names[classes[b, k]]}", args.scale)
                   for k in range(num_slots)]
         rows.append(np.concatenate(tiles, axis=1))
     figure = np.concatenate(rows, axis=0)

@@ -113,9 +113,12 @@ class ObjectCentricModule(pl.LightningModule):
         self.check_images(frames)
         if not self.has_masks(batch, stage):
             return {}
-        out = self.encode_sequence(frames)
+        return self.sequence_metrics(self.encode_sequence(frames), batch)
+
+    def sequence_metrics(self, out: ObjectsOutput, batch: dict[str, Tensor]) -> dict[str, Tensor]:
+        """Slot-tracking consistency of a sequence decomposition ``out`` of windows with ground-truth masks."""
         out.check_shapes()
-        b, t = frames.shape[:2]
+        b, t = batch["image"].shape[:2]
         pred_ids = rearrange(out.pred_ids, "b t h w -> (b t) h w")
         true_ids = rearrange(batch["masks"], "b t h w -> (b t) h w")
         num_objects = batch["classes"].shape[-1]
