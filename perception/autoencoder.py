@@ -66,6 +66,10 @@ class SlotAttentionAutoEncoder(ObjectCentricModule):
         classifier_hidden: hidden width of the classifier.
         classifier_joint: let the classifier loss reach the slots (joint training); otherwise it trains on
             detached (frozen) slots and leaves the auto-encoder unchanged.
+        classifier_joint_start: with ``classifier_joint``, the training step from which the classifier loss
+            reaches the slots; before it the classifier trains on detached slots. Its labels come from matching
+            the predicted masks, which are meaningless until the segmentation forms: joint from step 0 keeps
+            the sprite auto-encoder on its empty-frame plateau.
         classifier_weight: weight of the classifier loss.
         lr: peak Adam learning rate.
         warmup_steps: linear warm-up steps (0 disables).
@@ -96,6 +100,7 @@ class SlotAttentionAutoEncoder(ObjectCentricModule):
         num_classes: int = 3,
         classifier_hidden: int = 64,
         classifier_joint: bool = False,
+        classifier_joint_start: int = 0,
         classifier_weight: float = 1.0,
         lr: float = 4e-4,
         warmup_steps: int = 10_000,
@@ -108,6 +113,8 @@ class SlotAttentionAutoEncoder(ObjectCentricModule):
         if lr <= 0 or decay_steps <= 0 or not 0 < decay_rate <= 1 or warmup_steps < 0:
             raise ValueError(f"need lr > 0, decay_steps > 0, 0 < decay_rate <= 1, warmup_steps >= 0; got {lr}, "
                              f"{decay_steps}, {decay_rate}, {warmup_steps}")
+        if classifier_joint_start < 0:
+            raise ValueError(f"classifier_joint_start must be at least 0, got {classifier_joint_start}")
         if sequence_iters < 1:
             raise ValueError(f"sequence_iters must be at least 1, got {sequence_iters}")
         if grad_clip_norm is not None and grad_clip_norm <= 0:
@@ -136,7 +143,8 @@ class SlotAttentionAutoEncoder(ObjectCentricModule):
         slot_rgb, alpha = self.decoder(bound.slots)  # (B, K, C, H, W), (B, K, 1, H, W)
         masks = alpha.softmax(dim=1)
         h, w = self.encoder.feature_resolution
-        slots_for_classes = bound.slots if self.hparams.classifier_joint else bound.slots.detach()
+        joint = self.hparams.classifier_joint and self.global_step >= self.hparams.classifier_joint_start
+        slots_for_classes = bound.slots if joint else bound.slots.detach()
         return ObjectsOutput(
             recon=(masks * slot_rgb).sum(dim=1),
             masks=masks,

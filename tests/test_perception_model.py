@@ -196,6 +196,18 @@ def test_classifier_gradient_reaches_slots_only_when_joint():
         assert all(p.grad is not None for p in model.classifier.parameters())
 
 
+def test_joint_classifier_reaches_the_slots_from_its_start_step(monkeypatch):
+    image = torch.rand(2, 3, 12, 16)
+    for step, reaches in ((4, False), (5, True)):
+        monkeypatch.setattr(SlotAttentionAutoEncoder, "global_step", property(lambda self: step))
+        model = tiny(classifier_joint=True, classifier_joint_start=5)
+        model(image).class_logits.sum().backward()
+        encoder_grad = sum(p.grad.abs().sum() for p in model.encoder.parameters() if p.grad is not None)
+        assert (encoder_grad > 0) == reaches
+    with pytest.raises(ValueError, match="classifier_joint_start"):
+        tiny(classifier_joint_start=-1)
+
+
 def test_nan_loss_is_a_clear_error():
     model = tiny()
     with torch.no_grad():
