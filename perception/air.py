@@ -79,7 +79,8 @@ class AIR(ObjectCentricModule):
             paint the table and never counts); ``"black"`` starts it black.
         background_lr: Adam learning rate of the background image's logits (fast: however it starts, objects
             would otherwise be spent on painting the table).
-        grad_clip_norm: clip the global gradient norm to this value (``None`` disables).
+        grad_clip_norm: clip the gradient norm to this value (``None`` disables); the classifier (on detached
+            objects) is clipped on its own.
         track_miss_cost: cost of starting or ending a track in ``encode_sequence`` (normalised image units).
     """
 
@@ -251,11 +252,6 @@ class AIR(ObjectCentricModule):
         return torch.optim.Adam([{"params": model, "lr": self.hparams.lr},
                                  {"params": baseline, "lr": self.hparams.baseline_lr},
                                  {"params": background, "lr": self.hparams.background_lr}])
-
-    def configure_gradient_clipping(self, optimizer, gradient_clip_val=None, gradient_clip_algorithm=None) -> None:
-        if self.hparams.grad_clip_norm is not None:
-            gradient_clip_val, gradient_clip_algorithm = self.hparams.grad_clip_norm, "norm"
-        self.clip_gradients(optimizer, gradient_clip_val, gradient_clip_algorithm)
 
     def log_extra_views(self, rec: rr.RecordingStream, prefix: str, image: Tensor, out: ObjectsOutput) -> None:
         """Rerun boxes and glimpses of one unbatched frame (see :func:`perception.air_views.log_air_views`)."""

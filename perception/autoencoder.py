@@ -75,7 +75,8 @@ class SlotAttentionAutoEncoder(ObjectCentricModule):
         warmup_steps: linear warm-up steps (0 disables).
         decay_rate: learning-rate factor per ``decay_steps`` after the warm-up.
         decay_steps: steps per ``decay_rate`` factor.
-        grad_clip_norm: clip the global gradient norm to this value (``None`` disables).
+        grad_clip_norm: clip the gradient norm to this value (``None`` disables); a classifier on detached slots
+            is clipped on its own.
         compile: compile the encoder, Slot Attention and decoder in place (``nn.Module.compile``).
     """
 
@@ -143,8 +144,7 @@ class SlotAttentionAutoEncoder(ObjectCentricModule):
         slot_rgb, alpha = self.decoder(bound.slots)  # (B, K, C, H, W), (B, K, 1, H, W)
         masks = alpha.softmax(dim=1)
         h, w = self.encoder.feature_resolution
-        joint = self.hparams.classifier_joint and self.global_step >= self.hparams.classifier_joint_start
-        slots_for_classes = bound.slots if joint else bound.slots.detach()
+        slots_for_classes = bound.slots if self.classifier_reaches_slots else bound.slots.detach()
         return ObjectsOutput(
             recon=(masks * slot_rgb).sum(dim=1),
             masks=masks,
@@ -153,6 +153,10 @@ class SlotAttentionAutoEncoder(ObjectCentricModule):
             class_logits=self.classifier(slots_for_classes),
             attn=rearrange(bound.attn, "b k (h w) -> b k h w", h=h, w=w),
         )
+
+    @property
+    def classifier_reaches_slots(self) -> bool:
+        return self.hparams.classifier_joint and self.global_step >= self.hparams.classifier_joint_start
 
     def encode_sequence(self, frames: Tensor) -> ObjectsOutput:
         """Decompose sequences (B, T, C, H, W), each frame's slots initialised from the previous frame's (SAVi) and
@@ -195,11 +199,6 @@ class SlotAttentionAutoEncoder(ObjectCentricModule):
             lambda step: warmup_decay(step, self.hparams.warmup_steps, self.hparams.decay_rate, self.hparams.decay_steps),
         )
         return {"optimizer": optimizer, "lr_scheduler": {"scheduler": schedule, "interval": "step"}}
-
-    def configure_gradient_clipping(self, optimizer, gradient_clip_val=None, gradient_clip_algorithm=None) -> None:
-        if self.hparams.grad_clip_norm is not None:
-            gradient_clip_val, gradient_clip_algorithm = self.hparams.grad_clip_norm, "norm"
-        self.clip_gradients(optimizer, gradient_clip_val, gradient_clip_algorithm)
 
     def on_before_optimizer_step(self, optimizer) -> None:
         norms = [p.grad.detach().norm() for p in self.parameters() if p.grad is not None]

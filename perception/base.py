@@ -76,6 +76,29 @@ class ObjectCentricModule(pl.LightningModule):
         """Cross-entropy of the slot classes against the matched labels."""
         return F.cross_entropy(rearrange(out.class_logits, "b k c -> (b k) c"), labels.flatten())
 
+    @property
+    def classifier_reaches_slots(self) -> bool:
+        """Whether the classifier's loss trains the slots at this step (joint training); never by default."""
+        return False
+
+    def configure_gradient_clipping(self, optimizer, gradient_clip_val=None, gradient_clip_algorithm=None) -> None:
+        """Clip to the ``grad_clip_norm`` hparam when set; a classifier on detached slots is clipped on its own.
+
+        Its gradient must not shrink the model's through a shared norm: with one global norm the classifier's
+        loss weight changed the auto-encoder's training though no gradient of it reached the auto-encoder.
+        """
+        max_norm = self.hparams.get("grad_clip_norm")
+        if max_norm is None:
+            self.clip_gradients(optimizer, gradient_clip_val, gradient_clip_algorithm)
+            return
+        params = list(self.parameters())
+        if self.classifier_reaches_slots:
+            torch.nn.utils.clip_grad_norm_(params, max_norm)
+            return
+        head = {id(p) for p in self.classifier.parameters()}
+        torch.nn.utils.clip_grad_norm_([p for p in params if id(p) not in head], max_norm)
+        torch.nn.utils.clip_grad_norm_(list(self.classifier.parameters()), max_norm)
+
     def has_masks(self, batch: dict[str, Tensor], stage: str) -> bool:
         """Whether the batch carries ground-truth masks; warns once per stage when it does not."""
         if "masks" in batch and "classes" in batch:

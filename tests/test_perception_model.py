@@ -186,6 +186,18 @@ def test_gradient_clipping_and_warmup_in_training():
     assert max(unclipped.norms) > 1e-2
 
 
+def test_a_detached_classifier_does_not_change_the_auto_encoder_through_clipping():
+    torch.manual_seed(0)
+    masks = torch.randint(0, 3, (8, 12, 16))
+    batch = {"image": torch.rand(8, 3, 12, 16), "masks": masks, "classes": torch.randint(0, 3, (8, 2))}
+    weights = {}
+    for weight in (1.0, 1e-3):
+        model = tiny(grad_clip_norm=1e-2, classifier_weight=weight)
+        fit_steps(model, 3, batch)
+        weights[weight] = torch.cat([p.detach().flatten() for n, p in model.named_parameters() if not n.startswith("classifier")])
+    assert torch.equal(weights[1.0], weights[1e-3])  # they differed under one shared norm
+
+
 def test_classifier_gradient_reaches_slots_only_when_joint():
     image = torch.rand(2, 3, 12, 16)
     for joint in (False, True):
