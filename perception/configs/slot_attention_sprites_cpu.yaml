@@ -23,6 +23,12 @@ model:
     learned_init: true
     num_classes: 3          # circle, square, triangle
     classifier_hidden: 64
+    # The classifier's loss reaches the slots from step 900, once the segmentation has formed (val FG-ARI 0.6 to
+    # 0.8 there): otherwise the slots carry too little shape to tell circles from squares (accuracy 0.61 to 0.70).
+    # Joint from step 0 keeps the empty-frame plateau; weight 0.03 to 0.3 threw seeds back onto it (perception/README.md).
+    classifier_joint: true
+    classifier_joint_start: 900
+    classifier_weight: 0.01
     lr: 0.001
     warmup_steps: 300
     decay_rate: 0.5
