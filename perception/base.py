@@ -91,13 +91,13 @@ class ObjectCentricModule(pl.LightningModule):
         if max_norm is None:
             self.clip_gradients(optimizer, gradient_clip_val, gradient_clip_algorithm)
             return
-        params = list(self.parameters())
         if self.classifier_reaches_slots:
+            groups = [list(self.parameters())]
+        else:
+            model = [p for name, p in self.named_parameters() if not name.startswith("classifier.")]
+            groups = [model, list(self.classifier.parameters())]
+        for params in groups:
             torch.nn.utils.clip_grad_norm_(params, max_norm)
-            return
-        head = {id(p) for p in self.classifier.parameters()}
-        torch.nn.utils.clip_grad_norm_([p for p in params if id(p) not in head], max_norm)
-        torch.nn.utils.clip_grad_norm_(list(self.classifier.parameters()), max_norm)
 
     def has_masks(self, batch: dict[str, Tensor], stage: str) -> bool:
         """Whether the batch carries ground-truth masks; warns once per stage when it does not."""

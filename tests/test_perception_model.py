@@ -198,24 +198,18 @@ def test_a_detached_classifier_does_not_change_the_auto_encoder_through_clipping
     assert torch.equal(weights[1.0], weights[1e-3])  # they differed under one shared norm
 
 
-def test_classifier_gradient_reaches_slots_only_when_joint():
-    image = torch.rand(2, 3, 12, 16)
-    for joint in (False, True):
-        model = tiny(classifier_joint=joint)
-        model(image).class_logits.sum().backward()
-        encoder_grad = sum(p.grad.abs().sum() for p in model.encoder.parameters() if p.grad is not None)
-        assert (encoder_grad > 0) == joint
-        assert all(p.grad is not None for p in model.classifier.parameters())
+@pytest.mark.parametrize("joint, start, step, reaches", [(False, 0, 0, False), (True, 0, 0, True), (True, 5, 4, False),
+                                                         (True, 5, 5, True)])
+def test_classifier_gradient_reaches_slots_only_when_joint_from_its_start_step(monkeypatch, joint, start, step, reaches):
+    monkeypatch.setattr(SlotAttentionAutoEncoder, "global_step", property(lambda self: step))
+    model = tiny(classifier_joint=joint, classifier_joint_start=start)
+    model(torch.rand(2, 3, 12, 16)).class_logits.sum().backward()
+    encoder_grad = sum(p.grad.abs().sum() for p in model.encoder.parameters() if p.grad is not None)
+    assert (encoder_grad > 0) == reaches
+    assert all(p.grad is not None for p in model.classifier.parameters())
 
 
-def test_joint_classifier_reaches_the_slots_from_its_start_step(monkeypatch):
-    image = torch.rand(2, 3, 12, 16)
-    for step, reaches in ((4, False), (5, True)):
-        monkeypatch.setattr(SlotAttentionAutoEncoder, "global_step", property(lambda self: step))
-        model = tiny(classifier_joint=True, classifier_joint_start=5)
-        model(image).class_logits.sum().backward()
-        encoder_grad = sum(p.grad.abs().sum() for p in model.encoder.parameters() if p.grad is not None)
-        assert (encoder_grad > 0) == reaches
+def test_negative_classifier_joint_start_is_a_clear_error():
     with pytest.raises(ValueError, match="classifier_joint_start"):
         tiny(classifier_joint_start=-1)
 
