@@ -14,6 +14,7 @@ from perception.classifier import ObjectClassifier
 from perception.networks import BroadcastDecoder, CNNEncoder
 from perception.outputs import ObjectsOutput
 from perception.slot_attention import SlotAttention
+from perception.slot_order import order_like
 
 
 def warmup_decay(step: int, warmup_steps: int, decay_rate: float, decay_steps: int) -> float:
@@ -53,6 +54,10 @@ class SlotAttentionAutoEncoder(ObjectCentricModule):
             (``benchmarks/perception_tracking.py``), one iteration keeps more objects in their slot than three
             (tracking 0.927 against 0.862 on average) for slightly worse masks on those frames (FG-ARI 0.804
             against 0.824; one checkpoint lost 0.08, two gained 0.01).
+        sequence_reorder: in ``encode_sequence``, put each later frame's slots in the order of the previous
+            frame's (Hungarian on soft-mask overlap, ``perception.slot_order``), for models whose iterations
+            exchange slots between objects; SAVi has no such step. On the sprite CPU config's three seeds
+            it raises tracking from 0.850 to 0.894 on average (0.735 to 0.834 on the worst), masks unchanged.
         feature_dim: size of the encoder's output vectors.
         encoder_channels: channels of the encoder conv layers.
         encoder_kernel: encoder kernel size.
@@ -89,6 +94,7 @@ class SlotAttentionAutoEncoder(ObjectCentricModule):
         slot_mlp_dim: int = 128,
         iters: int = 3,
         sequence_iters: int = 1,
+        sequence_reorder: bool = False,
         feature_dim: int = 64,
         encoder_channels: Sequence[int] = (32, 32, 32, 32),
         encoder_kernel: int = 5,
@@ -160,7 +166,7 @@ class SlotAttentionAutoEncoder(ObjectCentricModule):
 
     def encode_sequence(self, frames: Tensor) -> ObjectsOutput:
         """Decompose sequences (B, T, C, H, W), each frame's slots initialised from the previous frame's (SAVi) and
-        refined for ``sequence_iters`` iterations.
+        refined for ``sequence_iters`` iterations (and, with ``sequence_reorder``, put back in its order).
 
         Returns an output whose fields carry (B, T) leading dims; slot k follows one object through time.
         """
@@ -171,6 +177,8 @@ class SlotAttentionAutoEncoder(ObjectCentricModule):
         slots = None
         for t in range(frames.shape[1]):
             out = self(frames[:, t], init_slots=slots, iters=None if slots is None else self.hparams.sequence_iters)
+            if outputs and self.hparams.sequence_reorder:
+                out = out.permute_slots(order_like(outputs[-1].masks, out.masks))
             slots = out.slots
             outputs.append(out)
         return ObjectsOutput(

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 
+import torch
 from torch import Tensor
 
 
@@ -50,6 +51,14 @@ class ObjectsOutput:
             raise ValueError(f"class_logits has shape {tuple(self.class_logits.shape)}, expected {(*lead, k, 'C')}")
         if self.attn is not None and tuple(self.attn.shape[: n + 1]) != (*lead, k):
             raise ValueError(f"attn has shape {tuple(self.attn.shape)}, expected {(*lead, k, 'h', 'w')}")
+
+    def permute_slots(self, order: Tensor) -> ObjectsOutput:
+        """Frames (B, K, ...) with slot k taken from slot ``order[b, k]``; ``order`` is (B, K) int64."""
+        if order.shape != self.slots.shape[:2] or self.slots.dim() != 3:
+            raise ValueError(f"order {tuple(order.shape)} must be (B, K) of frame slots {tuple(self.slots.shape)}")
+        batch = torch.arange(order.shape[0], device=order.device)[:, None]
+        return ObjectsOutput(**{f.name: v[batch, order] if f.name != "recon" and (v := getattr(self, f.name)) is not None
+                                else getattr(self, f.name) for f in fields(self)})
 
     def detach(self) -> ObjectsOutput:
         """The same output cut from the graph."""

@@ -7,9 +7,10 @@ import pytest
 import torch
 from torch.utils.data import DataLoader
 
-from perception import ObjectClassifier, SlotAttention, SlotAttentionAutoEncoder
+from perception import ObjectClassifier, SlotAttention, SlotAttentionAutoEncoder, SlotAttentionOutput
 from perception.autoencoder import warmup_decay
 from perception.networks import BroadcastDecoder
+from perception.slot_order import order_like
 
 TINY = dict(resolution=(12, 16), num_slots=3, slot_dim=16, slot_mlp_dim=32, feature_dim=16, encoder_channels=(8, 8),
             encoder_kernel=3, decoder_channels=(8,), decoder_kernel=3, classifier_hidden=16, warmup_steps=2)
@@ -123,6 +124,37 @@ def test_encode_sequence_carries_slots_from_frame_to_frame():
         tiny(sequence_iters=0)
     with pytest.raises(ValueError, match="iters must be at least 1"):
         model(frames[:, 0], iters=0)
+
+
+@pytest.mark.parametrize("reorder", [False, True])
+def test_sequence_reorder_puts_back_slots_the_iterations_exchanged(monkeypatch, reorder):
+    model = tiny(sequence_reorder=reorder).eval()
+    attend = model.slot_attention.forward
+
+    def exchanging(inputs, init_slots=None, iters=None):  # a carried-over frame keeps its slots, but reversed
+        out = attend(inputs, init_slots=init_slots, iters=iters)
+        return out if init_slots is None else SlotAttentionOutput(init_slots.flip(1), out.attn.flip(1))
+
+    monkeypatch.setattr(model.slot_attention, "forward", exchanging)
+    frames = torch.rand(2, 1, 3, 12, 16).expand(2, 4, 3, 12, 16)  # a still scene
+    with torch.no_grad():
+        seq = model.encode_sequence(frames)
+    seq.check_shapes()
+    kept = [torch.equal(seq.slots[:, t], seq.slots[:, 0]) for t in range(1, 4)]
+    assert kept == ([True] * 3 if reorder else [False, True, False])
+
+
+def test_order_like_recovers_a_permutation_and_permute_slots_applies_it():
+    torch.manual_seed(0)
+    out = tiny().eval()(torch.rand(3, 3, 12, 16))
+    order = torch.stack([torch.randperm(3) for _ in range(3)])  # (B, K)
+    shuffled = out.permute_slots(order)
+    assert torch.equal(shuffled.recon, out.recon) and torch.equal(shuffled.slots[1, 0], out.slots[1, order[1, 0]])
+    restored = shuffled.permute_slots(order_like(out.masks, shuffled.masks))
+    for name in ("masks", "slot_rgb", "slots", "class_logits", "attn"):
+        assert torch.equal(getattr(restored, name), getattr(out, name)), name
+    with pytest.raises(ValueError, match="order"):
+        out.permute_slots(order[:, :2])
 
 
 def test_wrong_image_size_or_channels_is_a_clear_error():

@@ -11,6 +11,7 @@ model:
     slot_dim: 64
     slot_mlp_dim: 128
     iters: 3
+    sequence_reorder: true  # encode_sequence keeps slot k on one object when the iterations exchange slots
     feature_dim: 64
     encoder_channels: [64, 64, 64, 64]
     encoder_kernel: 5

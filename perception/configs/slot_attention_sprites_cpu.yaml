@@ -13,6 +13,7 @@ model:
     slot_dim: 32
     slot_mlp_dim: 64
     iters: 3
+    sequence_reorder: true  # tracking 0.850 -> 0.894 on three checkpoints (perception/README.md), masks unchanged
     feature_dim: 32
     encoder_channels: [32, 32, 32]
     encoder_kernel: 5

@@ -10,6 +10,7 @@ model:
     slot_dim: 32
     slot_mlp_dim: 64
     iters: 3
+    sequence_reorder: true  # encode_sequence keeps slot k on one object when the iterations exchange slots
     feature_dim: 32
     encoder_channels: [32, 32, 32]
     encoder_kernel: 5
