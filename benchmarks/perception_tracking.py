@@ -30,7 +30,7 @@ from torch.nn import functional as F
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the checkout's packages, from any directory
 from perception.checkpoint import load_model  # noqa: E402
 from perception.cli import cli_main  # noqa: E402
-from perception.metrics import fg_ari  # noqa: E402
+from perception.metrics import fg_ari, overlap_counts  # noqa: E402
 
 STILL_PX = 0.5  # an object whose centre moved at most this far between two frames counts as still
 
@@ -38,12 +38,11 @@ STILL_PX = 0.5  # an object whose centre moved at most this far between two fram
 def majority_slots(pred_ids: Tensor, true_ids: Tensor, num_slots: int, num_objects: int) -> tuple[Tensor, Tensor, Tensor]:
     """Per frame and object (N, O): its majority slot (-1 where absent), whether another object's majority is the
     same slot, and its centre (N, O, 2) in pixels."""
-    pred = rearrange(F.one_hot(pred_ids.long(), num_slots), "n h w k -> n (h w) k").float()
-    true = rearrange(F.one_hot(true_ids.long(), num_objects + 1)[..., 1:], "n h w o -> n (h w) o").float()
-    counts = torch.einsum("npo,npk->nok", true, pred)  # (N, O, K) pixels of object o in slot k
+    counts = rearrange(overlap_counts(pred_ids, true_ids, num_slots, num_objects), "n k o -> n o k")
     present = counts.sum(-1) > 0
     main = torch.where(present, counts.argmax(-1), -1)  # (N, O)
     same = (main[:, :, None] == main[:, None, :]) & present[:, :, None] & present[:, None, :]  # (N, O, O)
+    true = rearrange(F.one_hot(true_ids.long(), num_objects + 1)[..., 1:], "n h w o -> n (h w) o").float()
     rows, cols = torch.meshgrid(torch.arange(true_ids.shape[-2]), torch.arange(true_ids.shape[-1]), indexing="ij")
     grid = rearrange(torch.stack([rows, cols], -1), "h w c -> (h w) c").float()  # (HW, 2)
     centre = torch.einsum("npo,pc->noc", true, grid) / counts.sum(-1, keepdim=True).clamp(min=1)

@@ -59,8 +59,8 @@ def fg_ari(true_ids: Tensor, pred_ids: Tensor, num_pred: int | None = None) -> T
     return torch.where(denominator == 0, torch.ones_like(ari), ari)
 
 
-def mask_iou(pred_ids: Tensor, true_ids: Tensor, num_slots: int, num_objects: int) -> Tensor:
-    """IoU between every predicted slot segment and every ground-truth object segment.
+def overlap_counts(pred_ids: Tensor, true_ids: Tensor, num_slots: int, num_objects: int) -> Tensor:
+    """Pixels of every ground-truth object in every predicted slot segment.
 
     Args:
         pred_ids: (B, H, W) int slot index of each pixel.
@@ -70,10 +70,16 @@ def mask_iou(pred_ids: Tensor, true_ids: Tensor, num_slots: int, num_objects: in
         (B, num_slots, num_objects) float32.
     """
     pred = rearrange(F.one_hot(pred_ids.long(), num_slots), "b h w k -> b k (h w)").float()  # (B, K, N)
-    true = F.one_hot(true_ids.long(), num_objects + 1)[..., 1:]  # (B, H, W, O)
-    true = rearrange(true, "b h w o -> b o (h w)").float()  # (B, O, N)
-    intersection = torch.einsum("bkn,bon->bko", pred, true)
-    union = pred.sum(-1)[:, :, None] + true.sum(-1)[:, None, :] - intersection
+    true = rearrange(F.one_hot(true_ids.long(), num_objects + 1)[..., 1:], "b h w o -> b o (h w)").float()  # (B, O, N)
+    return torch.einsum("bkn,bon->bko", pred, true)
+
+
+def mask_iou(pred_ids: Tensor, true_ids: Tensor, num_slots: int, num_objects: int) -> Tensor:
+    """IoU (B, num_slots, num_objects) float32 between every predicted slot segment and every ground-truth object
+    segment; arguments as :func:`overlap_counts`."""
+    intersection = overlap_counts(pred_ids, true_ids, num_slots, num_objects)
+    slot_size = F.one_hot(pred_ids.long(), num_slots).flatten(1, 2).sum(1).float()  # (B, K)
+    union = slot_size[:, :, None] + intersection.sum(1, keepdim=True) - intersection  # object size: its pixels in any slot
     return intersection / union.clamp(min=1)
 
 

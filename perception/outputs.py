@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 import torch
 from torch import Tensor
@@ -57,8 +57,8 @@ class ObjectsOutput:
         if order.shape != self.slots.shape[:2] or self.slots.dim() != 3:
             raise ValueError(f"order {tuple(order.shape)} must be (B, K) of frame slots {tuple(self.slots.shape)}")
         batch = torch.arange(order.shape[0], device=order.device)[:, None]
-        return ObjectsOutput(**{f.name: v[batch, order] if f.name != "recon" and (v := getattr(self, f.name)) is not None
-                                else getattr(self, f.name) for f in fields(self)})
+        per_slot = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "recon"}
+        return replace(self, **{name: v[batch, order] for name, v in per_slot.items() if v is not None})
 
     def detach(self) -> ObjectsOutput:
         """The same output cut from the graph."""
