@@ -9,7 +9,7 @@ model:
   class_path: perception.SlotAttentionAutoEncoder
   init_args:
     resolution: [32, 32]
-    num_slots: 9            # the agent and up to 7 sprites, + background
+    num_slots: 12           # the agent and up to 7 sprites, + background, + 3 spare: 9 slots merge objects (perception/README.md)
     slot_dim: 32
     slot_mlp_dim: 64
     iters: 3
