@@ -6,7 +6,8 @@ Per seed: a new synthetic world with contact-triggered interactions and one late
 on single-object data, step 2.1 and step 2.2 on scenes of 2 to 3 objects. Then, on held-out scenes (each
 episode a new scene: new objects and parameter values) of 2 to 3 objects, of 4 (a count never trained on) and
 of 2 to 3 with |theta| in [1, 1.5] (values never trained on: training draws theta on [-1, 1]),
-``DAFTWorldModel.infer`` gives each scene's theta and interaction edges from its own trajectory:
+``DAFTWorldModel.infer`` gives each scene's theta and interaction edges from its own trajectory; on a fourth
+split of 2 to 3 objects, from the ``FEW`` trajectories of each scene together (step 4 adapts from a few):
 
 - interaction-edge F1 of the posterior edges against the true contacts, pooled over pairs and steps (beside it
   the prior's F1, on the observed states, and the all-ones graph's, the score of no inference);
@@ -17,7 +18,8 @@ of 2 to 3 with |theta| in [1, 1.5] (values never trained on: training draws thet
 - |correlation| of the inferred theta with the true one within each class (its sign and scale are not
   identifiable, and each class fixes its own), averaged over the classes. Beside it, the same score of a
   linear least-squares read-out of theta from each object's trajectory statistics, fitted per class on the
-  training file with the true theta: a reference for how much of theta one trajectory reveals.
+  training file with the true theta: a reference for how much of theta one trajectory reveals (with ``FEW``
+  trajectories, the read-out of their mean statistics).
 
 Prints a markdown table and writes ``results_<seeds>.json``.
 """
@@ -46,6 +48,7 @@ from worldmodel.training_interactions import EDGE_ESTIMATORS, PRIOR_FITS, Intera
 CLASSES, ATTRIBUTES, STEPS = 2, 4, 20  # per world; steps per episode
 WINDOW3, BATCH3 = 8, 64  # step 2.2's training windows: steps per window, windows per batch
 UNSEEN_THETA = (1.0, 1.5)  # |theta| of the held-out split with unseen parameter values
+FEW = 3  # trajectories per scene of the held-out split that infer reads together
 
 
 def pattern_shd(model: DAFTWorldModel, world: SyntheticWorld) -> int:
@@ -70,22 +73,28 @@ def by_episode(arrays: dict[str, np.ndarray], episodes: int, keys: tuple[str, ..
     return {key: rearrange(arrays[key], "(e t) ... -> e t ...", e=episodes) for key in keys}
 
 
-def scene_scores(model: DAFTWorldModel, arrays: dict[str, np.ndarray], episodes: int) -> dict[str, float]:
-    """Infer every held-out episode as its own scene; edge F1 and theta correlation against the truth."""
-    per_episode = by_episode(arrays, episodes, ("objects", "valid", "contacts", "theta", "classes"))
+def by_scene(arrays: dict[str, np.ndarray], scenes: int, per_scene: int, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """``by_episode`` grouped into scenes of ``per_scene`` consecutive episodes: (scenes, per_scene, T + 1, ...)."""
+    return {key: rearrange(value, "(e n) ... -> e n ...", n=per_scene)
+            for key, value in by_episode(arrays, scenes * per_scene, keys).items()}
+
+
+def scene_scores(model: DAFTWorldModel, arrays: dict[str, np.ndarray], scenes: int, per_scene: int = 1) -> dict[str, float]:
+    """Infer every held-out scene from its ``per_scene`` trajectories; edge F1 and theta correlation against the truth."""
+    per = by_scene(arrays, scenes, per_scene, ("objects", "valid", "contacts", "theta", "classes"))
     thetas, truths, classes, edges, contacts, masks = [], [], [], [], [], []
-    for e in range(episodes):
-        valid = torch.from_numpy(per_episode["valid"][e])
-        found = model.infer(torch.from_numpy(per_episode["objects"][e])[None], torch.from_numpy(per_episode["classes"][e, 0]), valid[None])
-        present = valid[0]
+    for e in range(scenes):
+        valid = torch.from_numpy(per["valid"][e])  # (N, T + 1, K)
+        found = model.infer(torch.from_numpy(per["objects"][e]), torch.from_numpy(per["classes"][e, 0, 0]), valid)
+        present = valid[0, 0]
         thetas.append(found.theta[present, 0])
-        truths.append(torch.from_numpy(per_episode["theta"][e, 0])[present])
-        classes.append(torch.from_numpy(per_episode["classes"][e, 0])[present])
-        edges.append(found.edges[0])
-        contacts.append(torch.from_numpy(per_episode["contacts"][e, :-1]))
-        masks.append(transition_pairs(valid[None])[0])
-    contacts, masks = torch.stack(contacts), torch.stack(masks)
-    f1 = interaction_f1(torch.stack(edges), contacts, masks)
+        truths.append(torch.from_numpy(per["theta"][e, 0, 0])[present])
+        classes.append(torch.from_numpy(per["classes"][e, 0, 0])[present])
+        edges.append(found.edges)
+        contacts.append(torch.from_numpy(per["contacts"][e, :, :-1]))
+        masks.append(transition_pairs(valid))
+    contacts, masks = torch.cat(contacts), torch.cat(masks)
+    f1 = interaction_f1(torch.cat(edges), contacts, masks)
     per_class = theta_correlation(torch.cat(thetas).numpy(), torch.cat(truths).numpy(), torch.cat(classes).numpy())
     return {"edge_f1": float(f1), "edge_f1_all_ones": float(interaction_f1(masks, contacts, masks)),
             "theta_corr": float(np.nanmean(list(per_class.values()))), "theta_corr_per_class": per_class}
@@ -111,12 +120,15 @@ def linear_reference(train: tuple[np.ndarray, ...], test: tuple[np.ndarray, ...]
     return theta_correlation(predicted, y_test, c_test)
 
 
-def trajectory_statistics(arrays: dict[str, np.ndarray], episodes: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(trajectory_features (n, F), true theta (n,), class (n,))`` of the present objects of equal episodes."""
-    per_episode = by_episode(arrays, episodes, ("objects", "valid", "theta", "classes"))
-    present = per_episode["valid"][:, 0]
-    return (trajectory_features(per_episode["objects"])[present], per_episode["theta"][:, 0][present],
-            per_episode["classes"][:, 0][present])
+def trajectory_statistics(
+    arrays: dict[str, np.ndarray], scenes: int, per_scene: int = 1
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(trajectory_features (n, F), true theta (n,), class (n,))`` of the present objects of equal scenes, the
+    features averaged over each scene's ``per_scene`` trajectories."""
+    per = by_scene(arrays, scenes, per_scene, ("objects", "valid", "theta", "classes"))
+    present = per["valid"][:, 0, 0]
+    return (trajectory_features(per["objects"]).mean(1)[present], per["theta"][:, 0, 0][present],
+            per["classes"][:, 0, 0][present])
 
 
 def training_statistics(train_file: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -149,17 +161,19 @@ def prior_f1(ckpt: Path, test: str) -> float:
 
 def make_world(seed: int, out: Path, episodes: int, test_episodes: int) -> tuple[SyntheticWorld, dict, dict]:
     """The seed's world and its files (written once): ``(world, paths, held-out arrays)``; training files of 2 to 3
-    objects, held out ``test`` (2 to 3 objects, new scenes), ``test4`` (4 objects, a count never trained on) and
-    ``test_theta`` (2 to 3 objects whose |theta| is in [1, 1.5], values never trained on: training draws [-1, 1])."""
+    objects, held out ``test`` (2 to 3 objects, new scenes), ``test4`` (4 objects, a count never trained on),
+    ``test_theta`` (2 to 3 objects whose |theta| is in [1, 1.5], values never trained on: training draws [-1, 1])
+    and ``test_few`` (2 to 3 objects, ``FEW`` episodes per scene)."""
     out.mkdir(parents=True, exist_ok=True)
     world = SyntheticWorld.sample(seed, num_classes=CLASSES, num_attributes=ATTRIBUTES, theta=True, interactions=True)
     specs = {"single": (1, 1000, None), "multi": ((2, 3), 2000, None), "test": ((2, 3), 3000, None), "test4": (4, 4000, None),
-             "test_theta": ((2, 3), 5000, UNSEEN_THETA)}
+             "test_theta": ((2, 3), 5000, UNSEEN_THETA), "test_few": ((2, 3), 6000, None)}
     files, test_arrays = {}, {}
     for name, (objects, data_seed, theta_range) in specs.items():
-        count = episodes if name in ("single", "multi") else test_episodes
+        per_scene = FEW if name == "test_few" else 1
+        count = episodes if name in ("single", "multi") else test_episodes * per_scene
         arrays = world.generate(count, STEPS, objects, data_seed + seed, max_objects=4 if name == "test4" else 3,
-                                theta_range=theta_range)
+                                theta_range=theta_range, episodes_per_scene=per_scene)
         files[name] = str(out / f"{name}.h5")
         if name.startswith("test"):
             test_arrays[name] = arrays
@@ -205,8 +219,10 @@ def run_seed(seed: int, args: argparse.Namespace) -> dict:
               "prior_f1": prior_f1(ckpt3, files["test"])}
     train = training_statistics(files["multi"])
     for name, arrays in test_arrays.items():
-        result[name] = scene_scores(model, arrays, args.test_episodes)
-        result[name]["theta_corr_linear_reference"] = linear_reference(train, trajectory_statistics(arrays, args.test_episodes))
+        per_scene = FEW if name == "test_few" else 1
+        result[name] = scene_scores(model, arrays, args.test_episodes, per_scene)
+        test = trajectory_statistics(arrays, args.test_episodes, per_scene)
+        result[name]["theta_corr_linear_reference"] = linear_reference(train, test)
     return result
 
 
@@ -247,6 +263,11 @@ def main() -> None:
               f"{r['test']['edge_f1_all_ones']:.3f} | {corr['test']} | {r['test4']['edge_f1']:.3f} / "
               f"{r['test4']['edge_f1_all_ones']:.3f} | {corr['test4']} | {r['test_theta']['edge_f1']:.3f} | "
               f"{corr['test_theta']} |", flush=True)
+    print(f"\ntheta corr per class (linear reference) and edge F1 from {FEW} trajectories per scene (2 to 3 objects):")
+    for r in results:
+        few = r["test_few"]
+        print(f"seed {r['seed']}: " + " / ".join(f"{v:.2f}" for v in few["theta_corr_per_class"].values()) + " ("
+              + " / ".join(f"{v:.2f}" for v in few["theta_corr_linear_reference"].values()) + f"), edge F1 {few['edge_f1']:.3f}")
     exact = sum(r["pattern_shd"] == 0 for r in results)
     print(f"\npatterns exact (SHD 0): {exact} of {len(results)} seeds")
     args.out.mkdir(parents=True, exist_ok=True)

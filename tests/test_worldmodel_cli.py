@@ -87,3 +87,17 @@ def test_rerun_training_log_rejects_a_bad_interval():
 
     with pytest.raises(ValueError, match="every_n_steps"):
         RerunTraining("x.rrd", every_n_steps=0)
+
+
+def test_synthetic_writes_scenes_of_several_episodes_and_rejects_a_bad_count(tmp_path, capsys):
+    import h5py
+
+    out = tmp_path / "few.h5"
+    main(["synthetic", "--out", str(out), "--objects", "2:3", "--episodes", "4", "--steps", "3", "--theta",
+          "--interactions", "--episodes-per-scene", "2"])
+    with h5py.File(out, "r") as f:
+        theta = f["theta"][()][::4]  # (4, K) each episode's first frame
+    assert np.array_equal(theta[0], theta[1]) and np.array_equal(theta[2], theta[3]) and not np.array_equal(theta[0], theta[2])
+    with pytest.raises(SystemExit):
+        main(["synthetic", "--out", str(tmp_path / "bad.h5"), "--episodes", "5", "--episodes-per-scene", "2"])
+    assert "multiple of episodes_per_scene" in capsys.readouterr().err and not (tmp_path / "bad.h5").exists()

@@ -43,6 +43,20 @@ def test_theta_range_draws_unseen_magnitudes_and_keeps_the_default_draws():
         world.generate(1, 3, 2, seed=0, theta_range=(1.5, 1.0))
 
 
+def test_a_scene_of_several_episodes_keeps_its_objects_and_starts_anew():
+    world = SyntheticWorld.sample(2, theta=True)
+    arrays = world.generate(6, 4, (1, 3), seed=3, episodes_per_scene=3)
+    starts = arrays["episode_ends"] - 5  # (6,) first row of each episode
+    for key in ("valid", "classes", "theta"):
+        first = arrays[key][starts]
+        assert np.array_equal(first[0], first[1]) and np.array_equal(first[0], first[2]), key
+        assert np.array_equal(first[3], first[5]), key
+    assert not np.array_equal(arrays["theta"][starts[0]], arrays["theta"][starts[3]])  # a new scene
+    assert not np.array_equal(arrays["objects"][starts[0]], arrays["objects"][starts[1]])  # new start states
+    with pytest.raises(ValueError, match="multiple of episodes_per_scene"):
+        world.generate(5, 4, 2, seed=0, episodes_per_scene=3)
+
+
 def test_generator_is_deterministic_and_binds_the_nearest_object():
     world = SyntheticWorld.sample(1)
     a, b = world.generate(3, 10, (2, 4), seed=5), world.generate(3, 10, (2, 4), seed=5)

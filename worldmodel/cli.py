@@ -54,13 +54,19 @@ def synthetic_main(argv: list[str]) -> None:
     parser.add_argument("--interactions", action="store_true", help="contact-triggered interaction patterns (step 2.2)")
     parser.add_argument("--theta-range", type=float, nargs=2, default=None, metavar=("LOW", "HIGH"),
                         help="|theta| uniform on [LOW, HIGH] with a random sign (default: theta uniform on [-1, 1])")
+    parser.add_argument("--episodes-per-scene", type=int, default=1,
+                        help="consecutive episodes of the same objects and parameters, for adaptation (infer)")
     args = parser.parse_args(argv)
     low, _, high = args.objects.partition(":")
     objects = int(low) if not high else (int(low), int(high))
     world = SyntheticWorld.sample(
         args.world_seed, args.classes, args.attributes, theta=args.theta, interactions=args.interactions
     )
-    arrays = world.generate(args.episodes, args.steps, objects, args.seed, args.max_objects, args.theta_range)
+    try:
+        arrays = world.generate(args.episodes, args.steps, objects, args.seed, args.max_objects, args.theta_range,
+                                args.episodes_per_scene)
+    except ValueError as error:
+        parser.error(str(error))
     write_hdf5(args.out, world, arrays, args.seed)
     print(args.out)
 

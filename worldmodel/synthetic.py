@@ -178,19 +178,23 @@ class SyntheticWorld:
 
     def generate(
         self, episodes: int, steps: int, num_objects: int | tuple[int, int], seed: int, max_objects: int | None = None,
-        theta_range: tuple[float, float] | None = None,
+        theta_range: tuple[float, float] | None = None, episodes_per_scene: int = 1,
     ) -> dict[str, np.ndarray]:
         """Random-policy trajectories in the row layout of ``data/datasets/schema.py`` (without images).
 
-        ``num_objects`` is a count or an inclusive ``(low, high)`` range drawn per episode. Each object's latent
+        ``num_objects`` is a count or an inclusive ``(low, high)`` range drawn per scene. Each object's latent
         parameter is uniform on [-1, 1]; with ``theta_range = (low, high)`` its magnitude is uniform on that range
-        instead, with a random sign (``(1.0, 1.5)``: values never seen in the default range).
+        instead, with a random sign (``(1.0, 1.5)``: values never seen in the default range). A scene is
+        ``episodes_per_scene`` consecutive episodes of the same objects (count, classes, parameters) from new
+        start states: the few trajectories that adaptation (``DAFTWorldModel.infer``) reads.
         """
         low, high = (num_objects, num_objects) if isinstance(num_objects, int) else num_objects
         if not 1 <= low <= high:
             raise ValueError(f"num_objects must be a positive count or range, got {num_objects}")
         if theta_range is not None and not 0 <= theta_range[0] <= theta_range[1]:
             raise ValueError(f"theta_range must be magnitudes 0 <= low <= high, got {theta_range}")
+        if episodes_per_scene < 1 or episodes % episodes_per_scene:
+            raise ValueError(f"episodes ({episodes}) must be a positive multiple of episodes_per_scene ({episodes_per_scene})")
         rng = np.random.default_rng(seed)
         K, n = max_objects or high, self.num_attributes
         rows = episodes * (steps + 1)
@@ -202,13 +206,15 @@ class SyntheticWorld:
             "action_targets": np.full(rows, -1, np.int64), "theta": np.zeros((rows, K), np.float32),
         }
         for e in range(episodes):
-            m = int(rng.integers(low, high + 1))
-            valid = np.arange(K) < m
-            classes = np.where(valid, rng.integers(self.num_classes, size=K), -1)
+            new_scene = e % episodes_per_scene == 0  # the draws keep their order, so one episode per scene is as before
+            if new_scene:
+                m = int(rng.integers(low, high + 1))
+                valid = np.arange(K) < m
+                classes = np.where(valid, rng.integers(self.num_classes, size=K), -1)
             states = np.where(valid[:, None], rng.uniform(-1.5, 1.5, size=(K, n)), 0.0).astype(np.float32)
-            if theta_range is None:
+            if new_scene and theta_range is None:
                 theta = rng.uniform(-1.0, 1.0, size=K)
-            else:
+            elif new_scene:
                 theta = rng.uniform(*theta_range, size=K) * rng.choice([-1.0, 1.0], size=K)
             theta = np.where(valid, theta, 0.0).astype(np.float32)
             for t in range(steps + 1):
