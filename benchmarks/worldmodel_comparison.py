@@ -49,6 +49,7 @@ from worldmodel.training_interactions import InteractionLearning
 ABLATIONS = {"DAFT": {}, "no dynamic graph": {"dynamic_edges": False},
              "no pattern factorisation": {"pattern_factorisation": False}, "no latent parameters": {"latent_parameters": False}}
 MODELS = (*ABLATIONS, "no class templates", "GNN baseline", "MLP baseline")
+SPLITS = ("test", "test4", "test_theta")  # the held-out splits of one trajectory per scene (make_world)
 
 
 def held_out(arrays: dict[str, np.ndarray], episodes: int, context: int, horizon: int) -> dict[str, torch.Tensor]:
@@ -140,7 +141,7 @@ def run_seed(seed: int, args: argparse.Namespace) -> dict[str, dict[str, float]]
             continue
         ckpts[f"{architecture.upper()} baseline"] = trained(lambda: BaselineLearning(data.data_spec, architecture), data,
                                                             args.steps2 + args.steps3, out / architecture, seed, args.resume)
-    test = {split: held_out(arrays, args.test_episodes, args.context, args.horizon) for split, arrays in test_arrays.items()}
+    test = {split: held_out(test_arrays[split], args.test_episodes, args.context, args.horizon) for split in SPLITS}
     results = {name: {split: prediction_error(DAFTWorldModel.load(ckpt), ep, args.context, args.horizon, data.spec)
                       for split, ep in test.items()}
                for name, ckpt in ckpts.items()}
@@ -170,15 +171,14 @@ def main() -> None:
     results = {seed: run_seed(seed, args) for seed in args.seeds}
     names = [name for name in MODELS if name in results[args.seeds[0]]]
     print(f"{args.horizon}-step open-loop error after {args.context} observed steps (standardised MSE), seeds {args.seeds}\n")
-    splits = ("test", "test4", "test_theta")
     print("| model | 2-3 objects (new scenes) | 4 objects | unseen theta |\n|---|---|---|---|")
     for name in names:
-        cells = [" / ".join(f"{results[s][name][split]:.3f}" for s in args.seeds) for split in splits]
+        cells = [" / ".join(f"{results[s][name][split]:.3f}" for s in args.seeds) for split in SPLITS]
         print(f"| {name} | {' | '.join(cells)} |")
     if "DAFT edges" in results[args.seeds[0]]:
         for key in ("true contacts as edges", "no edges", "prior_f1_vs_contacts", "prior_f1_vs_predicted_contacts",
                     "predicted_contacts_f1"):
-            cells = [" / ".join(f"{results[s]['DAFT edges'][split][key]:.3f}" for s in args.seeds) for split in splits]
+            cells = [" / ".join(f"{results[s]['DAFT edges'][split][key]:.3f}" for s in args.seeds) for split in SPLITS]
             print(f"| DAFT, {key.replace('_', ' ')} | {' | '.join(cells)} |")
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / f"comparison_{'_'.join(map(str, args.seeds))}.json").write_text(json.dumps(results, indent=1))
