@@ -1,5 +1,6 @@
 """The ``daft-worldmodel`` chain: fit step 1, resume it, fit step 2.1 from it, load, test, show."""
 
+import h5py
 import numpy as np
 import pytest
 import torch
@@ -90,8 +91,6 @@ def test_rerun_training_log_rejects_a_bad_interval():
 
 
 def test_synthetic_writes_scenes_of_several_episodes_and_rejects_a_bad_count(tmp_path, capsys):
-    import h5py
-
     out = tmp_path / "few.h5"
     main(["synthetic", "--out", str(out), "--objects", "2:3", "--episodes", "4", "--steps", "3", "--theta",
           "--interactions", "--episodes-per-scene", "2"])
