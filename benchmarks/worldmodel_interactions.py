@@ -51,6 +51,11 @@ UNSEEN_THETA = (1.0, 1.5)  # |theta| of the held-out split with unseen parameter
 FEW = 3  # trajectories per scene of the held-out split that infer reads together
 
 
+def episodes_per_scene(split: str) -> int:
+    """Trajectories per scene of a file written by ``make_world``: ``FEW`` for ``test_few``, else one."""
+    return FEW if split == "test_few" else 1
+
+
 def pattern_shd(model: DAFTWorldModel, world: SyntheticWorld) -> int:
     """Edges that differ between the learned and true interaction patterns, over every ordered class pair."""
     def dense(graphs) -> np.ndarray:
@@ -170,7 +175,7 @@ def make_world(seed: int, out: Path, episodes: int, test_episodes: int) -> tuple
              "test_theta": ((2, 3), 5000, UNSEEN_THETA), "test_few": ((2, 3), 6000, None)}
     files, test_arrays = {}, {}
     for name, (objects, data_seed, theta_range) in specs.items():
-        per_scene = FEW if name == "test_few" else 1
+        per_scene = episodes_per_scene(name)
         count = episodes if name in ("single", "multi") else test_episodes * per_scene
         arrays = world.generate(count, STEPS, objects, data_seed + seed, max_objects=4 if name == "test4" else 3,
                                 theta_range=theta_range, episodes_per_scene=per_scene)
@@ -219,7 +224,7 @@ def run_seed(seed: int, args: argparse.Namespace) -> dict:
               "prior_f1": prior_f1(ckpt3, files["test"])}
     train = training_statistics(files["multi"])
     for name, arrays in test_arrays.items():
-        per_scene = FEW if name == "test_few" else 1
+        per_scene = episodes_per_scene(name)
         result[name] = scene_scores(model, arrays, args.test_episodes, per_scene)
         test = trajectory_statistics(arrays, args.test_episodes, per_scene)
         result[name]["theta_corr_linear_reference"] = linear_reference(train, test)

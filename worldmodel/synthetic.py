@@ -212,11 +212,10 @@ class SyntheticWorld:
                 valid = np.arange(K) < m
                 classes = np.where(valid, rng.integers(self.num_classes, size=K), -1)
             states = np.where(valid[:, None], rng.uniform(-1.5, 1.5, size=(K, n)), 0.0).astype(np.float32)
-            if new_scene and theta_range is None:
-                theta = rng.uniform(-1.0, 1.0, size=K)
-            elif new_scene:
-                theta = rng.uniform(*theta_range, size=K) * rng.choice([-1.0, 1.0], size=K)
-            theta = np.where(valid, theta, 0.0).astype(np.float32)
+            if new_scene:
+                theta = (rng.uniform(-1.0, 1.0, size=K) if theta_range is None
+                         else rng.uniform(*theta_range, size=K) * rng.choice([-1.0, 1.0], size=K))
+                theta = np.where(valid, theta, 0.0).astype(np.float32)
             for t in range(steps + 1):
                 row = e * (steps + 1) + t
                 out["objects"][row], out["valid"][row], out["classes"][row] = states, valid, classes
