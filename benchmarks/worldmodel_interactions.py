@@ -164,19 +164,24 @@ def prior_f1(ckpt: Path, test: str) -> float:
     return float(edge_scores(encoding, batch.contacts)["edge_f1_prior"])
 
 
-def make_world(seed: int, out: Path, episodes: int, test_episodes: int) -> tuple[SyntheticWorld, dict, dict]:
+def make_world(
+    seed: int, out: Path, episodes: int, test_episodes: int, scene_episodes: int = 1
+) -> tuple[SyntheticWorld, dict, dict]:
     """The seed's world and its files (written once): ``(world, paths, held-out arrays)``; training files of 2 to 3
     objects, held out ``test`` (2 to 3 objects, new scenes), ``test4`` (4 objects, a count never trained on),
     ``test_theta`` (2 to 3 objects whose |theta| is in [1, 1.5], values never trained on: training draws [-1, 1])
-    and ``test_few`` (2 to 3 objects, ``FEW`` episodes per scene)."""
+    and ``test_few`` (2 to 3 objects, ``FEW`` episodes per scene). With ``scene_episodes > 1`` also
+    ``multi_scenes``: as many training episodes as ``multi``, in scenes of ``scene_episodes``."""
     out.mkdir(parents=True, exist_ok=True)
     world = SyntheticWorld.sample(seed, num_classes=CLASSES, num_attributes=ATTRIBUTES, theta=True, interactions=True)
     specs = {"single": (1, 1000, None), "multi": ((2, 3), 2000, None), "test": ((2, 3), 3000, None), "test4": (4, 4000, None),
              "test_theta": ((2, 3), 5000, UNSEEN_THETA), "test_few": ((2, 3), 6000, None)}
+    if scene_episodes > 1:
+        specs["multi_scenes"] = specs["multi"]
     files, test_arrays = {}, {}
     for name, (objects, data_seed, theta_range) in specs.items():
-        per_scene = episodes_per_scene(name)
-        count = episodes if name in ("single", "multi") else test_episodes * per_scene
+        per_scene = scene_episodes if name == "multi_scenes" else episodes_per_scene(name)
+        count = test_episodes * per_scene if name.startswith("test") else episodes
         arrays = world.generate(count, STEPS, objects, data_seed + seed, max_objects=4 if name == "test4" else 3,
                                 theta_range=theta_range, episodes_per_scene=per_scene)
         files[name] = str(out / f"{name}.h5")
@@ -203,12 +208,13 @@ def class_learning(data_spec: dict, args: argparse.Namespace, **switches) -> Cla
 
 def run_seed(seed: int, args: argparse.Namespace) -> dict:
     out = args.out / f"seed{seed}"
-    world, files, test_arrays = make_world(seed, out, args.episodes, args.test_episodes)
+    world, files, test_arrays = make_world(seed, out, args.episodes, args.test_episodes, args.scene_episodes)
     data1 = SymbolicTrajectoryData(files["single"], window=1, batch_size=256, val_fraction=0.0)
     ckpt1 = trained(lambda: class_learning(data1.data_spec, args), data1, args.steps1, out / "step1", seed, args.resume)
     data2 = SymbolicTrajectoryData(files["multi"], window=1, batch_size=256, val_fraction=0.0)
     ckpt2 = trained(lambda: ActionBindingLearning(data2.data_spec, str(ckpt1)), data2, args.steps2, out / "step2", seed, args.resume)
-    data3 = SymbolicTrajectoryData(files["multi"], window=args.window3, batch_size=args.batch3, val_fraction=0.0)
+    data3 = SymbolicTrajectoryData(files.get("multi_scenes", files["multi"]), window=args.window3, batch_size=args.batch3,
+                                   val_fraction=0.0, theta_context=args.scene_episodes > 1)
     options = {"edge_estimator": args.edge_estimator, "edge_weight": args.edge_weight, "mask_lr": args.mask_lr,
                "sparsity_weight": args.sparsity_weight, "theta_kl_weight": args.theta_kl_weight,
                "held_out_theta": not args.whole_window_theta, "prior_fit": args.prior_fit,
@@ -249,6 +255,8 @@ def main() -> None:
     parser.add_argument("--sparsity-weight", type=float, default=0.005, help="price of a pattern or theta mask edge")
     parser.add_argument("--theta-kl-weight", type=float, default=0.0, help="weight of the latent parameter KL")
     parser.add_argument("--whole-window-theta", action="store_true", help="theta pooled over the whole window in training (the earlier estimator)")
+    parser.add_argument("--scene-episodes", type=int, default=1,
+                        help="step 2.2 trains on scenes of this many episodes, theta from another episode of the scene (theta_context)")
     parser.add_argument("--resume", action="store_true", help="reuse the checkpoints already in --out, continuing those a kill left unfinished")
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()

@@ -1,5 +1,6 @@
 """Synthetic ground truth, its trajectory files, and the world-model data module with its input checks."""
 
+import json
 import warnings
 
 import h5py
@@ -55,6 +56,43 @@ def test_a_scene_of_several_episodes_keeps_its_objects_and_starts_anew():
     assert not np.array_equal(arrays["objects"][starts[0]], arrays["objects"][starts[1]])  # new start states
     with pytest.raises(ValueError, match="multiple of episodes_per_scene"):
         world.generate(5, 4, 2, seed=0, episodes_per_scene=3)
+
+
+def test_theta_context_gives_each_window_another_whole_episode_of_its_scene(tmp_path):
+    world = SyntheticWorld.sample(2, num_classes=2, num_attributes=4, theta=True)
+    path = tmp_path / "scenes.h5"
+    write_hdf5(path, world, world.generate(6, 5, (1, 3), seed=3, max_objects=3, episodes_per_scene=3), 3)
+    with h5py.File(path, "r") as f:
+        assert json.loads(f.attrs["generator"])["episodes_per_scene"] == 3
+    data = SymbolicTrajectoryData(str(path), window=2, batch_size=4, val_fraction=0.0, theta_context=True)
+    dataset = data.train_dataloader().dataset
+    episodes = torch.from_numpy(world.generate(6, 5, (1, 3), seed=3, max_objects=3, episodes_per_scene=3)["objects"])
+    episodes = episodes.reshape(6, 6, 3, 4)  # (E, T + 1, K, n)
+    torch.manual_seed(0)
+    for i, start in enumerate(dataset.starts.tolist()):
+        own = start // 6
+        drawn = set()
+        for _ in range(8):
+            item = dataset[i]
+            assert item["context_objects"].shape == (6, 3, 4) and item["context_valid"].shape == (6, 3)
+            matches = [e for e in range(6) if torch.equal(item["context_objects"], episodes[e])]
+            assert len(matches) == 1 and matches[0] != own and matches[0] // 3 == own // 3
+            drawn.add(matches[0])
+        assert len(drawn) == 2  # both other episodes of the scene
+    batch = next(iter(data.train_dataloader()))
+    assert batch.context_objects.shape == (4, 6, 3, 4) and batch.context_valid.dtype == torch.bool
+
+
+def test_theta_context_needs_whole_scenes(tmp_path):
+    world = SyntheticWorld.sample(2, num_classes=2, num_attributes=4, theta=True)
+    write_hdf5(tmp_path / "one.h5", world, world.generate(4, 5, 2, seed=0), 0)
+    with pytest.raises(ValueError, match="at least 2 episodes.*episodes-per-scene"):
+        SymbolicTrajectoryData(str(tmp_path / "one.h5"), window=2, val_fraction=0.0, theta_context=True)
+    write_hdf5(tmp_path / "two.h5", world, world.generate(6, 5, 2, seed=0, episodes_per_scene=2), 0)
+    with pytest.raises(ValueError, match="episode 4 has no other episode of its scene"):
+        SymbolicTrajectoryData(str(tmp_path / "two.h5"), window=2, val_fraction=0.2, theta_context=True)
+    val = SymbolicTrajectoryData(str(tmp_path / "two.h5"), window=2, val_fraction=0.34, theta_context=True)
+    assert next(iter(val.val_dataloader())).context_objects is None  # evaluation infers theta from the window
 
 
 def test_generator_is_deterministic_and_binds_the_nearest_object():

@@ -1,5 +1,6 @@
 """Step 2.2: the dNRI edge encoder, interaction messages, latent parameters and their training module."""
 
+import dataclasses
 import cv2
 import lightning as L
 import numpy as np
@@ -174,13 +175,13 @@ def test_init_from_must_be_a_step21_checkpoint(tmp_path):
         InteractionLearning(make_spec(), str(path))
 
 
-def untrained_step21(tmp_path, objects=2):
+def untrained_step21(tmp_path, objects=2, episodes_per_scene=1):
     """Files of a tiny world and an (untrained) step-2.1 checkpoint on them: ``(multi path, step-2.1 path, module)``."""
     torch.manual_seed(0)  # the untrained weights decide how far each message moves its receiver
     world = SyntheticWorld.sample(0, num_classes=1, num_attributes=3, theta=True, interactions=True)
     single, multi = tmp_path / "single.h5", tmp_path / "multi.h5"
     write_hdf5(single, world, world.generate(4, 8, 1, seed=0), 0)
-    write_hdf5(multi, world, world.generate(6, 8, objects, seed=1), 1)
+    write_hdf5(multi, world, world.generate(6, 8, objects, seed=1, episodes_per_scene=episodes_per_scene), 1)
     step1 = ClassLearning(SymbolicTrajectoryData(str(single), window=1, val_fraction=0.0).data_spec, mlp_hidden=8, gru_hidden=8)
     path1, path2 = tmp_path / "step1.ckpt", tmp_path / "step2.ckpt"
     torch.save({CORE_KEY: step1.core_config, "state_dict": step1.state_dict()}, path1)
@@ -196,6 +197,25 @@ def first_batch(tmp_path, objects=3):
     data = SymbolicTrajectoryData(str(multi), window=4, batch_size=4, val_fraction=0.0)
     data.setup("fit")
     return data, path2, next(iter(data.train_dataloader()))
+
+
+@pytest.mark.parametrize("estimator", ["counterfactual", "relaxed"])
+def test_training_theta_comes_from_the_context_episode_alone(tmp_path, estimator):
+    multi, path2, _ = untrained_step21(tmp_path, objects=3, episodes_per_scene=2)
+    data = SymbolicTrajectoryData(str(multi), window=4, batch_size=4, val_fraction=0.0, theta_context=True)
+    batch = next(iter(data.train_dataloader()))
+    module = InteractionLearning(data.data_spec, str(path2), edge_estimator=estimator, theta_kl_weight=1.0,
+                                 encoder_hidden=8, encoder_gru_hidden=8, theta_hidden=8).eval()  # theta: the mean
+    context = module.context_theta(batch)
+    assert context["theta"].shape == (4, 3, 1) and context["theta_kl"].shape == (4, 3)
+    moved_window = dataclasses.replace(batch, objects=batch.objects + 1.0)
+    assert torch.equal(module.context_theta(moved_window)["theta"], context["theta"])
+    moved_context = dataclasses.replace(batch, context_objects=batch.context_objects + 1.0)
+    assert not torch.isclose(module.context_theta(moved_context)["theta"], context["theta"]).any()
+    *_, out = module.training_unroll(batch)
+    assert torch.equal(out.theta, context["theta"]) and torch.equal(out.theta_kl, context["theta_kl"])
+    assert module.context_theta(dataclasses.replace(batch, context_objects=None)) == {}
+    train(module.train(), data, 3)  # fits with the context batches
 
 
 def test_edge_effects_equal_switching_each_edge_by_hand(tmp_path):

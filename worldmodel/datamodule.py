@@ -41,13 +41,54 @@ class TrajectoryBatch:
     rewards: torch.Tensor  # (B, T) float32
     action_targets: torch.Tensor  # (B, T) int64, -1 where no object was moved
     contacts: torch.Tensor | None = None  # (B, T, K, K) bool, objects in contact during each step (if read)
+    # another episode of the same scene (``theta_context``), padded to the file's longest episode L:
+    context_objects: torch.Tensor | None = None  # (B, L + 1, K, n * d) float32
+    context_valid: torch.Tensor | None = None  # (B, L + 1, K) bool, False in the padding
+
+
+@dataclass(frozen=True)
+class SceneContext:
+    """Every episode of a file, padded to ``L + 1`` frames, and for each training window the other episodes of
+    its scene that it may draw as context (``SymbolicTrajectoryData(theta_context=True)``)."""
+
+    objects: torch.Tensor  # (E, L + 1, K, n * d) float32
+    valid: torch.Tensor  # (E, L + 1, K) bool
+    partners: torch.Tensor  # (S, P) int64 [window, choice] episode indices, -1 padding
+    counts: torch.Tensor  # (S,) int64 partners of each window
+
+    @classmethod
+    def build(cls, arrays: dict[str, torch.Tensor], episode_ends: np.ndarray, episodes: np.ndarray,
+              starts: np.ndarray, per_scene: int, path: str) -> SceneContext:
+        """Scenes are consecutive groups of ``per_scene`` episodes; only ``episodes`` (the split) are partners."""
+        bounds = np.concatenate([[0], episode_ends])
+        length = int(np.diff(bounds).max())
+        E, K = len(episode_ends), arrays["valid"].shape[1]
+        objects = torch.zeros(E, length, K, arrays["objects"].shape[-1])
+        valid = torch.zeros(E, length, K, dtype=torch.bool)
+        for e, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
+            objects[e, : b - a], valid[e, : b - a] = arrays["objects"][a:b], arrays["valid"][a:b]
+        chosen = set(episodes.tolist())
+        partners = torch.full((len(starts), per_scene - 1), -1, dtype=torch.long)
+        counts = torch.zeros(len(starts), dtype=torch.long)
+        for i, e in enumerate(np.searchsorted(episode_ends, starts, side="right")):
+            first = e - e % per_scene
+            others = [o for o in range(first, min(E, first + per_scene)) if o != e and o in chosen]
+            if not others:
+                raise ValueError(f"{path}: episode {e} has no other episode of its scene in the split (theta_context); "
+                                 "hold out whole scenes (a val_path, or a val_fraction that leaves whole scenes)")
+            if any(not torch.equal(arrays["valid"][bounds[o]], arrays["valid"][bounds[e]])
+                   or not torch.equal(arrays["classes"][bounds[o]], arrays["classes"][bounds[e]]) for o in others):
+                raise ValueError(f"{path}: episodes {e} and {others} of one scene hold different objects (theta_context)")
+            partners[i, : len(others)], counts[i] = torch.tensor(others), len(others)
+        return cls(objects, valid, partners, counts)
 
 
 class WindowDataset(Dataset):
     """Windows ``[s, s + T]`` of in-memory per-row arrays, ``s`` from a ``TrajectoryDataset`` index."""
 
-    def __init__(self, arrays: dict[str, torch.Tensor], starts: np.ndarray, window: int) -> None:
+    def __init__(self, arrays: dict[str, torch.Tensor], starts: np.ndarray, window: int, context: SceneContext | None = None) -> None:
         self.arrays, self.starts, self.window = arrays, torch.as_tensor(starts, dtype=torch.long), window
+        self.context = context
 
     def __len__(self) -> int:
         return len(self.starts)
@@ -57,6 +98,9 @@ class WindowDataset(Dataset):
         item = {key: self.arrays[key][s : s + T + 1] for key in ("objects", "valid")}
         item["classes"] = self.arrays["classes"][s]
         item.update({key: self.arrays[key][s : s + T] for key in (*STEP_KEYS, CONTACTS_KEY) if key in self.arrays})
+        if self.context is not None:
+            other = int(self.context.partners[i, torch.randint(int(self.context.counts[i]), ())])
+            item["context_objects"], item["context_valid"] = self.context.objects[other], self.context.valid[other]
         return item
 
 
@@ -161,6 +205,9 @@ class SymbolicTrajectoryData(L.LightningDataModule):
         val_fraction: share of training episodes held out for validation when no ``val_path`` is given.
         num_workers: DataLoader workers.
         contacts: also read the ground-truth ``contacts`` into ``TrajectoryBatch.contacts`` (interaction metrics).
+        theta_context: give every training window another episode of its scene (``TrajectoryBatch.context_*``),
+            from which step 2.2 infers the latent parameters in training. Needs a file of scenes of several
+            episodes (``daft-worldmodel synthetic --episodes-per-scene``, recorded in its ``generator`` attribute).
     """
 
     def __init__(
@@ -180,6 +227,7 @@ class SymbolicTrajectoryData(L.LightningDataModule):
         val_fraction: float = 0.1,
         num_workers: int = 0,
         contacts: bool = False,
+        theta_context: bool = False,
     ) -> None:
         super().__init__()
         if window < 1 or stride < 1 or batch_size < 1 or not 0 <= val_fraction < 1:
@@ -196,6 +244,15 @@ class SymbolicTrajectoryData(L.LightningDataModule):
         index = TrajectoryDataset(train_path, window=window, keys=FRAME_KEYS)
         train_episodes, val_episodes = holdout_episodes(index.num_episodes, 0.0 if val_path else val_fraction)
         self.train_starts = self._starts(train_path, train_episodes, window, stride)
+        attrs = read_attrs(train_path)
+        self.context = None
+        if theta_context:
+            per_scene = int(json.loads(attrs.get("generator", "{}")).get("episodes_per_scene", 1))
+            if per_scene < 2:
+                raise ValueError(f"{train_path}: theta_context needs scenes of at least 2 episodes, the file has {per_scene} "
+                                 "(write one with daft-worldmodel synthetic --episodes-per-scene 2)")
+            self.context = SceneContext.build(self.arrays, index.episode_ends, train_episodes, self.train_starts,
+                                              per_scene, train_path)
         self.splits: dict[str, tuple[dict[str, torch.Tensor], np.ndarray]] = {}
         if len(val_episodes):
             self.splits["val"] = (self.arrays, self._starts(train_path, val_episodes, self.eval_window))
@@ -206,7 +263,6 @@ class SymbolicTrajectoryData(L.LightningDataModule):
                     raise ValueError(f"{path} has other attributes or classes than {train_path}")
                 self.splits[stage] = (arrays, self._starts(path, None, self.eval_window))
         self.spec = self._make_spec(names, class_names, num_actions, standardize)
-        attrs = read_attrs(train_path)
         symbolic_all = features_key is None and attributes is None
         #: Known graphs of a synthetic file (``worldmodel.synthetic``), else None.
         self.true_graphs = DAFTGraphs.from_dict(json.loads(attrs["true_graphs"])) if symbolic_all and "true_graphs" in attrs else None
@@ -244,14 +300,16 @@ class SymbolicTrajectoryData(L.LightningDataModule):
         """``DataSpec.to_dict()``, linked into the model by the CLI."""
         return self.spec.to_dict()
 
-    def _loader(self, arrays: dict[str, torch.Tensor], starts: np.ndarray, window: int, shuffle: bool) -> DataLoader:
+    def _loader(
+        self, arrays: dict[str, torch.Tensor], starts: np.ndarray, window: int, shuffle: bool, context: SceneContext | None = None
+    ) -> DataLoader:
         return DataLoader(
-            WindowDataset(arrays, starts, window), batch_size=self.batch_size, shuffle=shuffle,
+            WindowDataset(arrays, starts, window, context), batch_size=self.batch_size, shuffle=shuffle,
             collate_fn=collate, num_workers=self.num_workers,
         )
 
     def train_dataloader(self) -> DataLoader:
-        return self._loader(self.arrays, self.train_starts, self.window, shuffle=True)
+        return self._loader(self.arrays, self.train_starts, self.window, shuffle=True, context=self.context)
 
     def val_dataloader(self) -> DataLoader:
         if "val" not in self.splits:

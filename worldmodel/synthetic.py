@@ -229,6 +229,7 @@ class SyntheticWorld:
                 out["action_targets"][row], out["contacts"][row] = target, contacts
                 out["truncated"][row] = t == steps - 1
         out["episode_ends"] = np.arange(1, episodes + 1, dtype=np.int64) * (steps + 1)
+        out["episodes_per_scene"] = np.asarray(episodes_per_scene)
         return out
 
 
@@ -249,11 +250,13 @@ def render(objects: np.ndarray, valid: np.ndarray, classes: np.ndarray) -> tuple
 def write_hdf5(path: str | Path, world: SyntheticWorld, arrays: dict[str, np.ndarray], seed: int) -> None:
     """Write ``generate`` output as a daft-rl trajectory file (``data/datasets/schema.py``), with rendered frames.
 
-    The per-object latent parameters go in the extra dataset ``theta`` (N, K) and the true graphs in the file
-    attribute ``true_graphs`` (JSON).
+    The per-object latent parameters go in the extra dataset ``theta`` (N, K), the true graphs in the file
+    attribute ``true_graphs`` (JSON) and the scene size in ``generator`` (JSON: ``episodes_per_scene``).
     """
     images, masks = render(arrays["objects"], arrays["valid"], arrays["classes"])
-    rows = {"images": images, "masks": masks, **{k: v for k, v in arrays.items() if k != "episode_ends"}}
+    per_scene = int(arrays.get("episodes_per_scene", 1))
+    rows = {"images": images, "masks": masks,
+            **{k: v for k, v in arrays.items() if k not in ("episode_ends", "episodes_per_scene")}}
     bounds = np.concatenate([[0], arrays["episode_ends"]])
     episodes = [{key: value[a:b] for key, value in rows.items()} for a, b in zip(bounds[:-1], bounds[1:])]
     attrs = {
@@ -261,6 +264,6 @@ def write_hdf5(path: str | Path, world: SyntheticWorld, arrays: dict[str, np.nda
         "env_options": json.dumps({"num_classes": world.num_classes, "num_attributes": world.num_attributes}),
         "attribute_names": json.dumps(world.attribute_names), "class_names": json.dumps(world.class_names),
         "true_graphs": json.dumps(world.graphs().to_dict()),
-        "generator": json.dumps({"policy": "uniform-pick-and-effect", "episodes": len(episodes)}),
+        "generator": json.dumps({"policy": "uniform-pick-and-effect", "episodes": len(episodes), "episodes_per_scene": per_scene}),
     }
     write_dataset(path, episodes, attrs)

@@ -204,15 +204,29 @@ class InteractionLearning(WorldModelModule):
         """Whether this step trains its edges by their counterfactual effects (not without dynamic edges)."""
         return self.edge_estimator == "counterfactual" and self.core.dynamic_edges
 
+    def context_theta(self, batch: TrajectoryBatch) -> dict[str, torch.Tensor]:
+        """With a context episode in the batch (``SymbolicTrajectoryData(theta_context=True)``), the latent
+        parameters inferred from it, ``{"theta": (B, K, D)}`` and their KL ``"theta_kl"`` (B, K); else empty. Another
+        episode of the same objects holds their parameters but none of this window's contacts, so theta cannot
+        stand in for the window's interactions."""
+        if batch.context_objects is None or not self.core.latent_parameters:
+            return {}
+        theta, kl = self.core.infer_theta(self.core.standardize(batch.context_objects), batch.classes, batch.context_valid)
+        return {"theta": theta, "theta_kl": kl}
+
     def training_unroll(self, batch: TrajectoryBatch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, InteractionUnroll]:
+        context = self.context_theta(batch)
+        given = {"theta": context["theta"]} if context else {}
         if not self.counterfactual:
-            return self.prediction_losses(batch)
+            state_loss, reward_loss, per_step, out = self.prediction_losses(batch, **given)
+            return state_loss, reward_loss, per_step, dataclasses.replace(out, theta_kl=context.get("theta_kl", out.theta_kl))
         states, _ = self.prepare(batch)
         encoding = self.core.encode_edges(states, batch.classes, batch.valid)
         odds = torch.sigmoid(encoding.posterior_logits.detach()) if self.global_step >= self.edge_warmup else 0.5
         edges = (torch.rand_like(encoding.posterior_logits) < odds) & encoding.mask  # (B, T, K, K)
-        state_loss, reward_loss, per_step, out = self.prediction_losses(batch, edges=edges.to(states.dtype))
-        return state_loss, reward_loss, per_step, dataclasses.replace(out, encoding=encoding, edge_kl=encoding.kl)
+        state_loss, reward_loss, per_step, out = self.prediction_losses(batch, edges=edges.to(states.dtype), **given)
+        out = dataclasses.replace(out, encoding=encoding, edge_kl=encoding.kl, theta_kl=context.get("theta_kl", out.theta_kl))
+        return state_loss, reward_loss, per_step, out
 
     @torch.no_grad()
     def edge_effects(self, batch: TrajectoryBatch, edges: torch.Tensor, theta: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
