@@ -43,7 +43,7 @@ from worldmodel.interactions import transition_pairs
 from worldmodel.metrics import graphs_recovery, interaction_f1, structural_hamming_distance, theta_correlation
 from worldmodel.synthetic import SyntheticWorld, write_hdf5
 from worldmodel.training import ActionBindingLearning, ClassLearning
-from worldmodel.training_interactions import EDGE_ESTIMATORS, PRIOR_FITS, InteractionLearning, edge_scores
+from worldmodel.training_interactions import EDGE_ESTIMATORS, EFFECT_MASKS, PRIOR_FITS, InteractionLearning, edge_scores
 
 CLASSES, ATTRIBUTES, STEPS = 2, 4, 20  # per world; steps per episode
 WINDOW3, BATCH3 = 8, 64  # step 2.2's training windows: steps per window, windows per batch
@@ -218,7 +218,7 @@ def run_seed(seed: int, args: argparse.Namespace) -> dict:
     options = {"edge_estimator": args.edge_estimator, "edge_weight": args.edge_weight, "mask_lr": args.mask_lr,
                "sparsity_weight": args.sparsity_weight, "theta_kl_weight": args.theta_kl_weight,
                "held_out_theta": not args.whole_window_theta, "prior_fit": args.prior_fit,
-               "edge_warmup": args.edge_warmup}
+               "edge_warmup": args.edge_warmup, "effect_masks": args.effect_masks}
     ckpt3 = trained(lambda: InteractionLearning(data3.data_spec, str(ckpt2), **options),
                     data3, args.steps3, out / f"step22_{args.edge_estimator}", seed, args.resume)
     model = DAFTWorldModel.load(ckpt3)
@@ -250,6 +250,7 @@ def main() -> None:
     parser.add_argument("--edge-estimator", choices=EDGE_ESTIMATORS, default="counterfactual")
     parser.add_argument("--edge-weight", type=float, default=0.03)
     parser.add_argument("--edge-warmup", type=int, default=300, help="steps of random edges before the posterior's (InteractionLearning)")
+    parser.add_argument("--effect-masks", choices=EFFECT_MASKS, default="hard", help="masks the edge effects are scored under (InteractionLearning)")
     parser.add_argument("--prior-fit", choices=PRIOR_FITS, default="posterior", help="how the counterfactual prior learns (InteractionLearning)")
     parser.add_argument("--mask-lr", type=float, default=3e-3, help="learning rate of the pattern and theta masks")
     parser.add_argument("--sparsity-weight", type=float, default=0.005, help="price of a pattern or theta mask edge")

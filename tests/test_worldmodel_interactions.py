@@ -17,7 +17,7 @@ from worldmodel.interactions import DynamicGraphEncoder, bernoulli_kl, pair_mask
 from worldmodel.synthetic import write_hdf5
 from worldmodel.training import CORE_KEY
 from worldmodel.metrics import interaction_f1, theta_correlation
-from worldmodel.training_interactions import InteractionLearning
+from worldmodel.training_interactions import EFFECT_MASKS, InteractionLearning
 
 N_ATTR = 3
 
@@ -242,6 +242,23 @@ def test_edge_effects_equal_switching_each_edge_by_hand(tmp_path):
     for b, t, j, i in mask.nonzero()[::5].tolist():
         by_hand = receiver_loss(b, t, j, i, 1.0) - receiver_loss(b, t, j, i, 0.0)
         assert torch.isclose(effects[b, t, j, i], by_hand, atol=1e-5), (b, t, j, i)
+
+
+def test_expected_masks_keep_the_effects_of_edges_through_a_pattern_just_closed(tmp_path):
+    data, path2, batch = first_batch(tmp_path)
+    effects = {}
+    for masks in EFFECT_MASKS:
+        module = InteractionLearning(data.data_spec, str(path2), effect_masks=masks, encoder_hidden=8, encoder_gru_hidden=8,
+                                     theta_hidden=8)
+        with torch.no_grad():
+            module.core.patterns.logits.fill_(-0.5)  # every pattern entry just below zero: closed under hard masks
+        mask = transition_pairs(batch.valid)
+        effects[masks] = module.edge_effects(batch, mask.float(), torch.zeros(len(batch.classes), 3, 1), mask)
+    assert (effects["hard"] == 0).all()
+    assert effects["expected"][transition_pairs(batch.valid)].abs().min() > 0
+    assert not module.core.patterns.expected  # only within edge_effects
+    with pytest.raises(ValueError, match="effect_masks"):
+        InteractionLearning(data.data_spec, str(path2), effect_masks="soft")
 
 
 def test_counterfactual_training_draws_hard_edges_and_keeps_the_ablation_all_on(tmp_path):

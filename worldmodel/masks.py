@@ -7,6 +7,9 @@ matrix. The L1 penalty is the expected number of edges (the sum of the edge prob
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
+
 import torch
 from torch import nn
 
@@ -53,6 +56,7 @@ class BernoulliMask(nn.Module):
         self.straight_through = straight_through
         # a frozen mask always returns its hard value, in training too (later training steps)
         self.register_buffer("frozen", torch.tensor(False))
+        self.expected = False  # set by ``expected_masks``
 
     def probs(self) -> torch.Tensor:
         """Edge probabilities ``sigmoid(logits)``, shape ``self.logits.shape``."""
@@ -84,7 +88,24 @@ class BernoulliMask(nn.Module):
         averages over the batch and no single draw removes a parent from a whole batch (which would reward
         the predictors for leaning on redundant, correlated inputs); the hard mask is broadcast.
         """
-        if not self.training or bool(self.frozen):
+        if bool(self.frozen) or not (self.training or self.expected):
             hard = self.hard()
             return hard if batch is None else hard.expand(batch, *hard.shape)
+        if self.expected:
+            probs = self.probs()
+            return probs if batch is None else probs.expand(batch, *probs.shape)
         return gumbel_sigmoid(self.logits, self.tau, hard=self.straight_through, batch=batch)
+
+
+@contextmanager
+def expected_masks(module: nn.Module) -> Iterator[None]:
+    """Within the block every unfrozen ``BernoulliMask`` of ``module`` returns its expected value, the edge
+    probabilities ``sigmoid(logits)``, instead of a hard (evaluation) or sampled (training) mask."""
+    masks = [m for m in module.modules() if isinstance(m, BernoulliMask)]
+    for mask in masks:
+        mask.expected = True
+    try:
+        yield
+    finally:
+        for mask in masks:
+            mask.expected = False

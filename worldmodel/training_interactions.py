@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from contextlib import nullcontext
 from typing import Any
 
 import torch
@@ -11,6 +12,7 @@ from einops import rearrange, repeat
 from worldmodel.datamodule import TrajectoryBatch
 from worldmodel.interaction_model import InteractionUnroll, InteractionWorldModel
 from worldmodel.interactions import EdgeEncoding, bernoulli_kl
+from worldmodel.masks import expected_masks
 from worldmodel.metrics import interaction_f1
 from worldmodel.model import object_transitions
 from worldmodel.spec import DataSpec
@@ -20,6 +22,7 @@ FIRST_DYNAMICS_LAYER = "dynamics.encode.0.weight"  # (n, inputs, hidden): grows 
 NEW_MODULES = ("patterns.", "edge_encoder.", "theta_encoder.")
 EDGE_ESTIMATORS = ("counterfactual", "relaxed")
 PRIOR_FITS = ("regression", "posterior")
+EFFECT_MASKS = ("hard", "expected")
 
 
 def edge_scores(encoding: EdgeEncoding, contacts: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -86,6 +89,10 @@ class InteractionLearning(WorldModelModule):
             (same step-1 and 2.1 checkpoints) that took edge F1 from 0.50 / 0.38 to 0.92 / 0.94 and the
             pattern SHD from 4 / 3 to 0 / 0; before, 91% and 99% of the false edges were between classes whose
             pattern had closed.
+        effect_masks: the pattern and theta masks under which ``edge_effects`` scores the edges: ``"hard"`` (the
+            evaluation masks) or ``"expected"``, their probabilities. Under hard masks an edge changes nothing
+            once its pattern entry's logit dips below zero, so its edges switch off and the entry, which then
+            gets no gradient but the sparsity's, closes for good.
         edge_warmup: optimiser steps of uniform random edges (``"counterfactual"``), so that the predictors learn
             to read the interaction inputs before any edge is judged by them.
         kl_weight: weight of the edge KL (paper: 0.9; ``"relaxed"`` only, the counterfactual fits log it).
@@ -123,6 +130,7 @@ class InteractionLearning(WorldModelModule):
         edge_tau: float = 0.1,
         prior_fit: str = "posterior",
         edge_warmup: int = 300,
+        effect_masks: str = "hard",
         kl_weight: float = 0.9,
         kl_warmup: int = 500,
         theta_kl_weight: float = 0.0,
@@ -151,11 +159,13 @@ class InteractionLearning(WorldModelModule):
             raise ValueError(f"edge_estimator must be one of {EDGE_ESTIMATORS}, got {edge_estimator!r}")
         if prior_fit not in PRIOR_FITS:
             raise ValueError(f"prior_fit must be one of {PRIOR_FITS}, got {prior_fit!r}")
+        if effect_masks not in EFFECT_MASKS:
+            raise ValueError(f"effect_masks must be one of {EFFECT_MASKS}, got {effect_masks!r}")
         if edge_tau <= 0:
             raise ValueError(f"edge_tau must be positive, got {edge_tau}")
         self.kl_weight, self.kl_warmup, self.theta_kl_weight = kl_weight, kl_warmup, theta_kl_weight
         self.edge_estimator, self.edge_weight, self.edge_tau, self.edge_warmup = edge_estimator, edge_weight, edge_tau, edge_warmup
-        self.prior_fit = prior_fit
+        self.prior_fit, self.effect_masks = prior_fit, effect_masks
         self.sparsity_weight, self.sparsity_warmup, self.mask_lr = sparsity_weight, sparsity_warmup, mask_lr
         checkpoint = load_step21(init_from)
         previous = checkpoint[CORE_KEY]
@@ -242,8 +252,9 @@ class InteractionLearning(WorldModelModule):
         training = self.core.training
         self.core.eval()
         try:
-            out = self.core.unroll(tile(states), tile(batch.classes), tile(batch.valid), tile(actions), True,
-                                   theta=tile(theta), edges=rearrange(variants, "v b ... -> (v b) ..."))
+            with expected_masks(self.core) if self.effect_masks == "expected" else nullcontext():
+                out = self.core.unroll(tile(states), tile(batch.classes), tile(batch.valid), tile(actions), True,
+                                       theta=tile(theta), edges=rearrange(variants, "v b ... -> (v b) ..."))
         finally:
             self.core.train(training)
         terms = rearrange(self.state_terms(out.states, tile(states), tile(batch.classes)), "(v b) t i -> v b t i", v=K + 1)
