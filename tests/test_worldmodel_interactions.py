@@ -328,7 +328,7 @@ def test_edge_estimator_options_are_checked(tmp_path):
 
 @pytest.mark.parametrize("estimator", ["counterfactual", "relaxed"])
 def test_cli_fits_step22_from_a_step21_checkpoint_and_resumes(tmp_path, estimator):
-    multi, path2, step2 = untrained_step21(tmp_path)
+    multi, path2, step2 = untrained_step21(tmp_path, episodes_per_scene=2)
     config = tmp_path / "step22.yaml"
     config.write_text(yaml.safe_dump({
         "seed_everything": 0,
@@ -358,6 +358,8 @@ def test_cli_fits_step22_from_a_step21_checkpoint_and_resumes(tmp_path, estimato
     assert torch.equal(frozen, step2.state_dict()["core.masks.state.logits"])  # class templates stay as in step 2.1
     main(["fit", "--config", str(config), "--trainer.max_steps", "5", "--ckpt_path", "last"])
     assert torch.load(last, weights_only=True)["global_step"] == 5  # resumed
+    main(["fit", "--config", str(config), "--data.theta_context", "true", "--trainer.max_steps", "6", "--ckpt_path", "last"])
+    assert torch.load(last, weights_only=True)["global_step"] == 6  # theta from the other episode of each scene
     with pytest.raises(ValueError, match="already a step-2.2 checkpoint"):
         InteractionLearning(step2.core_config["spec"], str(last))
 
