@@ -21,6 +21,9 @@ split of 2 to 3 objects, from the ``FEW`` trajectories of each scene together (s
   training file with the true theta: a reference for how much of theta one trajectory reveals (with ``FEW``
   trajectories, the read-out of their mean statistics).
 
+With ``--scene-episodes N`` step 2.2 trains on a file of as many episodes in scenes of N, each window's theta
+inferred from another episode of its scene (``SymbolicTrajectoryData(theta_context=True)``).
+
 Prints a markdown table and writes ``results_<seeds>.json``.
 """
 
