@@ -180,7 +180,8 @@ class SyntheticWorld:
         self, episodes: int, steps: int, num_objects: int | tuple[int, int], seed: int, max_objects: int | None = None,
         theta_range: tuple[float, float] | None = None, episodes_per_scene: int = 1,
     ) -> dict[str, np.ndarray]:
-        """Random-policy trajectories in the row layout of ``data/datasets/schema.py`` (without images).
+        """Random-policy trajectories in the row layout of ``data/datasets/schema.py`` (without images), with
+        ``episode_ends`` and ``episodes_per_scene`` (a 0-d array) for ``write_hdf5``.
 
         ``num_objects`` is a count or an inclusive ``(low, high)`` range drawn per scene. Each object's latent
         parameter is uniform on [-1, 1]; with ``theta_range = (low, high)`` its magnitude is uniform on that range
