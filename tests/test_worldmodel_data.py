@@ -61,13 +61,13 @@ def test_a_scene_of_several_episodes_keeps_its_objects_and_starts_anew():
 def test_theta_context_gives_each_window_another_whole_episode_of_its_scene(tmp_path):
     world = SyntheticWorld.sample(2, num_classes=2, num_attributes=4, theta=True)
     path = tmp_path / "scenes.h5"
-    write_hdf5(path, world, world.generate(6, 5, (1, 3), seed=3, max_objects=3, episodes_per_scene=3), 3)
+    arrays = world.generate(6, 5, (1, 3), seed=3, max_objects=3, episodes_per_scene=3)
+    write_hdf5(path, world, arrays, 3)
     with h5py.File(path, "r") as f:
         assert json.loads(f.attrs["generator"])["episodes_per_scene"] == 3
     data = SymbolicTrajectoryData(str(path), window=2, batch_size=4, val_fraction=0.0, theta_context=True)
     dataset = data.train_dataloader().dataset
-    episodes = torch.from_numpy(world.generate(6, 5, (1, 3), seed=3, max_objects=3, episodes_per_scene=3)["objects"])
-    episodes = episodes.reshape(6, 6, 3, 4)  # (E, T + 1, K, n)
+    episodes = torch.from_numpy(arrays["objects"]).reshape(6, 6, 3, 4)  # (E, T + 1, K, n)
     torch.manual_seed(0)
     for i, start in enumerate(dataset.starts.tolist()):
         own = start // 6

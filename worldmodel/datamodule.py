@@ -48,29 +48,26 @@ class TrajectoryBatch:
 
 @dataclass(frozen=True)
 class SceneContext:
-    """Every episode of a file, padded to ``L + 1`` frames, and for each training window the other episodes of
-    its scene that it may draw as context (``SymbolicTrajectoryData(theta_context=True)``)."""
+    """For each training window, the other episodes of its scene that it may draw as context
+    (``SymbolicTrajectoryData(theta_context=True)``), as row ranges of the in-memory arrays."""
 
-    objects: torch.Tensor  # (E, L + 1, K, n * d) float32
-    valid: torch.Tensor  # (E, L + 1, K) bool
-    partners: torch.Tensor  # (S, P) int64 [window, choice] episode indices, -1 padding
-    counts: torch.Tensor  # (S,) int64 partners of each window
+    starts: torch.Tensor  # (E,) int64 first row of each episode
+    lengths: torch.Tensor  # (E,) int64 frames of each episode
+    partners: torch.Tensor  # (E, P) int64 [episode, choice] the other episodes of its scene, -1 padding
+    counts: torch.Tensor  # (E,) int64 partners of each episode (0 outside the split)
+    episode: torch.Tensor  # (S,) int64 episode of each window
+    frames: int  # frames of the file's longest episode, L + 1: every context is padded to it
 
     @classmethod
     def build(cls, arrays: dict[str, torch.Tensor], episode_ends: np.ndarray, episodes: np.ndarray,
               starts: np.ndarray, per_scene: int, path: str) -> SceneContext:
         """Scenes are consecutive groups of ``per_scene`` episodes; only ``episodes`` (the split) are partners."""
         bounds = np.concatenate([[0], episode_ends])
-        length = int(np.diff(bounds).max())
-        E, K = len(episode_ends), arrays["valid"].shape[1]
-        objects = torch.zeros(E, length, K, arrays["objects"].shape[-1])
-        valid = torch.zeros(E, length, K, dtype=torch.bool)
-        for e, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
-            objects[e, : b - a], valid[e, : b - a] = arrays["objects"][a:b], arrays["valid"][a:b]
-        chosen = set(episodes.tolist())
-        partners = torch.full((len(starts), per_scene - 1), -1, dtype=torch.long)
-        counts = torch.zeros(len(starts), dtype=torch.long)
-        for i, e in enumerate(np.searchsorted(episode_ends, starts, side="right")):
+        E, chosen = len(episode_ends), set(episodes.tolist())
+        window_episode = np.searchsorted(episode_ends, starts, side="right")
+        partners = torch.full((E, per_scene - 1), -1, dtype=torch.long)
+        counts = torch.zeros(E, dtype=torch.long)
+        for e in np.unique(window_episode):
             first = e - e % per_scene
             others = [o for o in range(first, min(E, first + per_scene)) if o != e and o in chosen]
             if not others:
@@ -79,8 +76,22 @@ class SceneContext:
             if any(not torch.equal(arrays["valid"][bounds[o]], arrays["valid"][bounds[e]])
                    or not torch.equal(arrays["classes"][bounds[o]], arrays["classes"][bounds[e]]) for o in others):
                 raise ValueError(f"{path}: episodes {e} and {others} of one scene hold different objects (theta_context)")
-            partners[i, : len(others)], counts[i] = torch.tensor(others), len(others)
-        return cls(objects, valid, partners, counts)
+            partners[e, : len(others)], counts[e] = torch.tensor(others), len(others)
+        lengths = np.diff(bounds)
+        return cls(torch.as_tensor(bounds[:-1]), torch.as_tensor(lengths), partners, counts,
+                   torch.as_tensor(window_episode), int(lengths.max()))
+
+    def draw(self, arrays: dict[str, torch.Tensor], window: int) -> dict[str, torch.Tensor]:
+        """``context_objects`` (L + 1, K, F) and ``context_valid`` (L + 1, K) of a random other episode of the scene of
+        training window ``window``, padded to the file's longest episode (``L + 1`` frames)."""
+        e = int(self.episode[window])
+        other = int(self.partners[e, torch.randint(int(self.counts[e]), ())])
+        a, n = int(self.starts[other]), int(self.lengths[other])
+        out = {}
+        for key in ("objects", "valid"):
+            value = arrays[key][a : a + n]
+            out[f"context_{key}"] = torch.cat([value, value.new_zeros(self.frames - n, *value.shape[1:])])
+        return out
 
 
 class WindowDataset(Dataset):
@@ -99,8 +110,7 @@ class WindowDataset(Dataset):
         item["classes"] = self.arrays["classes"][s]
         item.update({key: self.arrays[key][s : s + T] for key in (*STEP_KEYS, CONTACTS_KEY) if key in self.arrays})
         if self.context is not None:
-            other = int(self.context.partners[i, torch.randint(int(self.context.counts[i]), ())])
-            item["context_objects"], item["context_valid"] = self.context.objects[other], self.context.valid[other]
+            item.update(self.context.draw(self.arrays, i))
         return item
 
 

@@ -227,16 +227,16 @@ class InteractionLearning(WorldModelModule):
     def training_unroll(self, batch: TrajectoryBatch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, InteractionUnroll]:
         context = self.context_theta(batch)
         given = {"theta": context["theta"]} if context else {}
-        if not self.counterfactual:
-            state_loss, reward_loss, per_step, out = self.prediction_losses(batch, **given)
-            return state_loss, reward_loss, per_step, dataclasses.replace(out, theta_kl=context.get("theta_kl", out.theta_kl))
-        states, _ = self.prepare(batch)
-        encoding = self.core.encode_edges(states, batch.classes, batch.valid)
-        odds = torch.sigmoid(encoding.posterior_logits.detach()) if self.global_step >= self.edge_warmup else 0.5
-        edges = (torch.rand_like(encoding.posterior_logits) < odds) & encoding.mask  # (B, T, K, K)
-        state_loss, reward_loss, per_step, out = self.prediction_losses(batch, edges=edges.to(states.dtype), **given)
-        out = dataclasses.replace(out, encoding=encoding, edge_kl=encoding.kl, theta_kl=context.get("theta_kl", out.theta_kl))
-        return state_loss, reward_loss, per_step, out
+        replaced = {"theta_kl": context["theta_kl"]} if context else {}
+        if self.counterfactual:
+            states, _ = self.prepare(batch)
+            encoding = self.core.encode_edges(states, batch.classes, batch.valid)
+            odds = torch.sigmoid(encoding.posterior_logits.detach()) if self.global_step >= self.edge_warmup else 0.5
+            edges = (torch.rand_like(encoding.posterior_logits) < odds) & encoding.mask  # (B, T, K, K)
+            given["edges"] = edges.to(states.dtype)
+            replaced.update(encoding=encoding, edge_kl=encoding.kl)
+        state_loss, reward_loss, per_step, out = self.prediction_losses(batch, **given)
+        return state_loss, reward_loss, per_step, dataclasses.replace(out, **replaced)
 
     @torch.no_grad()
     def edge_effects(self, batch: TrajectoryBatch, edges: torch.Tensor, theta: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
