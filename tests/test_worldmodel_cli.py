@@ -91,7 +91,7 @@ def test_rerun_training_log_rejects_a_bad_interval():
 
 
 def test_synthetic_writes_scenes_of_several_episodes_and_rejects_a_bad_count(tmp_path, capsys):
-    out = tmp_path / "few.h5"
+    out = tmp_path / "datasets" / "few.h5"  # a folder that does not exist yet
     main(["synthetic", "--out", str(out), "--objects", "2:3", "--episodes", "4", "--steps", "3", "--theta",
           "--interactions", "--episodes-per-scene", "2"])
     with h5py.File(out, "r") as f:

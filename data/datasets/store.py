@@ -36,9 +36,10 @@ def write_dataset(path: str | os.PathLike, episodes: Sequence[Mapping[str, np.nd
     """Concatenate ``episodes`` (mappings of per-row arrays, read one at a time) into ``path``, atomically.
 
     The file is written under a temporary name and renamed when complete, so an existing ``path`` survives a
-    kill mid-write.
+    kill mid-write. Missing parent folders are created.
     """
     path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     first = episodes[0]
     lengths = np.array([len(ep["rewards"]) for ep in episodes], np.int64)
     tmp = path.with_name(path.name + ".tmp")
