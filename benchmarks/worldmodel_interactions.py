@@ -21,8 +21,11 @@ split of 2 to 3 objects, from the ``FEW`` trajectories of each scene together (s
   training file with the true theta: a reference for how much of theta one trajectory reveals (with ``FEW``
   trajectories, the read-out of their mean statistics).
 
-With ``--scene-episodes N`` step 2.2 trains on a file of as many episodes in scenes of N, each window's theta
-inferred from another episode of its scene (``SymbolicTrajectoryData(theta_context=True)``).
+Step 2.2 trains on its own file of ``--episodes3`` episodes (600) in scenes of ``--scene-episodes`` (2), each
+window's theta inferred from another episode of its scene (``SymbolicTrajectoryData(theta_context=True)``), its
+edge effects scored under the masks' probabilities (``--effect-masks expected``). The earlier defaults, step 2.2
+on the step-2.1 file with hard masks for 2000 steps: ``--episodes3 300 --scene-episodes 1 --effect-masks hard
+--steps3 2000``.
 
 Prints a markdown table and writes ``results_<seeds>.json``.
 """
@@ -168,23 +171,26 @@ def prior_f1(ckpt: Path, test: str) -> float:
 
 
 def make_world(
-    seed: int, out: Path, episodes: int, test_episodes: int, scene_episodes: int = 1
+    seed: int, out: Path, episodes: int, test_episodes: int, scene_episodes: int = 1, episodes3: int | None = None
 ) -> tuple[SyntheticWorld, dict, dict]:
     """The seed's world and its files (written once): ``(world, paths, held-out arrays)``; training files of 2 to 3
     objects, held out ``test`` (2 to 3 objects, new scenes), ``test4`` (4 objects, a count never trained on),
     ``test_theta`` (2 to 3 objects whose |theta| is in [1, 1.5], values never trained on: training draws [-1, 1])
-    and ``test_few`` (2 to 3 objects, ``FEW`` episodes per scene). With ``scene_episodes > 1`` also
-    ``multi_scenes``: as many training episodes as ``multi``, in scenes of ``scene_episodes``."""
+    and ``test_few`` (2 to 3 objects, ``FEW`` episodes per scene). ``paths["step22"]`` is step 2.2's training
+    file: ``multi`` itself, or with ``scene_episodes > 1`` or ``episodes3`` other than ``episodes`` a file of
+    ``episodes3`` episodes in scenes of ``scene_episodes``."""
     out.mkdir(parents=True, exist_ok=True)
     world = SyntheticWorld.sample(seed, num_classes=CLASSES, num_attributes=ATTRIBUTES, theta=True, interactions=True)
     specs = {"single": (1, 1000, None), "multi": ((2, 3), 2000, None), "test": ((2, 3), 3000, None), "test4": (4, 4000, None),
              "test_theta": ((2, 3), 5000, UNSEEN_THETA), "test_few": ((2, 3), 6000, None)}
-    if scene_episodes > 1:
-        specs["multi_scenes"] = specs["multi"]
+    episodes3 = episodes if episodes3 is None else episodes3
+    scenes = f"multi_{episodes3}_scenes{scene_episodes}"  # named by its size, so that --resume never reads another
+    if (episodes3, scene_episodes) != (episodes, 1):
+        specs[scenes] = specs["multi"]
     files, test_arrays = {}, {}
     for name, (objects, data_seed, theta_range) in specs.items():
-        per_scene = scene_episodes if name == "multi_scenes" else episodes_per_scene(name)
-        count = test_episodes * per_scene if name.startswith("test") else episodes
+        per_scene = scene_episodes if name == scenes else episodes_per_scene(name)
+        count = test_episodes * per_scene if name.startswith("test") else episodes3 if name == scenes else episodes
         arrays = world.generate(count, STEPS, objects, data_seed + seed, max_objects=4 if name == "test4" else 3,
                                 theta_range=theta_range, episodes_per_scene=per_scene)
         files[name] = str(out / f"{name}.h5")
@@ -192,6 +198,7 @@ def make_world(
             test_arrays[name] = arrays
         if not Path(files[name]).exists():
             write_hdf5(files[name], world, arrays, data_seed + seed)
+    files["step22"] = files.get(scenes, files["multi"])
     return world, files, test_arrays
 
 
@@ -211,12 +218,12 @@ def class_learning(data_spec: dict, args: argparse.Namespace, **switches) -> Cla
 
 def run_seed(seed: int, args: argparse.Namespace) -> dict:
     out = args.out / f"seed{seed}"
-    world, files, test_arrays = make_world(seed, out, args.episodes, args.test_episodes, args.scene_episodes)
+    world, files, test_arrays = make_world(seed, out, args.episodes, args.test_episodes, args.scene_episodes, args.episodes3)
     data1 = SymbolicTrajectoryData(files["single"], window=1, batch_size=256, val_fraction=0.0)
     ckpt1 = trained(lambda: class_learning(data1.data_spec, args), data1, args.steps1, out / "step1", seed, args.resume)
     data2 = SymbolicTrajectoryData(files["multi"], window=1, batch_size=256, val_fraction=0.0)
     ckpt2 = trained(lambda: ActionBindingLearning(data2.data_spec, str(ckpt1)), data2, args.steps2, out / "step2", seed, args.resume)
-    data3 = SymbolicTrajectoryData(files.get("multi_scenes", files["multi"]), window=args.window3, batch_size=args.batch3,
+    data3 = SymbolicTrajectoryData(files["step22"], window=args.window3, batch_size=args.batch3,
                                    val_fraction=0.0, theta_context=args.scene_episodes > 1)
     options = {"edge_estimator": args.edge_estimator, "edge_weight": args.edge_weight, "mask_lr": args.mask_lr,
                "sparsity_weight": args.sparsity_weight, "theta_kl_weight": args.theta_kl_weight,
@@ -244,23 +251,24 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--out", type=Path, default=Path("outputs/benchmarks/interactions"))
-    parser.add_argument("--episodes", type=int, default=300, help="training episodes per file")
+    parser.add_argument("--episodes", type=int, default=300, help="training episodes of steps 1 and 2.1 (one file each)")
     parser.add_argument("--test-episodes", type=int, default=60)
     add_step1_arguments(parser)
-    parser.add_argument("--steps3", type=int, default=2000, help="optimiser steps of step 2.2")
+    parser.add_argument("--episodes3", type=int, default=600, help="training episodes of step 2.2 (in scenes of --scene-episodes)")
+    parser.add_argument("--steps3", type=int, default=3000, help="optimiser steps of step 2.2")
     parser.add_argument("--window3", type=int, default=WINDOW3, help="steps per training window of step 2.2")
     parser.add_argument("--batch3", type=int, default=BATCH3, help="windows per batch of step 2.2")
     parser.add_argument("--edge-estimator", choices=EDGE_ESTIMATORS, default="counterfactual")
     parser.add_argument("--edge-weight", type=float, default=0.03)
     parser.add_argument("--edge-warmup", type=int, default=300, help="steps of random edges before the posterior's (InteractionLearning)")
-    parser.add_argument("--effect-masks", choices=EFFECT_MASKS, default="hard", help="masks the edge effects are scored under (InteractionLearning)")
+    parser.add_argument("--effect-masks", choices=EFFECT_MASKS, default="expected", help="masks the edge effects are scored under (InteractionLearning)")
     parser.add_argument("--prior-fit", choices=PRIOR_FITS, default="posterior", help="how the counterfactual prior learns (InteractionLearning)")
     parser.add_argument("--mask-lr", type=float, default=3e-3, help="learning rate of the pattern and theta masks")
     parser.add_argument("--sparsity-weight", type=float, default=0.005, help="price of a pattern or theta mask edge")
     parser.add_argument("--theta-kl-weight", type=float, default=0.0, help="weight of the latent parameter KL")
     parser.add_argument("--whole-window-theta", action="store_true", help="theta pooled over the whole window in training (the earlier estimator)")
-    parser.add_argument("--scene-episodes", type=int, default=1,
-                        help="step 2.2 trains on scenes of this many episodes, theta from another episode of the scene (theta_context)")
+    parser.add_argument("--scene-episodes", type=int, default=2,
+                        help="episodes per scene of step 2.2's file; above 1, theta from another episode of the scene (theta_context)")
     parser.add_argument("--resume", action="store_true", help="reuse the checkpoints already in --out, continuing those a kill left unfinished")
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
