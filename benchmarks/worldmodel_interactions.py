@@ -181,16 +181,17 @@ def make_world(
     ``episodes3`` episodes in scenes of ``scene_episodes``."""
     out.mkdir(parents=True, exist_ok=True)
     world = SyntheticWorld.sample(seed, num_classes=CLASSES, num_attributes=ATTRIBUTES, theta=True, interactions=True)
-    specs = {"single": (1, 1000, None), "multi": ((2, 3), 2000, None), "test": ((2, 3), 3000, None), "test4": (4, 4000, None),
-             "test_theta": ((2, 3), 5000, UNSEEN_THETA), "test_few": ((2, 3), 6000, None)}
+    # name: (objects, data seed, theta range, episodes, episodes per scene)
+    specs = {"single": (1, 1000, None, episodes, 1), "multi": ((2, 3), 2000, None, episodes, 1),
+             "test": ((2, 3), 3000, None, test_episodes, 1), "test4": (4, 4000, None, test_episodes, 1),
+             "test_theta": ((2, 3), 5000, UNSEEN_THETA, test_episodes, 1),
+             "test_few": ((2, 3), 6000, None, test_episodes * FEW, FEW)}
     episodes3 = episodes if episodes3 is None else episodes3
     scenes = f"multi_{episodes3}_scenes{scene_episodes}"  # named by its size, so that --resume never reads another
     if (episodes3, scene_episodes) != (episodes, 1):
-        specs[scenes] = specs["multi"]
+        specs[scenes] = ((2, 3), 2000, None, episodes3, scene_episodes)
     files, test_arrays = {}, {}
-    for name, (objects, data_seed, theta_range) in specs.items():
-        per_scene = scene_episodes if name == scenes else episodes_per_scene(name)
-        count = test_episodes * per_scene if name.startswith("test") else episodes3 if name == scenes else episodes
+    for name, (objects, data_seed, theta_range, count, per_scene) in specs.items():
         arrays = world.generate(count, STEPS, objects, data_seed + seed, max_objects=4 if name == "test4" else 3,
                                 theta_range=theta_range, episodes_per_scene=per_scene)
         files[name] = str(out / f"{name}.h5")

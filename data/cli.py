@@ -110,7 +110,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         if args.command == "generate":
-            args.out.parent.mkdir(parents=True, exist_ok=True)
             path = generate_dataset(_settings(args), args.out, workers=args.workers, overwrite=args.overwrite)
             print(summarise(path))
         elif args.command == "info":

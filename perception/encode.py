@@ -83,8 +83,10 @@ def encode_episode(model: ObjectCentricModule, batch: dict[str, torch.Tensor]) -
 
 def encode_file(model: ObjectCentricModule, data_path: str | os.PathLike, out_path: str | os.PathLike,
                 checkpoint: str = "", resize: str | None = None) -> Path:
-    """Write the features of every frame of ``data_path`` to ``out_path`` (atomically); returns ``out_path``."""
+    """Write the features of every frame of ``data_path`` to ``out_path`` (atomically, creating its folder); returns
+    ``out_path``."""
     out_path = Path(out_path)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
     tmp = out_path.with_name(out_path.name + ".tmp")
     n = int(TrajectoryDataset(data_path, keys=IMAGE_KEYS).episode_ends[-1])
     _, h, w = model.image_shape

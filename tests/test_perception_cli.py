@@ -77,7 +77,7 @@ def test_rerun_callback_logs_views_and_curves(run):
 
 def test_encode_writes_the_promised_file(run):
     _, data, root = run
-    out = root / "features.h5"
+    out = root / "features" / "features.h5"  # a folder that does not exist yet
     main(["encode", "--ckpt", str(root / "ckpt" / "last.ckpt"), "--data", data, "--out", str(out)])
     with h5py.File(out, "r") as f, h5py.File(data, "r") as src:
         n = src["images"].shape[0]
