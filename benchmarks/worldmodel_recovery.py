@@ -90,9 +90,15 @@ def trained(make_module: Callable[[], L.LightningModule], data, steps: int, ckpt
     if not (resume and last.exists()):
         return fit(make_module(), data, steps, ckpt_dir, seed)
     try:  # a kill while Lightning rewrote it (each epoch, in place) can leave it truncated
-        done = torch.load(last, map_location="cpu", weights_only=True)["global_step"]
+        saved = torch.load(last, map_location="cpu", weights_only=True)
+        done, saved_hparams = saved["global_step"], saved["hyper_parameters"]
     except (RuntimeError, EOFError, KeyError) as error:
         raise SystemExit(f"{last}: unreadable checkpoint ({type(error).__name__}); delete it to fit that step again") from error
+    # init_from names the previous step's file, which moves when a run's folder is copied; the rest must match
+    asked = {key: value for key, value in make_module().hparams.items() if key != "init_from"}
+    changed = sorted(key for key, value in asked.items() if saved_hparams.get(key) != value)
+    if changed:
+        raise SystemExit(f"{last}: trained with other settings ({', '.join(changed)}); use another --out or delete it")
     if done > steps:
         print(f"{last}: reusing a fit of {done} steps, more than the {steps} asked for", flush=True)
     if done >= steps:
