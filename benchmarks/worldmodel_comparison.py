@@ -8,8 +8,12 @@ parameter per object):
 - DAFT: steps 1, 2.1 and 2.2;
 - the step-2.2 ablations: ``dynamic_edges=False``, ``pattern_factorisation=False``, ``latent_parameters=False``;
 - no class templates: ``template_factorisation=False`` from step 1 on, then steps 2.1 and 2.2;
-- the GNN and MLP baselines (``worldmodel.baselines``), trained on the multi-object data for as many optimiser
-  steps as steps 2.1 and 2.2 together.
+- the GNN and MLP baselines (``worldmodel.baselines``), trained on step 2.2's file for as many optimiser steps as
+  steps 2.1 and 2.2 together.
+
+Step 2.2 (every variant) follows ``worldmodel_interactions.py``: its own file of ``--episodes3`` episodes in scenes
+of ``--scene-episodes``, theta from another episode of the window's scene, edge effects under ``--effect-masks``.
+The earlier recipe: ``--episodes3 300 --scene-episodes 1 --effect-masks hard --steps3 1500``.
 
 Each held-out episode is a new scene. A model sees its first ``--context`` steps (a step-2.2 model infers the
 objects' theta from them, ``DAFTWorldModel.infer``), then predicts the next ``--horizon`` states open loop from
@@ -44,7 +48,7 @@ from worldmodel.metrics import interaction_f1
 from worldmodel.spec import DataSpec
 from worldmodel.synthetic import CONTACT_RADIUS
 from worldmodel.training import ActionBindingLearning
-from worldmodel.training_interactions import InteractionLearning
+from worldmodel.training_interactions import EFFECT_MASKS, InteractionLearning
 
 ABLATIONS = {"DAFT": {}, "no dynamic graph": {"dynamic_edges": False},
              "no pattern factorisation": {"pattern_factorisation": False}, "no latent parameters": {"latent_parameters": False}}
@@ -120,34 +124,36 @@ def train_daft(files: dict, out: Path, seed: int, args: argparse.Namespace, temp
     data2 = SymbolicTrajectoryData(files["multi"], window=1, batch_size=256, val_fraction=0.0)
     ckpt2 = trained(lambda: ActionBindingLearning(data2.data_spec, str(ckpt1)), data2, args.steps2, out / "step2", seed,
                     args.resume)
-    data3 = SymbolicTrajectoryData(files["multi"], window=WINDOW3, batch_size=BATCH3, val_fraction=0.0)
+    data3 = SymbolicTrajectoryData(files["step22"], window=WINDOW3, batch_size=BATCH3, val_fraction=0.0,
+                                   theta_context=args.scene_episodes > 1)
     variants = {name: switches for name, switches in ABLATIONS.items() if name in args.models}
     if not template_factorisation:
         variants = {"no class templates": {}}
-    return {name: trained(lambda: InteractionLearning(data3.data_spec, str(ckpt2), **switches), data3, args.steps3,
-                          out / f"step22_{name.replace(' ', '_')}", seed, args.resume)
+    return {name: trained(lambda: InteractionLearning(data3.data_spec, str(ckpt2), effect_masks=args.effect_masks, **switches),
+                          data3, args.steps3, out / f"step22_{name.replace(' ', '_')}", seed, args.resume)
             for name, switches in variants.items()}
 
 
 def run_seed(seed: int, args: argparse.Namespace) -> dict[str, dict[str, float]]:
     out = args.out / f"seed{seed}"
-    _, files, test_arrays = make_world(seed, out, args.episodes, args.test_episodes)
+    _, files, test_arrays = make_world(seed, out, args.episodes, args.test_episodes, args.scene_episodes, args.episodes3)
     ckpts = train_daft(files, out / "daft", seed, args, True) if set(ABLATIONS) & set(args.models) else {}
     if "no class templates" in args.models:
         ckpts.update(train_daft(files, out / "flat", seed, args, False))
-    data = SymbolicTrajectoryData(files["multi"], window=1, batch_size=256, val_fraction=0.0)
+    data = SymbolicTrajectoryData(files["step22"], window=1, batch_size=256, val_fraction=0.0)
     for architecture in ("gnn", "mlp"):
         if f"{architecture.upper()} baseline" not in args.models:
             continue
         ckpts[f"{architecture.upper()} baseline"] = trained(lambda: BaselineLearning(data.data_spec, architecture), data,
                                                             args.steps2 + args.steps3, out / architecture, seed, args.resume)
+    scale = SymbolicTrajectoryData(files["multi"], window=1, batch_size=256, val_fraction=0.0).spec  # the errors' units
     test = {split: held_out(test_arrays[split], args.test_episodes, args.context, args.horizon) for split in SPLITS}
-    results = {name: {split: prediction_error(DAFTWorldModel.load(ckpt), ep, args.context, args.horizon, data.spec)
+    results = {name: {split: prediction_error(DAFTWorldModel.load(ckpt), ep, args.context, args.horizon, scale)
                       for split, ep in test.items()}
                for name, ckpt in ckpts.items()}
     if "DAFT" in ckpts:
         model = DAFTWorldModel.load(ckpts["DAFT"])
-        results["DAFT edges"] = {split: edge_diagnostics(model, ep, args.context, args.horizon, data.spec)
+        results["DAFT edges"] = {split: edge_diagnostics(model, ep, args.context, args.horizon, scale)
                                  for split, ep in test.items()}
     return results
 
@@ -159,7 +165,11 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=300, help="training episodes per file")
     parser.add_argument("--test-episodes", type=int, default=60)
     add_step1_arguments(parser)
-    parser.add_argument("--steps3", type=int, default=2000)
+    parser.add_argument("--episodes3", type=int, default=600, help="training episodes of step 2.2 (in scenes of --scene-episodes)")
+    parser.add_argument("--scene-episodes", type=int, default=2,
+                        help="episodes per scene of step 2.2's file; above 1, theta from another episode of the scene (theta_context)")
+    parser.add_argument("--effect-masks", choices=EFFECT_MASKS, default="expected", help="masks the edge effects are scored under (InteractionLearning)")
+    parser.add_argument("--steps3", type=int, default=3000)
     parser.add_argument("--context", type=int, default=10, help="observed steps before the open-loop prediction")
     parser.add_argument("--horizon", type=int, default=10)
     parser.add_argument("--threads", type=int, default=1)
