@@ -37,7 +37,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from worldmodel_interactions import BATCH3, STEPS, WINDOW3, add_step1_arguments, by_episode, class_learning, make_world
+from worldmodel_interactions import (BATCH3, STEPS, WINDOW3, add_step1_arguments, add_step22_arguments, by_episode, class_learning,
+                                    make_world)
 from worldmodel_recovery import trained
 
 from worldmodel.api import DAFTWorldModel
@@ -48,7 +49,7 @@ from worldmodel.metrics import interaction_f1
 from worldmodel.spec import DataSpec
 from worldmodel.synthetic import CONTACT_RADIUS
 from worldmodel.training import ActionBindingLearning
-from worldmodel.training_interactions import EFFECT_MASKS, InteractionLearning
+from worldmodel.training_interactions import InteractionLearning
 
 ABLATIONS = {"DAFT": {}, "no dynamic graph": {"dynamic_edges": False},
              "no pattern factorisation": {"pattern_factorisation": False}, "no latent parameters": {"latent_parameters": False}}
@@ -165,11 +166,7 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=300, help="training episodes per file")
     parser.add_argument("--test-episodes", type=int, default=60)
     add_step1_arguments(parser)
-    parser.add_argument("--episodes3", type=int, default=600, help="training episodes of step 2.2 (in scenes of --scene-episodes)")
-    parser.add_argument("--scene-episodes", type=int, default=2,
-                        help="episodes per scene of step 2.2's file; above 1, theta from another episode of the scene (theta_context)")
-    parser.add_argument("--effect-masks", choices=EFFECT_MASKS, default="expected", help="masks the edge effects are scored under (InteractionLearning)")
-    parser.add_argument("--steps3", type=int, default=3000)
+    add_step22_arguments(parser)
     parser.add_argument("--context", type=int, default=10, help="observed steps before the open-loop prediction")
     parser.add_argument("--horizon", type=int, default=10)
     parser.add_argument("--threads", type=int, default=1)

@@ -212,6 +212,15 @@ def add_step1_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--residual", action="store_true", help="predictors output each attribute's change (ClassLearning)")
 
 
+def add_step22_arguments(parser: argparse.ArgumentParser) -> None:
+    """Step 2.2's data, effect masks and length, shared with ``worldmodel_comparison.py``."""
+    parser.add_argument("--episodes3", type=int, default=600, help="training episodes of step 2.2 (in scenes of --scene-episodes)")
+    parser.add_argument("--scene-episodes", type=int, default=2,
+                        help="episodes per scene of step 2.2's file; above 1, theta from another episode of the scene (theta_context)")
+    parser.add_argument("--effect-masks", choices=EFFECT_MASKS, default="expected", help="masks the edge effects are scored under (InteractionLearning)")
+    parser.add_argument("--steps3", type=int, default=3000, help="optimiser steps of step 2.2")
+
+
 def class_learning(data_spec: dict, args: argparse.Namespace, **switches) -> ClassLearning:
     """A step-1 module with the sparsity options of ``add_step1_arguments``."""
     return ClassLearning(data_spec, sparsity_weight=args.sparsity1, sparsity_warmup=args.warmup1, residual=args.residual, **switches)
@@ -255,21 +264,17 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=300, help="training episodes of steps 1 and 2.1 (one file each)")
     parser.add_argument("--test-episodes", type=int, default=60)
     add_step1_arguments(parser)
-    parser.add_argument("--episodes3", type=int, default=600, help="training episodes of step 2.2 (in scenes of --scene-episodes)")
-    parser.add_argument("--steps3", type=int, default=3000, help="optimiser steps of step 2.2")
+    add_step22_arguments(parser)
     parser.add_argument("--window3", type=int, default=WINDOW3, help="steps per training window of step 2.2")
     parser.add_argument("--batch3", type=int, default=BATCH3, help="windows per batch of step 2.2")
     parser.add_argument("--edge-estimator", choices=EDGE_ESTIMATORS, default="counterfactual")
     parser.add_argument("--edge-weight", type=float, default=0.03)
     parser.add_argument("--edge-warmup", type=int, default=300, help="steps of random edges before the posterior's (InteractionLearning)")
-    parser.add_argument("--effect-masks", choices=EFFECT_MASKS, default="expected", help="masks the edge effects are scored under (InteractionLearning)")
     parser.add_argument("--prior-fit", choices=PRIOR_FITS, default="posterior", help="how the counterfactual prior learns (InteractionLearning)")
     parser.add_argument("--mask-lr", type=float, default=3e-3, help="learning rate of the pattern and theta masks")
     parser.add_argument("--sparsity-weight", type=float, default=0.005, help="price of a pattern or theta mask edge")
     parser.add_argument("--theta-kl-weight", type=float, default=0.0, help="weight of the latent parameter KL")
     parser.add_argument("--whole-window-theta", action="store_true", help="theta pooled over the whole window in training (the earlier estimator)")
-    parser.add_argument("--scene-episodes", type=int, default=2,
-                        help="episodes per scene of step 2.2's file; above 1, theta from another episode of the scene (theta_context)")
     parser.add_argument("--resume", action="store_true", help="reuse the checkpoints already in --out, continuing those a kill left unfinished")
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
