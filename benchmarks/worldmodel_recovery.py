@@ -95,7 +95,8 @@ def trained(make_module: Callable[[], L.LightningModule], data, steps: int, ckpt
     except (RuntimeError, EOFError, KeyError) as error:
         raise SystemExit(f"{last}: unreadable checkpoint ({type(error).__name__}); delete it to fit that step again") from error
     # init_from names the previous step's file, which moves when a run's folder is copied; the rest must match
-    asked = {key: value for key, value in make_module().hparams.items() if key != "init_from"}
+    module = make_module()
+    asked = {key: value for key, value in module.hparams.items() if key != "init_from"}
     changed = sorted(key for key, value in asked.items() if saved_hparams.get(key) != value)
     if changed:
         raise SystemExit(f"{last}: trained with other settings ({', '.join(changed)}); use another --out or delete it")
@@ -103,7 +104,7 @@ def trained(make_module: Callable[[], L.LightningModule], data, steps: int, ckpt
         print(f"{last}: reusing a fit of {done} steps, more than the {steps} asked for", flush=True)
     if done >= steps:
         return last
-    return fit(make_module(), data, steps, ckpt_dir, seed, ckpt_path=last)
+    return fit(module, data, steps, ckpt_dir, seed, ckpt_path=last)
 
 
 def held_out(ckpt: Path, test_path: str, data_options: dict, window: int) -> dict[str, float]:
