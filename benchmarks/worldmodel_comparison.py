@@ -141,10 +141,9 @@ def run_seed(seed: int, args: argparse.Namespace) -> dict[str, dict[str, float]]
     ckpts = train_daft(files, out / "daft", seed, args, True) if set(ABLATIONS) & set(args.models) else {}
     if "no class templates" in args.models:
         ckpts.update(train_daft(files, out / "flat", seed, args, False))
-    data = SymbolicTrajectoryData(files["step22"], window=1, batch_size=256, val_fraction=0.0)
-    for architecture in ("gnn", "mlp"):
-        if f"{architecture.upper()} baseline" not in args.models:
-            continue
+    baselines = [architecture for architecture in ("gnn", "mlp") if f"{architecture.upper()} baseline" in args.models]
+    data = SymbolicTrajectoryData(files["step22"], window=1, batch_size=256, val_fraction=0.0) if baselines else None
+    for architecture in baselines:
         ckpts[f"{architecture.upper()} baseline"] = trained(lambda: BaselineLearning(data.data_spec, architecture), data,
                                                             args.steps2 + args.steps3, out / architecture, seed, args.resume)
     scale = SymbolicTrajectoryData(files["multi"], window=1, batch_size=256, val_fraction=0.0).spec  # the errors' units
