@@ -29,11 +29,17 @@ ANGULAR_DAMPING = 0.002  # N m s/rad on each block's rotation: rolling resistanc
 ACTIVE_GROUP = 0  # geom group drawn by the camera
 HIDDEN_GROUP = 3  # geom group of the switched-off shape of each block (not drawn by default)
 CAMERA_NAME = "front"
-CAMERA_POS = (0.0, -0.32, 0.62)  # m
-CAMERA_TARGET = (0.0, 0.03, 0.03)  # m, point the camera looks at
-CAMERA_FOVY = 50.0  # degrees
-TABLE_RGBA = (0.55, 0.52, 0.48, 1.0)
-FLOOR_RGBA = (0.12, 0.12, 0.14, 1.0)
+# The camera frames every place a block can reach (table frame |x|, |y| <= 0.9, plus half a block) with a narrow
+# field of view, so that near and far blocks differ little in size: a block covers ~55 pixels of a 64x64 frame
+# (35 with the earlier (0, -0.32, 0.62), 50 degrees, where the table filled 55% of the frame width).
+CAMERA_POS = (0.0, -0.37, 0.75)  # m
+CAMERA_TARGET = (0.0, 0.0, 0.02)  # m, point the camera looks at
+CAMERA_FOVY = 34.0  # degrees
+# A black table and floor under a directional light: the background is one flat colour, as in the sprite scenes.
+# On the earlier beige table (and on a flat grey 0.3) Slot Attention painted the background with every slot and
+# never segmented a block in 1200 steps; on black it reaches val FG-ARI 0.6 by step 600 (perception/README.md).
+TABLE_RGBA = (0.0, 0.0, 0.0, 1.0)
+FLOOR_RGBA = TABLE_RGBA
 
 CLASS_NAMES = ("cube", "cylinder")
 #: Block colours, RGB in [0, 1]; chosen far apart so that 64x64 images keep them distinct.
@@ -101,7 +107,7 @@ def build_model(num_blocks: int, height: int, width: int, *, lean: bool = True) 
 
     world = spec.worldbody
     world.add_light(name="sun", pos=(0.2, -0.3, 1.5), dir=(-0.15, 0.25, -1.0), diffuse=(0.6, 0.6, 0.6),
-                    castshadow=not lean)
+                    castshadow=not lean, type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
     world.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=(2.0, 2.0, 0.1),
                    pos=(0.0, 0.0, -0.5), rgba=FLOOR_RGBA)
     half = TABLE_HALF + TABLE_RIM
