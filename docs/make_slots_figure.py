@@ -4,6 +4,9 @@ One row per frame: the input, the reconstruction, the ground-truth masks, the sl
 each ground-truth object pixel, then each slot's own reconstruction (its RGB times its mask), captioned with its
 predicted class.
 
+By default the frames are three spread over the held-out episodes, the last ``--val-fraction`` of the file's
+episodes, which the datamodule validates on when the config names no ``val_path``.
+
 To run: python docs/make_slots_figure.py --ckpt CKPT --data datasets/perception/sprites_train.h5 \\
             --frames 4800 5000 5200 --out docs/slot_attention_sprites_slots.png
 """
@@ -19,17 +22,26 @@ from make_scene_figure import mask_colours, panel
 from torch.utils.data import default_collate
 
 from data import TrajectoryDataset
+from data.datasets import holdout_episodes
 from perception.checkpoint import load_model
 from perception.datamodule import resize_frames
 from perception.rerun_views import to_hwc
+
+
+def held_out_frames(episode_ends: np.ndarray, val_fraction: float, count: int = 3) -> list[int]:
+    """``count`` frame indices spread evenly over the episodes that ``holdout_episodes`` holds out."""
+    _, val = holdout_episodes(len(episode_ends), val_fraction)
+    first = int(episode_ends[val[0] - 1]) if val[0] > 0 else 0
+    return np.linspace(first, int(episode_ends[-1]) - 1, count).round().astype(int).tolist()
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ckpt", required=True)
     parser.add_argument("--data", required=True, help="trajectory HDF5 file with images and masks")
-    parser.add_argument("--frames", type=int, nargs="+", default=[4800, 5000, 5200],
-                        help="frame indices in the file (the default: held-out episodes of the sprites training file)")
+    parser.add_argument("--frames", type=int, nargs="+",
+                        help="frame indices in the file (default: three spread over the held-out episodes)")
+    parser.add_argument("--val-fraction", type=float, default=0.1, help="the config's data.val_fraction")
     parser.add_argument("--interpolation", default="nearest-exact", help="the config's data.image_interpolation")
     parser.add_argument("--scale", type=int, default=4)
     parser.add_argument("--out", required=True)
@@ -37,7 +49,7 @@ def main(argv: list[str] | None = None) -> None:
     model = load_model(args.ckpt)
     dataset = TrajectoryDataset(args.data, keys=("images", "masks"))
     class_names = [*dataset.class_names, "empty"]
-    frames = sorted(set(args.frames))
+    frames = sorted(set(args.frames)) if args.frames else held_out_frames(dataset.episode_ends, args.val_fraction)
     item = resize_frames(default_collate([dataset[i] for i in frames]), model.image_shape[1:], args.interpolation)
     with torch.no_grad():
         out = model(item["image"])
