@@ -143,9 +143,12 @@ def main() -> None:
         runs = []
         for seed in args.seeds:
             print(f"seed {seed}: training {args.minutes} min with {args.config}", flush=True)
-            runs.append(run_seed(args.config, seed, args.minutes, out_dir, [*args.overrides, *unknown]))
+            runs.append({**run_seed(args.config, seed, args.minutes, out_dir, [*args.overrides, *unknown]),
+                         "threads": args.threads})
             (out_dir / "results.json").write_text(json.dumps({"config": args.config, "minutes": args.minutes, "runs": runs}, indent=1))
-    plot(runs, out_dir / "fg_ari_vs_minutes.png", f"{Path(args.config).stem}, {args.threads} thread(s)")
+    threads = [run.get("threads") for run in runs]  # merged files from before runs recorded it have none
+    threads_label = f"threads per seed {'/'.join(map(str, threads))}" if None not in threads else "threads not recorded"
+    plot(runs, out_dir / "fg_ari_vs_minutes.png", f"{Path(args.config).stem}, {threads_label}")
     print(f"\n{args.config}: {len(runs)} seed(s); steps {[r['steps'] for r in runs]}")
     for key in METRICS:
         print(f"  final {key:<16} {summary([r['final_val'].get(key, float('nan')) for r in runs])}")
