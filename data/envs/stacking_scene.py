@@ -37,7 +37,7 @@ CAMERA_TARGET = (0.0, 0.0, 0.02)  # m, point the camera looks at
 CAMERA_FOVY = 34.0  # degrees
 # A black table and floor under a directional light: the background is one flat colour, as in the sprite scenes.
 # On the earlier beige table (and on a flat grey 0.3) Slot Attention painted the background with every slot and
-# never segmented a block in 1200 steps; on black it reaches val FG-ARI 0.6 by step 600 (perception/README.md).
+# never segmented a block in 1200 steps; on black it reaches val FG-ARI 0.63-0.75 in 30 minutes (perception/README.md).
 TABLE_RGBA = (0.0, 0.0, 0.0, 1.0)
 FLOOR_RGBA = TABLE_RGBA
 
