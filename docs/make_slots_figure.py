@@ -28,13 +28,6 @@ from perception.datamodule import resize_frames
 from perception.rerun_views import to_hwc
 
 
-def held_out_frames(episode_ends: np.ndarray, val_fraction: float, count: int = 3) -> list[int]:
-    """``count`` frame indices spread evenly over the episodes that ``holdout_episodes`` holds out."""
-    _, val = holdout_episodes(len(episode_ends), val_fraction)
-    first = int(episode_ends[val[0] - 1]) if val[0] > 0 else 0
-    return np.linspace(first, int(episode_ends[-1]) - 1, count).round().astype(int).tolist()
-
-
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ckpt", required=True)
@@ -49,7 +42,12 @@ def main(argv: list[str] | None = None) -> None:
     model = load_model(args.ckpt)
     dataset = TrajectoryDataset(args.data, keys=("images", "masks"))
     class_names = [*dataset.class_names, "empty"]
-    frames = sorted(set(args.frames)) if args.frames else held_out_frames(dataset.episode_ends, args.val_fraction)
+    if args.frames:
+        frames = sorted(set(args.frames))
+    else:  # the file rows of the held-out episodes, three spread evenly over them
+        rows = TrajectoryDataset(args.data, keys=("images",),
+                                 episodes=holdout_episodes(dataset.num_episodes, args.val_fraction)[1]).index
+        frames = rows[np.linspace(0, len(rows) - 1, 3).round().astype(int)].tolist()
     item = resize_frames(default_collate([dataset[i] for i in frames]), model.image_shape[1:], args.interpolation)
     with torch.no_grad():
         out = model(item["image"])
