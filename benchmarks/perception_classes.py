@@ -9,7 +9,7 @@ state of their slot:
 
 - clean: the slot holds most of the object's pixels (> 1/2) and little of any other object (>= 9/10 of the
   slot's object pixels are this object's);
-- merged: the slot holds most of the object, but also much of another object;
+- merged: the slot holds most of the object, but more than 1/10 of its object pixels are other objects';
 - partial: the slot holds at most half of the object (the object is split, or matched to a background slot).
 
 It prints, per checkpoint and split (held-out episodes of the training file; ``--train-batches`` batches of
