@@ -5,7 +5,8 @@ each ground-truth object pixel, then each slot's own reconstruction (its RGB tim
 predicted class.
 
 By default the frames are three spread over the held-out episodes, the last ``--val-fraction`` of the file's
-episodes, which the datamodule validates on when the config names no ``val_path``.
+episodes, which the datamodule validates on when the config names no ``val_path``; that fraction and the frames'
+resizing default to the checkpoint's own data settings.
 
 To run: python docs/make_slots_figure.py --ckpt CKPT --data datasets/perception/sprites_train.h5 \\
             --frames 4800 5000 5200 --out docs/slot_attention_sprites_slots.png
@@ -23,7 +24,7 @@ from torch.utils.data import default_collate
 
 from data import TrajectoryDataset
 from data.datasets import holdout_episodes
-from perception.checkpoint import load_model
+from perception.checkpoint import model_from_checkpoint, read_checkpoint, training_interpolation
 from perception.datamodule import resize_frames
 from perception.rerun_views import to_hwc
 
@@ -34,21 +35,25 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--data", required=True, help="trajectory HDF5 file with images and masks")
     parser.add_argument("--frames", type=int, nargs="+",
                         help="frame indices in the file (default: three spread over the held-out episodes)")
-    parser.add_argument("--val-fraction", type=float, default=0.1, help="the config's data.val_fraction")
-    parser.add_argument("--interpolation", default="nearest-exact", help="the config's data.image_interpolation")
+    parser.add_argument("--val-fraction", type=float, help="default: the data.val_fraction the checkpoint was trained with")
+    parser.add_argument("--interpolation", help="default: the data.image_interpolation the checkpoint was trained with")
     parser.add_argument("--scale", type=int, default=4)
     parser.add_argument("--out", required=True)
     args = parser.parse_args(argv)
-    model = load_model(args.ckpt)
+    checkpoint = read_checkpoint(args.ckpt)
+    model = model_from_checkpoint(checkpoint, args.ckpt)
+    trained = checkpoint.get("datamodule_hyper_parameters", {})
+    val_fraction = trained.get("val_fraction", 0.1) if args.val_fraction is None else args.val_fraction
+    interpolation = args.interpolation or training_interpolation(checkpoint)
     dataset = TrajectoryDataset(args.data, keys=("images", "masks"))
     class_names = [*dataset.class_names, "empty"]
     if args.frames:
         frames = sorted(set(args.frames))
     else:  # the file rows of the held-out episodes, three spread evenly over them
         rows = TrajectoryDataset(args.data, keys=("images",),
-                                 episodes=holdout_episodes(dataset.num_episodes, args.val_fraction)[1]).index
+                                 episodes=holdout_episodes(dataset.num_episodes, val_fraction)[1]).index
         frames = rows[np.linspace(0, len(rows) - 1, 3).round().astype(int)].tolist()
-    item = resize_frames(default_collate([dataset[i] for i in frames]), model.image_shape[1:], args.interpolation)
+    item = resize_frames(default_collate([dataset[i] for i in frames]), model.image_shape[1:], interpolation)
     with torch.no_grad():
         out = model(item["image"])
     num_slots = out.masks.shape[1]
