@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from einops import reduce
 from worldmodel_interactions import (BATCH3, STEPS, WINDOW3, add_step1_arguments, add_step22_arguments, by_episode, class_learning,
                                     make_world)
 from worldmodel_recovery import trained
@@ -74,21 +75,33 @@ def scene_theta(model: DAFTWorldModel, ep: dict[str, torch.Tensor], context: int
                         for e in range(len(classes))])
 
 
-def final_error(predicted: torch.Tensor, ep: dict[str, torch.Tensor], context: int, horizon: int, spec: DataSpec) -> float:
-    """Squared error of the last predicted state (E, K, S), standardised with ``spec``, over the objects present
-    at both ends of the open loop (slots can come and go in pixel mode)."""
+def attribute_errors(predicted: torch.Tensor, ep: dict[str, torch.Tensor], context: int, horizon: int, spec: DataSpec) -> torch.Tensor:
+    """(n,) per attribute: the squared error of the last predicted state (E, K, S), standardised with ``spec``,
+    over the attribute's numbers and the objects present at both ends of the open loop (slots can come and go in
+    pixel mode)."""
     error = ((predicted - ep["objects"][:, context + horizon]) / torch.tensor(spec.state_std)) ** 2  # (E, K, S)
-    return float(error.mean(-1)[ep["valid"][:, context] & ep["valid"][:, context + horizon]].mean())
+    present = ep["valid"][:, context] & ep["valid"][:, context + horizon]  # (E, K)
+    return reduce(error[present], "o (n d) -> n", "mean", d=spec.attribute_dim)
 
 
-def prediction_error(model: DAFTWorldModel, ep: dict[str, torch.Tensor], context: int, horizon: int, spec: DataSpec) -> float:
-    """Mean squared error of the state ``horizon`` steps after the first ``context`` steps of the episodes ``ep``
-    (E, T + 1, ...), standardised with ``spec``'s statistics (one scale for every model: the DAFT cores keep the
-    step-1 data's own)."""
+def final_error(predicted: torch.Tensor, ep: dict[str, torch.Tensor], context: int, horizon: int, spec: DataSpec) -> float:
+    """The mean of ``attribute_errors``, every number of the state weighed alike."""
+    return float(attribute_errors(predicted, ep, context, horizon, spec).mean())
+
+
+def predicted_state(model: DAFTWorldModel, ep: dict[str, torch.Tensor], context: int, horizon: int) -> torch.Tensor:
+    """(E, K, S) in data units: the state ``horizon`` steps after the first ``context`` steps of the episodes
+    ``ep`` (E, T + 1, ...), predicted open loop from the actions."""
     classes, valid = ep["classes"][:, context], ep["valid"][:, context]  # (E, K)
     predicted, _ = model.rollout(ep["objects"][:, context], classes, ep["actions"][:, context : context + horizon], valid,
                                  theta=scene_theta(model, ep, context))
-    return final_error(predicted[:, -1], ep, context, horizon, spec)
+    return predicted[:, -1]
+
+
+def prediction_error(model: DAFTWorldModel, ep: dict[str, torch.Tensor], context: int, horizon: int, spec: DataSpec) -> float:
+    """Mean squared error of ``predicted_state``, standardised with ``spec``'s statistics (one scale for every
+    model: the DAFT cores keep the step-1 data's own)."""
+    return final_error(predicted_state(model, ep, context, horizon), ep, context, horizon, spec)
 
 
 def edge_diagnostics(model: DAFTWorldModel, ep: dict[str, torch.Tensor], context: int, horizon: int, spec: DataSpec) -> dict[str, float]:

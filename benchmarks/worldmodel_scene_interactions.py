@@ -23,7 +23,7 @@ ablations on the same step 2.1, "no class templates" from its own step 1, the GN
 multi-object file for as many steps as steps 2.1 and 2.2 together), and the step-2.1 model (no interactions).
 Each sees the first ``--context`` steps of a test episode (step-2.2 models infer theta from them) and predicts the
 next ``--horizon`` states open loop; the error is that of the last state in the multi-object file's standard
-deviations, beside that of predicting no change.
+deviations, beside that of predicting no change, in all and per attribute.
 
 Prints markdown tables and writes ``results_<seeds>.json``; ``--resume`` reuses the checkpoints already in
 ``--out`` and continues those a kill left unfinished.
@@ -38,7 +38,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import torch
-from worldmodel_comparison import ABLATIONS, final_error, prediction_error
+from worldmodel_comparison import ABLATIONS, attribute_errors, predicted_state
 from worldmodel_interactions import linear_reference, trajectory_features
 from worldmodel_recovery import chain, class_learning_options, trained
 
@@ -165,15 +165,17 @@ def run_seed(seed: int, args: argparse.Namespace, data_options: dict, files: dic
     model = DAFTWorldModel.load(ckpts["DAFT"])
     model.graphs().save(out / "learned_graphs.json")
     train = files[args.multi]
-    result = {"seed": seed, "binding_acc": step21["binding_acc"], "recovery": {}, "prediction": {}}
+    result = {"seed": seed, "binding_acc": step21["binding_acc"], "recovery": {}, "prediction": {}, "per_attribute": {},
+              "attributes": list(spec.attribute_names)}
     for path in args.test:
         eps = files[path]
         result["recovery"][path] = recovery(model, eps, train, args.hidden)
         ep = stacked(eps, args.context + args.horizon + 1)
-        errors = {"no change": final_error(ep["objects"][:, args.context], ep, args.context, args.horizon, spec)}
-        for name, ckpt in ckpts.items():
-            errors[name] = prediction_error(DAFTWorldModel.load(ckpt), ep, args.context, args.horizon, spec)
-        result["prediction"][path] = errors
+        last = {"no change": ep["objects"][:, args.context]}
+        last |= {name: predicted_state(DAFTWorldModel.load(ckpt), ep, args.context, args.horizon) for name, ckpt in ckpts.items()}
+        errors = {name: attribute_errors(state, ep, args.context, args.horizon, spec) for name, state in last.items()}
+        result["prediction"][path] = {name: float(e.mean()) for name, e in errors.items()}
+        result["per_attribute"][path] = {name: e.tolist() for name, e in errors.items()}
     return result
 
 
@@ -193,6 +195,12 @@ def print_tables(results: list[dict], args: argparse.Namespace) -> None:
     for name in results[0]["prediction"][args.test[0]]:
         cells = [" / ".join(f"{r['prediction'][p][name]:.3f}" for r in results) for p in args.test]
         print(f"| {name} | " + " | ".join(cells) + " |")
+    names = results[0]["attributes"]
+    for path in args.test:  # where the errors come from: the means above weigh every attribute alike
+        print(f"\nPer attribute, {Path(path).name}\n\n| model | " + " | ".join(names) + " |\n|---|" + "---|" * len(names))
+        for name in results[0]["per_attribute"][path]:
+            cells = [" / ".join(f"{r['per_attribute'][path][name][a]:.3f}" for r in results) for a in range(len(names))]
+            print(f"| {name} | " + " | ".join(cells) + " |")
 
 
 def main() -> None:
