@@ -17,6 +17,7 @@ tables and writes ``results.json``.
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 from collections.abc import Callable
 from pathlib import Path
@@ -94,10 +95,12 @@ def trained(make_module: Callable[[], L.LightningModule], data, steps: int, ckpt
         done, saved_hparams = saved["global_step"], saved["hyper_parameters"]
     except (RuntimeError, EOFError, KeyError) as error:
         raise SystemExit(f"{last}: unreadable checkpoint ({type(error).__name__}); delete it to fit that step again") from error
-    # init_from names the previous step's file, which moves when a run's folder is copied; the rest must match
+    # init_from names the previous step's file, which moves when a run's folder is copied; the rest must match,
+    # a setting the checkpoint predates counting as its default
     module = make_module()
+    defaults = {name: p.default for name, p in inspect.signature(type(module).__init__).parameters.items()}
     asked = {key: value for key, value in module.hparams.items() if key != "init_from"}
-    changed = sorted(key for key, value in asked.items() if saved_hparams.get(key) != value)
+    changed = sorted(key for key, value in asked.items() if saved_hparams.get(key, defaults.get(key)) != value)
     if changed:
         raise SystemExit(f"{last}: trained with other settings ({', '.join(changed)}); use another --out or delete it")
     if done > steps:
@@ -131,9 +134,10 @@ def held_out(ckpt: Path, test_path: str, data_options: dict, window: int) -> dic
 
 
 def class_learning_options(args: argparse.Namespace) -> dict:
-    """``ClassLearning`` options from the step-1 arguments (``--sparsity``, ``--warmup``, ``--residual``), shared
-    with ``worldmodel_scene_interactions.py``."""
-    return {"sparsity_weight": args.sparsity, "sparsity_warmup": args.warmup, "residual": args.residual}
+    """``ClassLearning`` options from the step-1 arguments (``--sparsity``, ``--warmup``, ``--residual``,
+    ``--self-edges``), shared with ``worldmodel_scene_interactions.py``."""
+    return {"sparsity_weight": args.sparsity, "sparsity_warmup": args.warmup, "residual": args.residual,
+            "self_edges": args.self_edges}
 
 
 def chain(
@@ -184,6 +188,7 @@ def main() -> None:
     parser.add_argument("--sparsity", type=float, default=0.005)
     parser.add_argument("--warmup", type=int, default=1500, help="sparsity warm-up steps of step 1")
     parser.add_argument("--residual", action="store_true", help="predictors output each attribute's change (ClassLearning)")
+    parser.add_argument("--self-edges", action="store_true", help="keep every attribute's self edge on (ClassLearning)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--eval-window", type=int, default=10,
                         help="open-loop steps of the scene evaluation (at most the shortest test episode)")

@@ -223,6 +223,7 @@ def main() -> None:
     parser.add_argument("--sparsity", type=float, default=0.005, help="step-1 mask sparsity weight")
     parser.add_argument("--warmup", type=int, default=1500, help="sparsity warm-up steps of step 1")
     parser.add_argument("--residual", action="store_true", help="predictors output each attribute's change (ClassLearning)")
+    parser.add_argument("--self-edges", action="store_true", help="keep every attribute's self edge on (ClassLearning)")
     parser.add_argument("--window", type=int, default=8, help="training window of step 2.2")
     parser.add_argument("--eval-window", type=int, default=10, help="open-loop steps of the step-2.1 evaluation")
     parser.add_argument("--context", type=int, default=10, help="observed steps before the open-loop prediction")

@@ -68,14 +68,21 @@ def test_without_latent_parameters_theta_is_zero_and_reaches_nothing():
     assert torch.equal(given.states, out.states)  # the theta mask is off for good
 
 
-def test_the_template_ablation_and_the_residual_output_are_carried_through_the_training_steps(tmp_path):
-    step1 = ClassLearning(make_spec(), mlp_hidden=8, gru_hidden=8, template_factorisation=False, residual=True)
+def chained(tmp_path, **step1_options) -> tuple[ActionBindingLearning, InteractionLearning]:
+    """Steps 2.1 and 2.2 built on a step 1 with ``step1_options``, each from the previous step's checkpoint."""
+    step1 = ClassLearning(make_spec(), mlp_hidden=8, gru_hidden=8, **step1_options)
     path1, path2 = tmp_path / "step1.ckpt", tmp_path / "step2.ckpt"
     torch.save({CORE_KEY: step1.core_config, "state_dict": step1.state_dict()}, path1)
     step2 = ActionBindingLearning(make_spec(), str(path1))
     torch.save({CORE_KEY: step2.core_config, "state_dict": step2.state_dict()}, path2)
-    step22 = InteractionLearning(make_spec(), str(path2), encoder_hidden=8, encoder_gru_hidden=8, theta_hidden=8)
+    return step2, InteractionLearning(make_spec(), str(path2), encoder_hidden=8, encoder_gru_hidden=8, theta_hidden=8)
+
+
+def test_the_template_ablation_the_residual_output_and_kept_self_edges_are_carried_through_the_training_steps(tmp_path):
+    step2, step22 = chained(tmp_path, template_factorisation=False, residual=True)
     template = step22.core.graphs().class_templates[0]
     assert template.state.all() and template.action.all() and template.theta.all()  # theta fixed on as well
     assert not step22.core.masks.theta.logits.requires_grad
     assert step2.core.residual and step22.core.residual
+    for step in chained(tmp_path, self_edges=True):
+        assert torch.equal(step.core.masks.state.kept, torch.eye(N_ATTR, dtype=torch.bool).expand(2, N_ATTR, N_ATTR))

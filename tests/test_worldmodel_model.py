@@ -75,6 +75,32 @@ def test_residual_output_adds_the_change_through_the_self_edge():
     assert torch.equal(one_step(core, perturbed, classes, actions).states, one_step(core, states, classes, actions).states)
 
 
+def test_kept_self_edges_stay_on_outside_the_sparsity_penalty_and_keep_each_value():
+    torch.manual_seed(0)
+    core = FactoredWorldModel(make_spec(), mlp_hidden=8, gru_hidden=8, residual=True, self_edges=True).train()
+    plain = FactoredWorldModel(make_spec(), mlp_hidden=8, gru_hidden=8)
+    with torch.no_grad():
+        core.masks.state.logits.fill_(0.0)
+        plain.masks.state.logits.fill_(0.0)
+    assert core.masks.state.l1() == 0.5 * N_CLASS * (N_ATTR**2 - N_ATTR)  # the kept diagonal is not penalised
+    assert plain.masks.state.l1() == 0.5 * N_CLASS * N_ATTR**2
+    with torch.no_grad():
+        core.masks.state.logits.fill_(-20.0)  # every learned edge off
+        last = core.dynamics.decode[-1]
+        last.weight.zero_()
+        last.bias.zero_()  # the predicted change is zero
+    eye = torch.eye(N_ATTR).expand(N_CLASS, N_ATTR, N_ATTR)
+    assert torch.equal(core.masks.state.hard(), eye) and torch.equal(core.masks.state.probs().round(), eye)
+    sample = core.masks.state(4)  # (4, k, n, n) a training draw
+    assert (torch.diagonal(sample, dim1=-2, dim2=-1) == 1).all() and sample[..., ~torch.eye(N_ATTR, dtype=torch.bool)].max() < 1e-3
+    graph = core.graphs().class_templates[0]
+    assert graph.state.tolist() == torch.eye(N_ATTR, dtype=torch.bool).tolist()
+    classes = torch.zeros(4, 3, dtype=torch.long)
+    states, actions = torch.randn(4, 3, N_ATTR, 1), torch.randn(4, 3)
+    assert torch.equal(one_step(core.eval(), states, classes, actions).states[:, 0], states)
+    assert "masks.state.kept" not in core.state_dict()  # set again by the constructor option, not loaded
+
+
 def test_objects_do_not_see_each_other_without_interactions(core):
     classes = torch.tensor([[0, 1, 0]])
     states, actions = torch.randn(1, 3, N_ATTR, 1), torch.randn(1, 3)

@@ -121,6 +121,7 @@ class InteractionWorldModel(FactoredWorldModel):
         latent_parameters: bool = True,
         held_out_theta: bool = True,
         residual: bool = False,
+        self_edges: bool = False,
     ) -> None:
         n, d, k = len(spec["attribute_names"]), spec["attribute_dim"], len(spec["class_names"])
         if theta_dim < 1:
@@ -128,7 +129,7 @@ class InteractionWorldModel(FactoredWorldModel):
         super().__init__(
             spec, mlp_hidden, gru_hidden, binding_hidden, key_dim, init_logit, tau, straight_through,
             context_dim=k * n * d + theta_dim, recurrent=recurrent, template_factorisation=template_factorisation,
-            residual=residual,
+            residual=residual, self_edges=self_edges,
         )
         k = self.spec.num_classes
         self.theta_dim = theta_dim

@@ -56,19 +56,25 @@ class BernoulliMask(nn.Module):
         self.straight_through = straight_through
         # a frozen mask always returns its hard value, in training too (later training steps)
         self.register_buffer("frozen", torch.tensor(False))
+        # entries known to be on (``keep_on``); not saved: the model's constructor options set them again
+        self.register_buffer("kept", torch.zeros(shape, dtype=torch.bool), persistent=False)
         self.expected = False  # set by ``expected_masks``
 
+    def keep_on(self, entries: torch.Tensor) -> None:
+        """Fix ``entries`` (bool, the mask's shape) on for good, in every sample and outside the sparsity penalty."""
+        self.kept |= entries.to(self.kept.device)
+
     def probs(self) -> torch.Tensor:
-        """Edge probabilities ``sigmoid(logits)``, shape ``self.logits.shape``."""
-        return torch.sigmoid(self.logits)
+        """Edge probabilities ``sigmoid(logits)`` (1 where kept on), shape ``self.logits.shape``."""
+        return torch.sigmoid(self.logits).masked_fill(self.kept, 1.0)
 
     def hard(self) -> torch.Tensor:
-        """The binary mask used in evaluation (``logit > 0``), float, shape ``self.logits.shape``."""
-        return (self.logits > 0).to(self.logits.dtype)
+        """The binary mask used in evaluation (``logit > 0`` or kept on), float, shape ``self.logits.shape``."""
+        return ((self.logits > 0) | self.kept).to(self.logits.dtype)
 
     def l1(self) -> torch.Tensor:
-        """Expected number of edges, a scalar (the sparsity penalty)."""
-        return self.probs().sum()
+        """Expected number of learned edges (the kept ones are not), a scalar: the sparsity penalty."""
+        return (torch.sigmoid(self.logits) * ~self.kept).sum()
 
     def freeze(self) -> None:
         """Fix the mask at its hard value and stop its gradient."""
@@ -94,7 +100,7 @@ class BernoulliMask(nn.Module):
         if self.expected:
             probs = self.probs()
             return probs if batch is None else probs.expand(batch, *probs.shape)
-        return gumbel_sigmoid(self.logits, self.tau, hard=self.straight_through, batch=batch)
+        return gumbel_sigmoid(self.logits, self.tau, hard=self.straight_through, batch=batch).masked_fill(self.kept, 1.0)
 
 
 @contextmanager

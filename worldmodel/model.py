@@ -118,6 +118,11 @@ class FactoredWorldModel(WorldModelCore):
             steps in 2 of 3 seeds, and under 0.001 with this (worldmodel README). Off by default: on the synthetic
             step-2.2 benchmark its edge F1 was 0.89 against 0.83 in seed 0 but 0.82 against 0.92 in seed 1, and
             stacking is not measured.
+        self_edges: keep every attribute's own value among its parents, for good (``BernoulliMask.keep_on``;
+            outside the sparsity penalty). Single-object data cannot show the self edge of an attribute that is
+            constant in it, and without that edge no later step can hold the attribute's value: every single
+            stacking block rests on the table, so step 1 prunes the height's self edge, and a stacked or fallen
+            block's height is then lost (worldmodel README). Off by default, as the paper learns every edge.
     """
 
     def __init__(
@@ -134,6 +139,7 @@ class FactoredWorldModel(WorldModelCore):
         recurrent: bool = False,
         template_factorisation: bool = True,
         residual: bool = False,
+        self_edges: bool = False,
     ) -> None:
         super().__init__(spec)
         n, d, k, a = self.spec.num_attributes, self.spec.attribute_dim, self.spec.num_classes, self.spec.action_size
@@ -142,6 +148,8 @@ class FactoredWorldModel(WorldModelCore):
         if not template_factorisation:  # ablation: every attribute sees every attribute, action and its class
             for mask in self.masks.learned():
                 mask.fix(True)
+        if self_edges:
+            self.masks.state.keep_on(torch.eye(n, dtype=torch.bool).expand(k, n, n))
         self.dynamics = FactoredPredictor(n, n * d + a + k + context_dim, d, mlp_hidden, gru_hidden)
         self.reward = FactoredPredictor(1, n * d + a + k, 1, mlp_hidden, gru_hidden)
         self.binding = ActionBinding(n * d + k, a, binding_hidden, key_dim)

@@ -183,6 +183,7 @@ class ClassLearning(WorldModelModule):
         recurrent: carry the GRU state across steps (``FactoredWorldModel``).
         template_factorisation: ``False`` for the ablation without class template graphs (masks fixed on).
         residual: predict each attribute's change (``FactoredWorldModel``); later steps keep this choice.
+        self_edges: every attribute's self edge kept on (``FactoredWorldModel``); later steps keep this choice.
     """
 
     def __init__(
@@ -202,6 +203,7 @@ class ClassLearning(WorldModelModule):
         recurrent: bool = False,
         template_factorisation: bool = True,
         residual: bool = False,
+        self_edges: bool = False,
     ) -> None:
         super().__init__(reward_weight, lr, likelihood)
         self.save_hyperparameters()
@@ -210,6 +212,7 @@ class ClassLearning(WorldModelModule):
             "spec": data_spec, "mlp_hidden": mlp_hidden, "gru_hidden": gru_hidden,
             "init_logit": init_logit, "tau": tau, "straight_through": straight_through,
             "recurrent": recurrent, "template_factorisation": template_factorisation, "residual": residual,
+            "self_edges": self_edges,
         }
         self.core = FactoredWorldModel(**self.core_config)
 
