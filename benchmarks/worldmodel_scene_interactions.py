@@ -96,8 +96,10 @@ def present(eps: list[dict[str, torch.Tensor]]) -> tuple[np.ndarray, np.ndarray,
 
 
 def recovery(model: DAFTWorldModel, eps: list[dict[str, torch.Tensor]], train: list[dict[str, torch.Tensor]],
-             hidden: list[str]) -> dict:
-    """Edge F1 against the contacts and theta correlation with the hidden values, each episode its own scene."""
+             hidden: list[str], observed: list[str] | None) -> dict:
+    """Edge F1 against the contacts and theta correlation with the hidden values, each episode its own scene; in
+    symbolic mode also theta's correlation with the ``observed`` attributes' means over the episode, which shows
+    theta standing in for an observed attribute (the stacking height did, while step 1 gave it no parent)."""
     thetas, edges, contacts, masks = [], [], [], []
     for e in eps:
         first = e["valid"].to(torch.int64).argmax(0)  # (K,) a slot's first present frame (pixel mode: slots come and go)
@@ -110,12 +112,14 @@ def recovery(model: DAFTWorldModel, eps: list[dict[str, torch.Tensor]], train: l
     features, truth, classes = present(eps)
     train_features, train_truth, train_classes = present(train)
     theta = np.concatenate(thetas)
+    means = features[:, : len(observed or [])]  # trajectory_features starts with each number's mean over time
     return {"edge_f1": float(interaction_f1(edges, contacts, masks)),
             "edge_f1_all_ones": float(interaction_f1(masks, contacts, masks)),
             "theta_corr": {name: theta_correlation(theta, truth[:, i], classes) for i, name in enumerate(hidden)},
             "linear_reference": {name: linear_reference((train_features, train_truth[:, i], train_classes),
                                                         (features, truth[:, i], classes))
-                                 for i, name in enumerate(hidden)}}
+                                 for i, name in enumerate(hidden)},
+            "theta_vs_observed": {name: theta_correlation(theta, means[:, i], classes) for i, name in enumerate(observed or [])}}
 
 
 def stacked(eps: list[dict[str, torch.Tensor]], length: int) -> dict[str, torch.Tensor]:
@@ -169,7 +173,7 @@ def run_seed(seed: int, args: argparse.Namespace, data_options: dict, files: dic
               "attributes": list(spec.attribute_names)}
     for path in args.test:
         eps = files[path]
-        result["recovery"][path] = recovery(model, eps, train, args.hidden)
+        result["recovery"][path] = recovery(model, eps, train, args.hidden, args.attributes)
         ep = stacked(eps, args.context + args.horizon + 1)
         last = {"no change": ep["objects"][:, args.context]}
         last |= {name: predicted_state(DAFTWorldModel.load(ckpt), ep, args.context, args.horizon) for name, ckpt in ckpts.items()}
@@ -182,11 +186,13 @@ def run_seed(seed: int, args: argparse.Namespace, data_options: dict, files: dic
 def print_tables(results: list[dict], args: argparse.Namespace) -> None:
     print("| seed | test file | binding acc | edge F1 / all ones | "
           + " | ".join(f"theta vs {h} per class (linear reference)" for h in args.hidden)
-          + " |\n|---|---|---|---|" + "---|" * len(args.hidden))
+          + " | theta vs each observed attribute's mean, per class |\n|---|---|---|---|" + "---|" * (len(args.hidden) + 1))
     for r in results:
         for path, found in r["recovery"].items():
             cells = [" / ".join(f"{v:.2f}" for v in found["theta_corr"][h].values()) + " ("
                      + " / ".join(f"{v:.2f}" for v in found["linear_reference"][h].values()) + ")" for h in args.hidden]
+            cells.append(", ".join(f"{name} " + " / ".join(f"{v:.2f}" for v in per_class.values())
+                                   for name, per_class in found["theta_vs_observed"].items()) or "-")
             print(f"| {r['seed']} | {Path(path).name} | {r['binding_acc']:.3f} | {found['edge_f1']:.3f} / "
                   f"{found['edge_f1_all_ones']:.3f} | " + " | ".join(cells) + " |")
     print(f"\n{args.horizon}-step open-loop error after {args.context} observed steps (standardised MSE), "
