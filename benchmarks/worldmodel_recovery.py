@@ -133,6 +133,14 @@ def held_out(ckpt: Path, test_path: str, data_options: dict, window: int) -> dic
             "mse_open_loop": metrics["test/open_loop_mse"], "copy_1": no_change_1 / windows, "copy_open_loop": float(no_change[-1])}
 
 
+def add_class_learning_arguments(parser: argparse.ArgumentParser) -> None:
+    """The step-1 arguments that ``class_learning_options`` reads, shared with ``worldmodel_scene_interactions.py``."""
+    parser.add_argument("--sparsity", type=float, default=0.005, help="step-1 mask sparsity weight")
+    parser.add_argument("--warmup", type=int, default=1500, help="sparsity warm-up steps of step 1")
+    parser.add_argument("--residual", action="store_true", help="predictors output each attribute's change (ClassLearning)")
+    parser.add_argument("--self-edges", action="store_true", help="keep every attribute's self edge on (ClassLearning)")
+
+
 def class_learning_options(args: argparse.Namespace) -> dict:
     """``ClassLearning`` options from the step-1 arguments (``--sparsity``, ``--warmup``, ``--residual``,
     ``--self-edges``), shared with ``worldmodel_scene_interactions.py``."""
@@ -185,10 +193,7 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=300, help="training episodes per synthetic file")
     parser.add_argument("--steps1", type=int, default=3500, help="optimiser steps of step 1")
     parser.add_argument("--steps2", type=int, default=3000, help="optimiser steps of step 2.1")
-    parser.add_argument("--sparsity", type=float, default=0.005)
-    parser.add_argument("--warmup", type=int, default=1500, help="sparsity warm-up steps of step 1")
-    parser.add_argument("--residual", action="store_true", help="predictors output each attribute's change (ClassLearning)")
-    parser.add_argument("--self-edges", action="store_true", help="keep every attribute's self edge on (ClassLearning)")
+    add_class_learning_arguments(parser)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--eval-window", type=int, default=10,
                         help="open-loop steps of the scene evaluation (at most the shortest test episode)")

@@ -40,7 +40,7 @@ import numpy as np
 import torch
 from worldmodel_comparison import ABLATIONS, attribute_errors, predicted_state
 from worldmodel_interactions import linear_reference, trajectory_features
-from worldmodel_recovery import chain, class_learning_options, trained
+from worldmodel_recovery import add_class_learning_arguments, chain, class_learning_options, trained
 
 from worldmodel.api import DAFTWorldModel
 from worldmodel.baselines import BaselineLearning
@@ -100,6 +100,7 @@ def recovery(model: DAFTWorldModel, eps: list[dict[str, torch.Tensor]], train: l
     """Edge F1 against the contacts and theta correlation with the hidden values, each episode its own scene; in
     symbolic mode also theta's correlation with the ``observed`` attributes' means over the episode, which shows
     theta standing in for an observed attribute (the stacking height did, while step 1 gave it no parent)."""
+    observed = observed or []
     thetas, edges, contacts, masks = [], [], [], []
     for e in eps:
         first = e["valid"].to(torch.int64).argmax(0)  # (K,) a slot's first present frame (pixel mode: slots come and go)
@@ -112,14 +113,14 @@ def recovery(model: DAFTWorldModel, eps: list[dict[str, torch.Tensor]], train: l
     features, truth, classes = present(eps)
     train_features, train_truth, train_classes = present(train)
     theta = np.concatenate(thetas)
-    means = features[:, : len(observed or [])]  # trajectory_features starts with each number's mean over time
+    means = features[:, : len(observed)]  # trajectory_features starts with each number's mean over time
     return {"edge_f1": float(interaction_f1(edges, contacts, masks)),
             "edge_f1_all_ones": float(interaction_f1(masks, contacts, masks)),
             "theta_corr": {name: theta_correlation(theta, truth[:, i], classes) for i, name in enumerate(hidden)},
             "linear_reference": {name: linear_reference((train_features, train_truth[:, i], train_classes),
                                                         (features, truth[:, i], classes))
                                  for i, name in enumerate(hidden)},
-            "theta_vs_observed": {name: theta_correlation(theta, means[:, i], classes) for i, name in enumerate(observed or [])}}
+            "theta_vs_observed": {name: theta_correlation(theta, means[:, i], classes) for i, name in enumerate(observed)}}
 
 
 def stacked(eps: list[dict[str, torch.Tensor]], length: int) -> dict[str, torch.Tensor]:
@@ -226,10 +227,7 @@ def main() -> None:
     parser.add_argument("--steps1", type=int, default=1500)
     parser.add_argument("--steps2", type=int, default=1500)
     parser.add_argument("--steps3", type=int, default=1500)
-    parser.add_argument("--sparsity", type=float, default=0.005, help="step-1 mask sparsity weight")
-    parser.add_argument("--warmup", type=int, default=1500, help="sparsity warm-up steps of step 1")
-    parser.add_argument("--residual", action="store_true", help="predictors output each attribute's change (ClassLearning)")
-    parser.add_argument("--self-edges", action="store_true", help="keep every attribute's self edge on (ClassLearning)")
+    add_class_learning_arguments(parser)
     parser.add_argument("--window", type=int, default=8, help="training window of step 2.2")
     parser.add_argument("--eval-window", type=int, default=10, help="open-loop steps of the step-2.1 evaluation")
     parser.add_argument("--context", type=int, default=10, help="observed steps before the open-loop prediction")
