@@ -1,6 +1,7 @@
 """``daft-data``: generate trajectory datasets, summarise them, and view them in Rerun.
 
     daft-data generate sprites --task object_goal --split train --episodes 200 --steps 50 --seed 0 --out datasets/sprites_train.h5
+    daft-data generate sprites --task free --masses 3,12 --frictions 0.3,1.2 --episodes 100 --steps 30 --out datasets/sprites_masses.h5
     daft-data generate stacking --num-blocks 2-6 --split train --episodes 300 --steps 30 --seed 0 --out datasets/stacking_train.h5
     daft-data info datasets/sprites_train.h5
     daft-data show datasets/sprites_train.h5 --episodes 0:3 --out sprites.rrd
@@ -39,6 +40,14 @@ def _count_choices(text: str) -> list[int]:
     return values
 
 
+def _float_choices(text: str) -> list[float]:
+    """``"3,5.5,12"`` -> [3.0, 5.5, 12.0]."""
+    try:
+        return [float(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected X,X,...; got {text!r}") from None
+
+
 def _episode_range(text: str) -> slice:
     try:
         if ":" in text:
@@ -59,6 +68,10 @@ def _settings(args: argparse.Namespace) -> GenerationSettings:
         options["task"] = args.task
         if args.num_objects is not None:
             options["num_objects"] = args.num_objects if len(args.num_objects) > 1 else args.num_objects[0]
+        options.update({k: getattr(args, k) for k in ("masses", "frictions") if getattr(args, k) is not None})
+    elif args.masses is not None or args.frictions is not None:
+        # the stacking scene takes its masses from --split; ignoring these silently would mislabel a file
+        raise ValueError("--masses and --frictions are sprites options (stacking: --split test draws the test masses)")
     elif args.num_blocks is not None:
         if len(args.num_blocks) > 1:
             choices["num_blocks"] = args.num_blocks
@@ -83,6 +96,8 @@ def _parser() -> argparse.ArgumentParser:
     gen.add_argument("--overwrite", action="store_true", help="replace a finished file or interrupted run made with other settings")
     gen.add_argument("--task", default="object_goal", help="sprites: object_goal, object_interaction, object_comparison, property_comparison, or free (no goal: random episodes run to --steps)")
     gen.add_argument("--num-objects", type=_count_choices, default=None, help="sprites: objects besides the agent, N or LO-HI or N,N,...")
+    gen.add_argument("--masses", type=_float_choices, default=None, help="sprites: per-sprite mass choices X,X,... (scene default 4,6,8,10), e.g. unseen values for a test file")
+    gen.add_argument("--frictions", type=_float_choices, default=None, help="sprites: per-sprite floor friction choices X,X,... (scene default 0.4,0.6,0.8,1.0)")
     gen.add_argument("--num-blocks", type=_count_choices, default=None, help="stacking: blocks, N or LO-HI (drawn per episode)")
 
     info = sub.add_parser("info", help="summarise a dataset")

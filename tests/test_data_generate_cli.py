@@ -52,6 +52,7 @@ def test_sigkill_then_rerun_equals_uninterrupted(tmp_path):
     [
         (["--task", "fly"], "unknown task 'fly'"),
         (["--num-objects", "40"], "fit"),
+        (["--masses", "3,-1"], "mass must be"),
     ],
 )
 def test_bad_scene_options_are_one_line_errors(tmp_path, capsys, extra, message):
@@ -60,6 +61,17 @@ def test_bad_scene_options_are_one_line_errors(tmp_path, capsys, extra, message)
     err = capsys.readouterr().err.strip()
     assert err.startswith("daft-data: error:") and message in err and "\n" not in err
     assert not out.exists() and not (tmp_path / "bad.h5.parts").exists()  # nothing left to block the next run
+
+
+def test_sprite_masses_and_frictions_from_the_command_line(tmp_path, capsys):
+    out = tmp_path / "masses.h5"
+    args = ["generate", "sprites", "--task", "free", "--episodes", "3", "--steps", "2", "--image-size", "16"]
+    assert main([*args, "--masses", "3,12", "--frictions", "0.3", "--out", str(out)]) == 0
+    arrays = read_all(out)
+    sprites = arrays["objects"][:, 1:][arrays["valid"][:, 1:]]  # (n, 8); object 0 is the agent
+    assert len(sprites) and set(np.unique(sprites[:, 6])) <= {3.0, 12.0} and np.all(sprites[:, 7] == np.float32(0.3))
+    assert main(["generate", "stacking", "--episodes", "1", "--masses", "3", "--out", str(tmp_path / "s.h5")]) == 2
+    assert "sprites options" in capsys.readouterr().err
 
 
 def test_stacking_with_mixed_block_counts_and_its_recording(tmp_path):
