@@ -1,5 +1,7 @@
 """The ``daft-worldmodel`` chain: fit step 1, resume it, fit step 2.1 from it, load, test, show."""
 
+from pathlib import Path
+
 import h5py
 import numpy as np
 import pytest
@@ -100,3 +102,13 @@ def test_synthetic_writes_scenes_of_several_episodes_and_rejects_a_bad_count(tmp
     with pytest.raises(SystemExit):
         main(["synthetic", "--out", str(tmp_path / "bad.h5"), "--episodes", "5", "--episodes-per-scene", "2"])
     assert "multiple of episodes_per_scene" in capsys.readouterr().err and not (tmp_path / "bad.h5").exists()
+
+
+@pytest.mark.parametrize("path", sorted(Path(__file__).parents[1].glob("worldmodel/configs/*.yaml")), ids=lambda p: p.stem)
+def test_every_shipped_config_parses(path, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["fit", "--config", str(path), "--print_config"])
+    assert exit_info.value.code in (0, None)
+    printed, written = yaml.safe_load(capsys.readouterr().out), yaml.safe_load(path.read_text())
+    assert printed["model"]["class_path"] == written["model"]["class_path"]
+    assert {k: printed["model"]["init_args"][k] for k in written["model"].get("init_args", {})} == written["model"].get("init_args", {})
