@@ -16,6 +16,10 @@ model:
   class_path: worldmodel.training.ClassLearning
   init_args:
     sparsity_weight: 0.005
+    # Measured on the simulator scenes (worldmodel/README.md, 3 seeds): with both, DAFT beats the GNN and MLP
+    # baselines on every test split; without, it lost to the GNN. Steps 2.1 and 2.2 inherit both.
+    residual: true     # predict each attribute's change: a constant attribute needs only a zero
+    self_edges: true   # keep every self edge: an attribute constant in single-object data keeps its value
 data:
   train_path: datasets/sprites_step1.h5
   window: 1         # the model is Markov: one-step windows train fastest
