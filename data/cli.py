@@ -23,6 +23,9 @@ from data.datasets.summary import summarise
 
 #: Scene name -> (Gymnasium id, the scene option that caps an episode's steps).
 SCENES = {"sprites": ("daft/Sprites-v0", "max_steps"), "stacking": ("daft/Stacking-v0", "max_steps")}
+#: The options only one scene reads; given to the other, they would be ignored and mislabel the file.
+SCENE_OPTIONS = {"sprites": ("task", "num_objects", "masses", "frictions"), "stacking": ("num_blocks",)}
+DEFAULT_TASK = "object_goal"
 
 
 def _count_choices(text: str) -> list[int]:
@@ -60,18 +63,19 @@ def _episode_range(text: str) -> slice:
 
 def _settings(args: argparse.Namespace) -> GenerationSettings:
     env_id, step_option = SCENES[args.scene]
+    for scene, names in SCENE_OPTIONS.items():
+        given = [f"--{n.replace('_', '-')}" for n in names if scene != args.scene and getattr(args, n) is not None]
+        if given:
+            raise ValueError(f"{' and '.join(given)}: {scene} options, not read by the {args.scene} scene")
     options: dict = {step_option: args.steps, "image_size": args.image_size}
     choices: dict = {}
     if args.split is not None:
         options["split"] = args.split
     if args.scene == "sprites":
-        options["task"] = args.task
+        options["task"] = args.task or DEFAULT_TASK
         if args.num_objects is not None:
             options["num_objects"] = args.num_objects if len(args.num_objects) > 1 else args.num_objects[0]
         options.update({k: getattr(args, k) for k in ("masses", "frictions") if getattr(args, k) is not None})
-    elif args.masses is not None or args.frictions is not None:
-        # the stacking scene takes its masses from --split; ignoring these silently would mislabel a file
-        raise ValueError("--masses and --frictions are sprites options (stacking: --split test draws the test masses)")
     elif args.num_blocks is not None:
         if len(args.num_blocks) > 1:
             choices["num_blocks"] = args.num_blocks
@@ -94,7 +98,7 @@ def _parser() -> argparse.ArgumentParser:
     gen.add_argument("--image-size", type=int, default=64)
     gen.add_argument("--workers", type=int, default=1)
     gen.add_argument("--overwrite", action="store_true", help="replace a finished file or interrupted run made with other settings")
-    gen.add_argument("--task", default="object_goal", help="sprites: object_goal, object_interaction, object_comparison, property_comparison, or free (no goal: random episodes run to --steps)")
+    gen.add_argument("--task", default=None, help=f"sprites (default {DEFAULT_TASK}): object_goal, object_interaction, object_comparison, property_comparison, or free (no goal: random episodes run to --steps)")
     gen.add_argument("--num-objects", type=_count_choices, default=None, help="sprites: objects besides the agent, N or LO-HI or N,N,...")
     gen.add_argument("--masses", type=_float_choices, default=None, help="sprites: per-sprite mass choices X,X,... (scene default 4,6,8,10), e.g. unseen values for a test file")
     gen.add_argument("--frictions", type=_float_choices, default=None, help="sprites: per-sprite floor friction choices X,X,... (scene default 0.4,0.6,0.8,1.0)")
