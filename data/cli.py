@@ -20,12 +20,12 @@ import gymnasium.error
 from data.datasets.generate import GenerationSettings, generate_dataset
 from data.datasets.store import DatasetError
 from data.datasets.summary import summarise
+from data.envs.sprites_tasks import DEFAULT_TASK
 
 #: Scene name -> (Gymnasium id, the scene option that caps an episode's steps).
 SCENES = {"sprites": ("daft/Sprites-v0", "max_steps"), "stacking": ("daft/Stacking-v0", "max_steps")}
 #: The options only one scene reads; given to the other, they would be ignored and mislabel the file.
 SCENE_OPTIONS = {"sprites": ("task", "num_objects", "masses", "frictions"), "stacking": ("num_blocks",)}
-DEFAULT_TASK = "object_goal"
 
 
 def _count_choices(text: str) -> list[int]:

@@ -48,16 +48,20 @@ def test_sigkill_then_rerun_equals_uninterrupted(tmp_path):
 
 
 @pytest.mark.parametrize(
-    "extra, message",
+    "scene, extra, message",
     [
-        (["--task", "fly"], "unknown task 'fly'"),
-        (["--num-objects", "40"], "fit"),
-        (["--masses", "3,-1"], "mass must be"),
+        ("sprites", ["--task", "fly"], "unknown task 'fly'"),
+        ("sprites", ["--num-objects", "40"], "fit"),
+        ("sprites", ["--masses", "3,-1"], "mass must be"),
+        # an option of the other scene would be ignored and mislabel the file
+        ("stacking", ["--masses", "3"], "--masses: sprites options, not read by the stacking scene"),
+        ("stacking", ["--task", "free", "--num-objects", "2"], "--task and --num-objects: sprites options"),
+        ("sprites", ["--num-blocks", "3"], "--num-blocks: stacking options, not read by the sprites scene"),
     ],
 )
-def test_bad_scene_options_are_one_line_errors(tmp_path, capsys, extra, message):
+def test_bad_scene_options_are_one_line_errors(tmp_path, capsys, scene, extra, message):
     out = tmp_path / "bad.h5"
-    assert main(["generate", "sprites", "--episodes", "2", "--steps", "3", "--out", str(out), *extra]) == 2
+    assert main(["generate", scene, "--episodes", "2", "--steps", "3", "--out", str(out), *extra]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("daft-data: error:") and message in err and "\n" not in err
     assert not out.exists() and not (tmp_path / "bad.h5.parts").exists()  # nothing left to block the next run
@@ -70,19 +74,6 @@ def test_sprite_masses_and_frictions_from_the_command_line(tmp_path):
     arrays = read_all(out)
     sprites = arrays["objects"][:, 1:][arrays["valid"][:, 1:]]  # (n, 8); object 0 is the agent
     assert len(sprites) and set(np.unique(sprites[:, 6])) <= {3.0, 12.0} and np.all(sprites[:, 7] == np.float32(0.3))
-
-
-@pytest.mark.parametrize(("scene", "extra", "message"), [
-    ("stacking", ["--masses", "3"], "--masses: sprites options, not read by the stacking scene"),
-    ("stacking", ["--task", "free", "--num-objects", "2"], "--task and --num-objects: sprites options"),
-    ("sprites", ["--num-blocks", "3"], "--num-blocks: stacking options, not read by the sprites scene"),
-])
-def test_an_option_of_the_other_scene_is_refused(tmp_path, capsys, scene, extra, message):
-    out = tmp_path / "wrong.h5"
-    assert main(["generate", scene, "--episodes", "1", "--steps", "2", "--out", str(out), *extra]) == 2
-    err = capsys.readouterr().err.strip()
-    assert err.startswith("daft-data: error:") and message in err and "\n" not in err
-    assert not out.exists()
 
 
 def test_stacking_with_mixed_block_counts_and_its_recording(tmp_path):

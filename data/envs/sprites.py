@@ -14,6 +14,7 @@ from data.envs.sprites_render import COLOUR_NAMES, MIN_SPRITE_PIXELS, SpriteRend
 from data.envs.sprites_tasks import (
     AGENT_LOOK,
     COMPARISON_TASKS,
+    DEFAULT_TASK,
     MIN_COMPARISON_SPRITES,
     TASKS,
     Placement,
@@ -124,7 +125,7 @@ class SpritesEnv(ObjectSceneEnv):
 
     def __init__(
         self,
-        task: str = "object_goal",
+        task: str = DEFAULT_TASK,
         split: str = "train",
         num_objects: int | Sequence[int] | None = None,
         colours: Sequence[str] | None = None,

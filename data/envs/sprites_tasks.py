@@ -13,6 +13,7 @@ from collections.abc import Sequence
 import numpy as np
 
 TASKS = ("object_goal", "object_interaction", "object_comparison", "property_comparison", "free")
+DEFAULT_TASK = "object_goal"
 #: Tasks whose target is the one sprite that differs from the rest; they need at least this many sprites.
 COMPARISON_TASKS = ("object_comparison", "property_comparison")
 MIN_COMPARISON_SPRITES = 3
