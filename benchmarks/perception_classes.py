@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import sys
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -68,6 +69,22 @@ def score(model, batches) -> dict[str, float]:
     return result
 
 
+def frame_splits(config: str, test: bool, train_batches: int = 0, overrides: Sequence[str] = ()) -> dict[str, Callable]:
+    """The frame batches of a training config: its held-out episodes, optionally ``train_batches`` shuffled training
+    batches (the same for every call) and the test split; each split a function returning an iterable of batches."""
+    datamodule = cli_main(["--config", config, "--trainer.logger", "false", *overrides], run=False).datamodule
+    datamodule.setup("fit")
+    splits = {"held-out": lambda: datamodule.val_dataloader()[0]}
+    if train_batches:
+        torch.manual_seed(0)
+        train = list(itertools.islice(datamodule.train_dataloader(), train_batches))
+        splits["train"] = lambda: train
+    if test:
+        datamodule.setup("test")
+        splits["test"] = lambda: datamodule.test_dataloader()[0]
+    return splits
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--config", required=True, help="the training config (its data section gives the frames)")
@@ -79,16 +96,7 @@ def main() -> None:
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
-    datamodule = cli_main(["--config", args.config, "--trainer.logger", "false", *args.overrides], run=False).datamodule
-    datamodule.setup("fit")
-    splits = {"held-out": lambda: datamodule.val_dataloader()[0]}
-    if args.train_batches:
-        torch.manual_seed(0)  # the same shuffled training batches for every checkpoint
-        train = list(itertools.islice(datamodule.train_dataloader(), args.train_batches))
-        splits["train"] = lambda: train
-    if args.test:
-        datamodule.setup("test")
-        splits["test"] = lambda: datamodule.test_dataloader()[0]
+    splits = frame_splits(args.config, args.test, args.train_batches, args.overrides)
     print("| checkpoint | frames | objects | class acc (as val/class_acc) | over objects | "
           + " | ".join(f"{g}: share, acc" for g in GROUPS) + " | errors predicted empty |")
     print("|" + "---|" * (6 + len(GROUPS)))
