@@ -48,8 +48,8 @@ def segment_errors(pred_ids: Tensor, true_ids: Tensor, num_slots: int, num_objec
     owner = overlap.argmax(1)  # (B, O) majority slot of each object
     shares_owner = (owner[:, :, None] == owner[:, None, :]) & seen[:, None, :]  # (B, O, O), the diagonal included
     second = (overlap / size[:, None].clamp(min=1)).topk(2, dim=1).values[:, 1]  # (B, O) second-largest slot share
-    background = torch.einsum("bnk,bn->bk", F.one_hot(pred_ids.flatten(1).long(), num_slots).float(),
-                              (true_ids.flatten(1) == 0).float()).argmax(1)  # (B,) slot with most background
+    # the background as the only "object": its pixels in every slot
+    background = overlap_counts(pred_ids, (true_ids == 0).long(), num_slots, 1)[..., 0].argmax(1)  # (B,) slot index
     in_background = overlap.gather(1, background[:, None, None].expand(-1, 1, num_objects))[:, 0]  # (B, O)
     return {
         "fg_ari": fg_ari(true_ids, pred_ids, num_slots),
@@ -94,7 +94,7 @@ def main() -> None:
           "| objects merged | objects split | object px in the background slot |")
     print("|" + "---|" * 9)
     for path in args.ckpt:
-        model = load_model(path).eval()
+        model = load_model(path)
         for split, batches in splits.items():
             print(row(path, split, score(model, batches())), flush=True)
 
