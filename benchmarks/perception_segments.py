@@ -1,9 +1,10 @@
 """Where FG-ARI is lost: objects that share a slot, objects split over slots, object pixels in the background slot.
 
     python benchmarks/perception_segments.py --config perception/configs/slot_attention_stacking_cpu.yaml \\
-        --ckpt RUN/last.ckpt [RUN2/last.ckpt ...] [--test]
+        --ckpt RUN/last.ckpt [RUN2/last.ckpt ...] [--test] [--train-batches 16]
 
-On the held-out frames of the config (``--test`` adds its test split), per checkpoint:
+On the held-out frames of the config (``--test`` adds its test split, ``--train-batches`` training frames), per
+checkpoint:
 
 - FG-ARI as ``val/fg_ari`` computes it, and its mean over the frames with n visible objects;
 - FG-ARI on object interiors only (pixels whose four neighbours belong to the same object). At 32x32 a stacking
@@ -85,11 +86,13 @@ def main() -> None:
     parser.add_argument("--config", required=True, help="the training config (its data section gives the frames)")
     parser.add_argument("--ckpt", nargs="+", required=True)
     parser.add_argument("--test", action="store_true", help="score data.test_path too")
+    parser.add_argument("--train-batches", type=int, default=0,
+                        help="shuffled training batches to score too, against held-out frames: does it overfit?")
     parser.add_argument("--threads", type=int, default=None)
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
-    splits = frame_splits(args.config, args.test)
+    splits = frame_splits(args.config, args.test, args.train_batches)
     print("| checkpoint | split | frames | FG-ARI | interior FG-ARI | FG-ARI by visible objects: n: FG-ARI (frames) "
           "| objects merged | objects split | object px in the background slot |")
     print("|" + "---|" * 9)
