@@ -87,7 +87,7 @@ def main() -> None:
     parser.add_argument("--ckpt", nargs="+", required=True)
     parser.add_argument("--test", action="store_true", help="score data.test_path too")
     parser.add_argument("--train-batches", type=int, default=0,
-                        help="shuffled training batches to score too, against held-out frames: does it overfit?")
+                        help="shuffled training batches to score too (0: none), against held-out frames: does it overfit?")
     parser.add_argument("--threads", type=int, default=None)
     args = parser.parse_args()
     if args.threads:
