@@ -1,10 +1,11 @@
-# The two set-up commands a newcomer needs: `make demo` (the main job) and `make test`.
+# The two set-up commands a newcomer needs: `make demo` (the main job: the stacking benchmark's quick preset)
+# and `make test`.
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test
+.PHONY: demo test demo-models
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -12,7 +13,21 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/daft-data demo
+	MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/daft-control stacking --preset quick --out outputs/demo/control \
+		--rerun outputs/demo/control/plans.rrd
+
+# Rebuilds the world model that `make demo` plans with (control/checkpoints/stacking_daft.ckpt): symbolic
+# stacking data, then steps 1, 2.1 and 2.2 (about 15 minutes on 2 cores).
+WM := outputs/wm_scenes
+demo-models: $(STAMP)
+	$(BIN)/daft-data generate stacking --image-size 32 --workers 2 --num-blocks 1 --episodes 200 --steps 10 --seed 10 --out $(WM)/stacking_single.h5
+	$(BIN)/daft-data generate stacking --image-size 32 --workers 2 --num-blocks 2-4 --episodes 1000 --steps 10 --seed 11 --out $(WM)/stacking_multi10.h5
+	$(BIN)/daft-data generate stacking --image-size 32 --workers 2 --num-blocks 2-4 --episodes 100 --steps 20 --seed 12 --out $(WM)/stacking_test20.h5
+	cd benchmarks && ../$(BIN)/python worldmodel_scene_interactions.py --single ../$(WM)/stacking_single.h5 \
+		--multi ../$(WM)/stacking_multi10.h5 --test ../$(WM)/stacking_test20.h5 --attributes x y z colour \
+		--hidden mass --context 10 --horizon 10 --seeds 0 --out ../outputs/wm_control --threads 1 --resume \
+		--models "GNN baseline" "MLP baseline"
+	$(BIN)/python -m control.export outputs/wm_control/seed0/step22/last.ckpt control/checkpoints/stacking_daft.ckpt
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

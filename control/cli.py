@@ -1,0 +1,228 @@
+"""``daft-control``: the pixel-based stacking benchmark, success rate against the number of blocks.
+
+    daft-control stacking --preset quick --out outputs/control/quick
+    daft-control stacking --model random scripted oracle nochange MODEL.ckpt --blocks 2 4 6 8 --episodes 20 \\
+        --seed 0 1 2 --split test --out outputs/control/paper
+    daft-control stacking --model MODEL.ckpt --mode pixel --perception SA.ckpt --readout-data TRAIN.h5 \\
+        --blocks 2 4 --episodes 10 --out outputs/control/pixel
+
+A model is ``random``, ``scripted`` (the goal-aware planner on the true state), ``oracle`` (CEM with the simulator
+as the model), ``nochange`` (CEM with a model that predicts nothing moves) or a ``daft-worldmodel fit`` checkpoint
+(CEM with that model). Rerunning the same command after a kill continues from the finished episodes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import fcntl
+import hashlib
+import json
+import shutil
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import torch
+from tqdm import tqdm
+
+from control.evaluate import NAMED_MODELS, BenchmarkSettings, pending_jobs, run_jobs, write_json
+from control.models import WorldModelPlanner
+from control.results import plot, summarise, table
+
+SHIPPED = Path(__file__).parent / "checkpoints"
+DEMO_MODEL = SHIPPED / "stacking_daft.ckpt"  # made by `make demo-models`
+#: Preset values, used where the command line does not set them.
+PRESETS = {
+    "quick": {"model": ["random", "scripted", "oracle", str(DEMO_MODEL)], "blocks": [2, 3], "episodes": 5,
+              "seed": [0], "samples": 100, "oracle_samples": 64, "iterations": 3},
+    "paper": {"model": ["random", "scripted", "oracle", "nochange", str(DEMO_MODEL)], "blocks": [2, 4, 6, 8],
+              "episodes": 20, "seed": [0, 1, 2], "samples": 200, "oracle_samples": 96, "iterations": 3},
+}
+DEFAULTS = {"model": None, "blocks": [2, 4, 6, 8], "episodes": 20, "seed": [0], "samples": 200,
+            "oracle_samples": 96, "iterations": 4}
+MAX_BLOCKS = 8
+
+
+class UserError(ValueError):
+    """A problem with what the user asked for: one line on stderr, exit code 2."""
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="daft-control", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    st = sub.add_parser("stacking", help="success rate of planners and policies against the number of blocks",
+                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    st.add_argument("--model", nargs="+", default=None, metavar="MODEL",
+                    help=f"one row each: {', '.join(NAMED_MODELS)} or a world-model checkpoint path")
+    st.add_argument("--blocks", type=int, nargs="+", default=None, help="block counts, 1..8 (default 2 4 6 8)")
+    st.add_argument("--episodes", type=int, default=None, help="episodes per model, block count and seed (default 20)")
+    st.add_argument("--seed", type=int, nargs="+", default=None, help="evaluation seeds; each gives its own goals")
+    st.add_argument("--split", choices=("train", "test"), default="test", help="block masses (default test: unseen)")
+    st.add_argument("--mode", choices=("symbolic", "pixel"), default="symbolic",
+                    help="what the world models see: the simulator's attributes, or slots of the camera images")
+    st.add_argument("--perception", type=Path, default=None, help="pixel mode: a `daft-perception fit` checkpoint")
+    st.add_argument("--readout-data", type=Path, default=None,
+                    help="pixel mode: a stacking dataset whose frames fit the slot -> attribute read-out")
+    st.add_argument("--samples", type=int, default=None, help="CEM population per iteration (default 200)")
+    st.add_argument("--oracle-samples", type=int, default=None,
+                    help="the oracle's population (default 96: each candidate is a physics simulation)")
+    st.add_argument("--iterations", type=int, default=None, help="CEM iterations per action (default 4)")
+    st.add_argument("--horizon", type=int, default=2, help="actions per planned sequence (default 2)")
+    st.add_argument("--elite-frac", type=float, default=0.1)
+    st.add_argument("--mppi-temperature", type=float, default=None, help="weight the elites as MPPI does")
+    st.add_argument("--action-space", choices=("object", "box"), default="object",
+                    help="object: pick an object + place (x, y); box: the raw (pick x, y, place x, y)")
+    st.add_argument("--workers", type=int, default=1, help="episodes run in parallel processes")
+    st.add_argument("--threads", type=int, default=None, help="torch threads per worker (default: cores / workers)")
+    st.add_argument("--rerun", type=Path, default=None, help="write a Rerun recording of every episode (one process)")
+    st.add_argument("--preset", choices=sorted(PRESETS), default=None,
+                    help="quick: what `make demo` runs; paper: the full table. Flags given override it")
+    st.add_argument("--out", type=Path, required=True, help="directory for results.json, the plot and the episodes")
+    st.add_argument("--overwrite", action="store_true", help="replace a run in --out made with other settings")
+    return parser
+
+
+def _fingerprint(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+
+
+def _check_model(name: str) -> None:
+    """Refuse a model that cannot be planned with, before anything is written."""
+    if name in NAMED_MODELS:
+        return
+    path = Path(name)
+    if not path.is_file():
+        hint = "" if path.suffix == ".ckpt" else f"unknown model {name!r}: "
+        raise UserError(f"{hint}no world-model checkpoint at {name}; give one of {', '.join(NAMED_MODELS)} or a "
+                        f"`daft-worldmodel fit` checkpoint" + (" (`make demo-models` makes the shipped one)"
+                                                               if path == DEMO_MODEL else ""))
+    try:
+        checkpoint = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:  # a corrupt file raises any of several unpickling errors
+        raise UserError(f"cannot read checkpoint {name} ({type(error).__name__}): is the file complete?") from None
+    if isinstance(checkpoint, dict) and "model_class" in checkpoint:
+        raise UserError(f"{name} is a daft-perception checkpoint: pass it as --perception with --mode pixel, and a "
+                        f"world model as --model")
+    WorldModelPlanner.load(path)
+
+
+def settings_from(args: argparse.Namespace) -> BenchmarkSettings:
+    preset = PRESETS.get(args.preset, {})
+    value = {k: getattr(args, k) if getattr(args, k) is not None else preset.get(k, DEFAULTS[k]) for k in DEFAULTS}
+    if not value["model"]:
+        raise UserError("give --model (e.g. --model random scripted oracle) or --preset quick")
+    bad = [b for b in value["blocks"] if not 1 <= b <= MAX_BLOCKS]
+    if bad:
+        raise UserError(f"--blocks {bad[0]}: the stacking scene holds 1 to {MAX_BLOCKS} blocks")
+    if value["episodes"] < 1:
+        raise UserError(f"--episodes must be >= 1, got {value['episodes']}")
+    if args.workers < 1 or (args.threads is not None and args.threads < 1):
+        raise UserError("--workers and --threads must be >= 1")
+    if args.mode == "pixel" and (args.perception is None or args.readout_data is None):
+        raise UserError("--mode pixel needs --perception (a `daft-perception fit` checkpoint) and --readout-data "
+                        "(a stacking dataset, e.g. the one the perception model was trained on)")
+    if args.mode == "symbolic" and (args.perception or args.readout_data):
+        raise UserError("--perception and --readout-data are read in --mode pixel only")
+    for name in value["model"]:
+        _check_model(name)
+    extra = [p for p in (args.perception, args.readout_data) if p is not None]
+    missing = [p for p in extra if not p.is_file()]
+    if missing:
+        raise UserError(f"no such file: {missing[0]}")
+    inputs = [Path(m) for m in value["model"] if m not in NAMED_MODELS] + extra
+    try:
+        settings = BenchmarkSettings(
+            models=tuple(dict.fromkeys(value["model"])), blocks=tuple(dict.fromkeys(value["blocks"])),
+            episodes=value["episodes"], split=args.split, mode=args.mode, seeds=tuple(dict.fromkeys(value["seed"])),
+            samples=value["samples"], oracle_samples=value["oracle_samples"], iterations=value["iterations"],
+            horizon=args.horizon, elite_frac=args.elite_frac, mppi_temperature=args.mppi_temperature,
+            action_space=args.action_space,
+            perception=None if args.perception is None else str(args.perception),
+            readout_data=None if args.readout_data is None else str(args.readout_data),
+            fingerprints={str(p): _fingerprint(p) for p in inputs})
+        for model in settings.models:
+            settings.cem_config(model)
+    except ValueError as error:
+        raise UserError(str(error)) from None
+    if args.horizon < 1:
+        raise UserError(f"--horizon must be >= 1, got {args.horizon}")
+    outputs = [args.out / "results.json", args.out / "success_vs_blocks.png"] + ([args.rerun] if args.rerun else [])
+    for path in outputs:
+        if any(path.resolve() == p.resolve() for p in inputs):
+            raise UserError(f"{path} is one of the command's inputs; choose another --out or --rerun")
+    return settings
+
+
+def _claim_out(out: Path, settings: BenchmarkSettings, overwrite: bool):
+    """Lock ``out`` for this run and check (or record) its settings; returns the open lock file."""
+    out.mkdir(parents=True, exist_ok=True)
+    lock = open(out / ".lock", "w")
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        raise UserError(f"another daft-control run is writing to {out}; wait for it or choose another --out") from None
+    recorded = out / "settings.json"
+    if recorded.is_file():
+        try:
+            previous = json.loads(recorded.read_text())
+        except json.JSONDecodeError:
+            previous = None
+        if previous != settings.to_json():
+            if not overwrite:
+                raise UserError(f"{out} holds a run with other settings; choose another --out, or --overwrite to "
+                                f"replace it")
+            shutil.rmtree(out / "episodes", ignore_errors=True)
+    write_json(recorded, settings.to_json())
+    return lock
+
+
+def stacking(args: argparse.Namespace) -> None:
+    settings = settings_from(args)
+    lock = _claim_out(args.out, settings, args.overwrite)
+    try:
+        records, jobs = pending_jobs(settings, args.out)
+        recorder = None
+        if args.rerun is not None:
+            from control.recording import EpisodeRecorder
+
+            recorder = EpisodeRecorder(args.rerun, [job[:4] for job in jobs])
+        threads = args.threads or max(1, torch.get_num_threads() // args.workers)
+        bar = tqdm(total=len(records) + len(jobs), initial=len(records), unit="episode", desc="stacking",
+                   dynamic_ncols=True)
+        for record in run_jobs(settings, jobs, args.out, args.workers, threads, recorder):
+            records.append(record)
+            mine = [r["success"] for r in records if r["model"] == record["model"]]
+            bar.set_postfix_str(f"{record['model'][-24:]} {record['blocks']} blocks: success {sum(mine)}/{len(mine)}")
+            bar.update()
+        bar.close()
+        rows = summarise(records, settings)
+        write_json(args.out / "results.json", {"settings": settings.to_json(), "rows": rows})
+        plot(rows, args.out / "success_vs_blocks.png",
+             f"stacking, {settings.split} split, {settings.mode} mode, {len(settings.seeds)} seed(s)")
+        print(table(rows))
+        print(f"wrote {args.out / 'results.json'} and {args.out / 'success_vs_blocks.png'}")
+        if recorder is not None:
+            print(f"wrote {recorder.close()}; open it with: rerun {args.rerun}")
+    finally:
+        lock.close()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        stacking(args)
+    except (UserError, ValueError) as error:
+        print(f"daft-control: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"daft-control: interrupted; run the same command again to continue from the finished episodes",
+              file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

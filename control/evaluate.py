@@ -1,0 +1,215 @@
+"""The stacking benchmark's evaluation loop: episodes of one agent on seeded goals, in parallel and resumable.
+
+Episode ``i`` with ``m`` blocks resets the scene with a seed drawn from ``(seed, m, i)`` alone, so every model
+meets the same goals, and the planner's own randomness comes from the same triple. Each finished episode is
+written to ``DIR/episodes/`` (a temporary name, then a rename), so a rerun after a kill skips it; the results
+are computed from those files only, and equal those of an uninterrupted run (up to the timing fields).
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+import data  # noqa: F401  (registers the scene ids in spawned workers)
+from control.actions import ACTION_SPACES
+from control.agents import Decision, MPCAgent, RandomAgent, ScriptedAgent
+from control.cem import CEMConfig
+from control.models import NoChangeModel, SimulatorModel, WorldModelPlanner
+from control.observers import SymbolicObserver
+from data.envs.stacking_goals import goal_errors
+
+REFERENCE_MODELS = ("random", "scripted")  # policies that read the simulator, no planning model
+NAMED_MODELS = (*REFERENCE_MODELS, "oracle", "nochange")
+
+
+@dataclass(frozen=True)
+class BenchmarkSettings:
+    """Everything that determines the benchmark's results; two runs with equal settings give equal episodes."""
+
+    models: tuple[str, ...]
+    blocks: tuple[int, ...]
+    episodes: int
+    split: str = "test"
+    mode: str = "symbolic"
+    seeds: tuple[int, ...] = (0,)
+    samples: int = 200
+    oracle_samples: int = 96  # the simulator costs ~15 ms per candidate step, a world model ~1 ms per batch row
+    iterations: int = 4
+    horizon: int = 2
+    elite_frac: float = 0.1
+    mppi_temperature: float | None = None
+    action_space: str = "object"
+    image_size: int = 64
+    perception: str | None = None
+    readout_data: str | None = None
+    fingerprints: dict[str, str] = field(default_factory=dict)  # checkpoint path -> sha256, so a retrained one differs
+
+    def cem_config(self, model: str) -> CEMConfig:
+        samples = self.oracle_samples if model == "oracle" else self.samples
+        return CEMConfig(samples=samples, iterations=self.iterations, elite_frac=self.elite_frac,
+                         mppi_temperature=self.mppi_temperature)
+
+    def to_json(self) -> dict[str, Any]:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in self.__dict__.items()}
+
+
+def episode_seed(seed: int, blocks: int, index: int) -> int:
+    return int(np.random.SeedSequence([seed, blocks, index]).generate_state(1)[0])
+
+
+def model_key(model: str) -> str:
+    """A file-name-safe name of a model: its own for the named ones, the checkpoint's stem and parent otherwise."""
+    if model in NAMED_MODELS:
+        return model
+    path = Path(model)
+    return "-".join(p for p in (path.parent.name, path.stem) if p).replace(" ", "_")
+
+
+def episode_path(out: Path, model: str, seed: int, blocks: int, index: int) -> Path:
+    return out / "episodes" / model_key(model) / f"seed{seed}_blocks{blocks}_episode{index:03d}.json"
+
+
+class Runner:
+    """Builds an agent and observer per model (once per process) and runs episodes with them."""
+
+    def __init__(self, settings: BenchmarkSettings, recorder: Any = None) -> None:
+        self.settings, self.recorder = settings, recorder
+        self._checkpoints: dict[str, WorldModelPlanner] = {}
+        self._pixel = None
+
+    def observer(self, attribute_names: tuple[str, ...]):
+        if self.settings.mode == "symbolic":
+            return SymbolicObserver(attribute_names)
+        if self._pixel is None:
+            from control.pixel import PixelObserver
+
+            self._pixel = PixelObserver.from_settings(self.settings)
+        return self._pixel.for_attributes(attribute_names)
+
+    def agent_and_observer(self, model: str, env) -> tuple[Any, Any]:
+        if model == "random":
+            return RandomAgent(), SymbolicObserver(("x", "y", "z"))
+        if model == "scripted":
+            return ScriptedAgent(), SymbolicObserver(("x", "y", "z"))
+        if model == "oracle":  # the simulator plans on its own true state, in either mode
+            planning = SimulatorModel(env.unwrapped)
+            return self._mpc(model, planning), SymbolicObserver(planning.attribute_names)
+        if model == "nochange":
+            planning = NoChangeModel()
+        else:
+            if model not in self._checkpoints:
+                self._checkpoints[model] = WorldModelPlanner.load(model)
+            planning = self._checkpoints[model]
+        return self._mpc(model, planning), self.observer(planning.attribute_names)
+
+    def _mpc(self, model: str, planning) -> MPCAgent:
+        s = self.settings
+        return MPCAgent(planning, ACTION_SPACES[s.action_space](), s.cem_config(model), s.horizon)
+
+    def run_episode(self, model: str, eval_seed: int, blocks: int, index: int) -> dict[str, Any]:
+        """One episode; returns its record (success, steps, final distance, per-step planner diagnostics)."""
+        s = self.settings
+        seed = episode_seed(eval_seed, blocks, index)
+        env = gym.make("daft/Stacking-v0", num_blocks=blocks, split=s.split, image_size=s.image_size)
+        try:
+            agent, observer = self.agent_and_observer(model, env)
+            obs, info = env.reset(seed=seed)
+            agent.reset(seed)
+            observer.reset(obs, info)
+            steps, seconds, terminated, truncated = [], [], False, False
+            while not (terminated or truncated):
+                ob = observer.observe(obs, info)
+                start = time.perf_counter()
+                decision = agent.act(ob)
+                seconds.append(time.perf_counter() - start)
+                obs, _, terminated, truncated, info = env.step(decision.action)
+                steps.append(_step_record(decision, info))
+                if self.recorder is not None:
+                    self.recorder.log_step(model, eval_seed, blocks, index, len(steps), obs, ob, decision, info)
+        finally:
+            env.close()
+        return {"model": model, "eval_seed": eval_seed, "blocks": blocks, "episode": index, "reset_seed": seed,
+                "success": bool(info["is_success"]),
+                "steps": len(steps), "final_distance": float(info["goal_distance"]),
+                "seconds_per_action": float(np.mean(seconds)), "step_log": steps}
+
+
+def _step_record(decision: Decision, info: dict[str, Any]) -> dict[str, Any]:
+    """Per real step: the action, and for a planner its predicted against the real outcome."""
+    record: dict[str, Any] = {"action": [round(float(a), 6) for a in decision.action],
+                              "moved": int(info["action_target"]), "distance": float(info["goal_distance"])}
+    if decision.predicted_distance is not None:
+        record["predicted_distance"] = decision.predicted_distance
+        record["planned_cost"] = decision.planned_cost
+    if decision.predicted_landing is not None and info["action_target"] >= 0:
+        real = info["objects"][info["action_target"], :3]
+        record["landing_error"] = float(goal_errors(decision.predicted_landing[None], real[None])[0])
+    return record
+
+
+def write_json(path: Path, payload: dict[str, Any]) -> None:
+    """Write through a temporary name and a rename, so a kill never leaves half a file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(payload, indent=1, sort_keys=True))
+    os.replace(tmp, path)
+
+
+# --- parallel, resumable runs ---------------------------------------------------------------------------------
+
+_WORKER: Runner | None = None
+
+
+def _init_worker(settings: BenchmarkSettings, threads: int) -> None:
+    global _WORKER
+    torch.set_num_threads(threads)
+    _WORKER = Runner(settings)
+
+
+def _run_one(job: tuple[str, int, int, int, str]) -> dict[str, Any]:
+    model, seed, blocks, index, out = job
+    record = _WORKER.run_episode(model, seed, blocks, index)
+    write_json(episode_path(Path(out), model, seed, blocks, index), record)
+    return record
+
+
+def pending_jobs(settings: BenchmarkSettings, out: Path) -> tuple[list[dict], list[tuple[str, int, int, int, str]]]:
+    """The records already on disk and the (model, seed, blocks, episode, out) jobs still to run."""
+    done, todo = [], []
+    for model in settings.models:
+        for blocks in settings.blocks:
+            for seed in settings.seeds:
+                for index in range(settings.episodes):
+                    path = episode_path(out, model, seed, blocks, index)
+                    if path.is_file():
+                        done.append(json.loads(path.read_text()))
+                    else:
+                        todo.append((model, seed, blocks, index, str(out)))
+    return done, todo
+
+
+def run_jobs(settings: BenchmarkSettings, jobs: list, out: Path, workers: int, threads: int,
+             recorder: Any = None) -> Iterator[dict[str, Any]]:
+    """Run the jobs, yielding each finished episode's record (in completion order)."""
+    if workers <= 1 or recorder is not None:  # a recording is one stream: episodes run in this process
+        torch.set_num_threads(threads)
+        runner = Runner(settings, recorder)
+        for model, seed, blocks, index, _ in jobs:
+            record = runner.run_episode(model, seed, blocks, index)
+            write_json(episode_path(out, model, seed, blocks, index), record)
+            yield record
+        return
+    with mp.get_context("spawn").Pool(workers, _init_worker, (settings, threads)) as pool:
+        yield from pool.imap_unordered(_run_one, jobs)
+

@@ -1,0 +1,106 @@
+"""Rerun recording of benchmark episodes (``daft-control stacking --rerun PATH``), on a ``step`` timeline.
+
+Per episode: the camera frame with the object masks over it and the goal image; a top view of the table (table
+frame, block widths as the unit of the grid) with the blocks, their goals, the chosen pick and place, the last CEM
+iteration's elite place points, and where the model expected the moved block to land against where it landed;
+and the planner's best and mean elite cost over the CEM iterations of each step.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from control.agents import Decision
+from control.evaluate import model_key
+from control.observers import Observation
+
+_PALETTE = np.array([(230, 25, 75), (60, 180, 75), (255, 225, 25), (0, 130, 200), (245, 130, 48), (145, 30, 180),
+                     (70, 240, 240), (240, 50, 230), (210, 245, 60), (250, 190, 212)], np.uint8)
+_SCALE = 4.0  # table units -> block widths in the top view, so one grid cell is one block
+_FLIP = np.array([_SCALE, -_SCALE])  # the 2D view's y axis points down; the table's y points away from the camera
+
+
+class EpisodeRecorder:
+    """Writes every logged step to one ``.rrd`` file; ``close`` finishes it under its final name."""
+
+    def __init__(self, path: str | os.PathLike, entries: list[tuple[str, int, int, int]]) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
+        self.rec = rr.RecordingStream("daft-rl-control")
+        bases = [self.base(*entry) for entry in entries]
+        self.rec.save(self._tmp, default_blueprint=_blueprint(bases))
+        self._started: set[str] = set()
+
+    @staticmethod
+    def base(model: str, seed: int, blocks: int, index: int) -> str:
+        return f"{model_key(model)}/seed{seed}/blocks{blocks}/episode{index}"
+
+    def log_step(self, model: str, seed: int, blocks: int, index: int, step: int, obs: dict[str, Any], ob: Observation,
+                 decision: Decision, info: dict[str, Any]) -> None:
+        """Log the state the agent saw before ``step`` and the decision it took, then the outcome at ``step``."""
+        base, rec = self.base(model, seed, blocks, index), self.rec
+        if base not in self._started:
+            self._started.add(base)
+            rec.log(f"{base}/goal", rr.Image(obs["goal_image"]), static=True)
+            rec.log(f"{base}/top/goal", rr.Boxes2D(centers=self._top(ob.goal[ob.has_goal]), sizes=[[1.0, 1.0]],
+                                                   colors=_PALETTE[np.flatnonzero(ob.has_goal) % len(_PALETTE)],
+                                                   labels=[f"goal {k}" for k in np.flatnonzero(ob.has_goal)]),
+                    static=True)
+        rec.set_time("step", sequence=step - 1)
+        if ob.masks is not None:
+            rec.log(f"{base}/frame/masks", rr.SegmentationImage(ob.masks, opacity=0.45, draw_order=1.0))
+        k = np.flatnonzero(ob.valid)
+        rec.log(f"{base}/top/blocks", rr.Points2D(self._top(ob.positions[k]), radii=0.45,
+                                                  colors=_PALETTE[k % len(_PALETTE)], labels=[str(i) for i in k]))
+        a = decision.action
+        rec.log(f"{base}/top/action", rr.Arrows2D(origins=self._top(a[None, :2]),
+                                                  vectors=self._top(a[None, 2:]) - self._top(a[None, :2]),
+                                                  colors=[(255, 255, 255)], labels=["pick -> place"]))
+        if decision.elite_places is not None:
+            rec.log(f"{base}/top/elite_places", rr.Points2D(self._top(decision.elite_places), radii=0.08,
+                                                            colors=[(200, 200, 200)]))
+        if decision.predicted_landing is not None:
+            rec.log(f"{base}/top/predicted_landing", rr.Points2D(self._top(decision.predicted_landing[None, :2]),
+                                                                 radii=0.2, colors=[(255, 0, 255)],
+                                                                 labels=["predicted"]))
+        if decision.iteration_costs is not None:
+            rec.log(f"{base}/cem/best_cost", rr.BarChart(decision.iteration_costs[:, 0]))
+        rec.set_time("step", sequence=step)
+        if decision.predicted_distance is not None:
+            rec.log(f"{base}/cost/predicted_distance", rr.Scalars(decision.predicted_distance))
+        rec.log(f"{base}/frame/image", rr.Image(obs["image"]))
+        rec.log(f"{base}/cost/goal_distance", rr.Scalars(float(info["goal_distance"])))
+        if info["action_target"] >= 0:
+            real = info["objects"][info["action_target"], :2]
+            rec.log(f"{base}/top/real_landing", rr.Points2D(self._top(real[None]), radii=0.2, colors=[(0, 255, 0)],
+                                                            labels=["landed"]))
+
+    @staticmethod
+    def _top(xy: np.ndarray) -> np.ndarray:
+        return np.asarray(xy, dtype=np.float64)[..., :2] * _FLIP
+
+    def close(self) -> Path:
+        self.rec.flush()
+        self.rec.disconnect()
+        os.replace(self._tmp, self.path)
+        return self.path
+
+
+def _blueprint(bases: list[str]) -> rrb.Blueprint:
+    tabs = []
+    for base in bases:
+        images = rrb.Vertical(rrb.Spatial2DView(origin=f"{base}/frame", name="frame + masks"),
+                              rrb.Spatial2DView(origin=f"{base}/goal", name="goal image"))
+        top = rrb.Spatial2DView(origin=f"{base}/top", name="top view (block widths): blocks, goals, plan",
+                                visual_bounds=rrb.VisualBounds2D(x_range=[-4.5, 4.5], y_range=[-4.5, 4.5]))
+        plots = rrb.Vertical(rrb.BarChartView(origin=f"{base}/cem", name="best cost per CEM iteration"),
+                             rrb.TimeSeriesView(origin=f"{base}/cost", name="goal distance (bw): predicted, real"))
+        tabs.append(rrb.Horizontal(images, top, plots, column_shares=[1, 2, 1], name=base))
+    return rrb.Blueprint(rrb.Tabs(*tabs), collapse_panels=True)

@@ -1,0 +1,106 @@
+"""Benchmark results from episode records: rows per (model, blocks), the printed table and the plot."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from control.evaluate import REFERENCE_MODELS, BenchmarkSettings
+
+WILSON_Z = 1.959964  # 95% two-sided
+
+
+def wilson_interval(successes: int, n: int, z: float = WILSON_Z) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (the plain normal interval is wrong near 0 and 1)."""
+    if n == 0:
+        return 0.0, 1.0
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def _mean(values: Iterable[float]) -> float | None:
+    values = [v for v in values if v is not None and np.isfinite(v)]
+    return float(np.mean(values)) if values else None
+
+
+def summarise(records: list[dict[str, Any]], settings: BenchmarkSettings) -> list[dict[str, Any]]:
+    """One row per (model, blocks) in the settings' order, from the episode records."""
+    rows = []
+    for model in settings.models:
+        for blocks in settings.blocks:
+            eps = sorted((r for r in records if r["model"] == model and r["blocks"] == blocks),
+                         key=lambda r: r["episode"])
+            successes = sum(r["success"] for r in eps)
+            low, high = wilson_interval(successes, len(eps))
+            steps = [s for r in eps for s in r["step_log"]]
+            rows.append({
+                "model": model, "blocks": blocks, "split": settings.split,
+                "mode": "symbolic" if model in (*REFERENCE_MODELS, "oracle") else settings.mode,
+                "episodes": len(eps), "successes": successes, "success_rate": successes / max(len(eps), 1),
+                "ci_low": low, "ci_high": high,
+                "success_per_seed": [_mean(r["success"] for r in eps if r["eval_seed"] == seed)
+                                     for seed in settings.seeds],
+                "final_distance": _mean(r["final_distance"] for r in eps),
+                "steps": _mean(r["steps"] for r in eps),
+                "seconds_per_action": _mean(r["seconds_per_action"] for r in eps),
+                # planners only: how far the model's expectation was from what happened
+                "landing_error": _mean(s.get("landing_error") for s in steps),
+                "distance_gap": _mean(s["distance"] - s["predicted_distance"] for s in steps
+                                      if s.get("predicted_distance") is not None),
+            })
+    return rows
+
+
+def _fmt(value: float | None, spec: str) -> str:
+    return "-" if value is None else format(value, spec)
+
+
+def table(rows: list[dict[str, Any]]) -> str:
+    """Markdown table: success with its Wilson 95% interval, final distance, steps, seconds per action."""
+    lines = ["| model | blocks | success (95% CI) | final distance (bw) | steps | s / action | landing error (bw) |",
+             "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['model']} | {r['blocks']} | {r['successes']}/{r['episodes']} = {r['success_rate']:.2f} "
+                     f"({r['ci_low']:.2f}-{r['ci_high']:.2f}) | {_fmt(r['final_distance'], '.2f')} | "
+                     f"{_fmt(r['steps'], '.1f')} | {_fmt(r['seconds_per_action'], '.3f')} | "
+                     f"{_fmt(r['landing_error'], '.2f')} |")
+    return "\n".join(lines)
+
+
+def plot(rows: list[dict[str, Any]], path: Path, title: str) -> None:
+    """Success rate against the number of blocks, one line per model with its interval as a band; the random and
+    scripted rows as dashed reference lines."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=120)
+    for model in dict.fromkeys(r["model"] for r in rows):
+        mine = [r for r in rows if r["model"] == model and r["episodes"]]
+        if not mine:
+            continue
+        x = [r["blocks"] for r in mine]
+        reference = model in REFERENCE_MODELS
+        label = model if len(model) <= 40 else "..." + model[-37:]
+        line, = ax.plot(x, [r["success_rate"] for r in mine], "--" if reference else "-o", label=label,
+                        color="0.5" if model == "random" else ("0.2" if model == "scripted" else None))
+        if not reference:
+            ax.fill_between(x, [r["ci_low"] for r in mine], [r["ci_high"] for r in mine], alpha=0.15,
+                            color=line.get_color())
+    ax.set(xlabel="number of blocks", ylabel="success rate", ylim=(-0.02, 1.02), title=title)
+    ax.set_xticks(sorted({r["blocks"] for r in rows}))
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    fig.savefig(tmp)
+    plt.close(fig)
+    tmp.replace(path)

@@ -1,0 +1,248 @@
+"""Control: the CEM planner, the goal matching, the oracle planner, and the ``daft-control stacking`` command."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import data  # noqa: F401  (registers the scenes)
+from control import CEM, CEMConfig, MPCAgent, ObjectPickPlace, SimulatorModel, SymbolicObserver, match_goal
+from control.actions import BoxPickPlace
+from control.cli import DEMO_MODEL, main
+from control.evaluate import episode_seed
+from control.models import WorldModelPlanner
+from worldmodel.model import FactoredWorldModel
+from worldmodel.training import CORE_CLASS_KEY, CORE_KEY
+
+TIMING = ("seconds_per_action",)
+
+
+def untrained_checkpoint(path: Path, attributes: tuple[str, ...]) -> Path:
+    """A world-model checkpoint in the format of `daft-worldmodel fit` (untrained: for plumbing, not for skill)."""
+    n = len(attributes)
+    spec = {"attribute_names": list(attributes), "class_names": ["cube", "cylinder"], "attribute_dim": 1,
+            "action_kind": "continuous", "action_size": 4, "state_mean": [0.0] * n, "state_std": [1.0] * n,
+            "reward_mean": 0.0, "reward_std": 1.0}
+    config = {"spec": spec, "mlp_hidden": 8, "gru_hidden": 8}
+    core = FactoredWorldModel(**config)
+    torch.save({CORE_KEY: config, CORE_CLASS_KEY: "FactoredWorldModel",
+                "state_dict": {f"core.{k}": v for k, v in core.state_dict().items()}}, path)
+    return path
+
+
+def without_timing(results: dict) -> dict:
+    return {**results, "rows": [{k: v for k, v in row.items() if k not in TIMING} for row in results["rows"]]}
+
+
+# --- the planner ----------------------------------------------------------------------------------------------
+
+def test_cem_finds_the_optimum_of_a_quadratic():
+    target = torch.tensor([[0.3, -0.6, 0.1, 0.8], [-0.2, 0.4, -0.5, 0.0]], dtype=torch.float64)  # (H, 4)
+    start = BoxPickPlace().initial(2, torch.ones(1, dtype=torch.bool), torch.zeros(1, 3), torch.ones(1, dtype=torch.bool))
+    cem = CEM(CEMConfig(samples=300, iterations=8, min_std=0.001))
+    result = cem.plan(lambda c: ((c - target) ** 2).sum((-1, -2)), start, torch.Generator().manual_seed(0))
+    assert torch.allclose(result.best, target, atol=0.05)
+    assert result.iteration_costs[-1, 0] <= result.iteration_costs[0, 0]  # the best never gets worse
+    assert result.best_cost == pytest.approx(float(((result.best - target) ** 2).sum()))
+
+
+def test_cem_learns_the_choice_and_its_own_place_per_choice():
+    space = ObjectPickPlace()
+    valid = torch.ones(3, dtype=torch.bool)
+    goals = torch.tensor([[0.5, 0.5, 0.5], [-0.5, 0.0, 0.5], [0.0, -0.5, 0.5]], dtype=torch.float64)
+    start = space.initial(1, valid, goals, valid)
+    wanted = torch.tensor([-0.2, 0.2], dtype=torch.float64)  # object 1, placed 1.4 block widths from its goal
+
+    def cost(c):
+        return (c[:, 0, 0] != 1).double() * 10 + ((c[:, 0, 1:] - wanted) ** 2).sum(-1)
+
+    result = CEM(CEMConfig(samples=200, iterations=10)).plan(cost, start, torch.Generator().manual_seed(1))
+    assert int(result.best[0, 0]) == 1
+    assert torch.allclose(result.best[0, 1:], wanted, atol=0.05)
+    assert result.distribution.probs[0].argmax() == 1
+    # the other objects' place distributions were not dragged to object 1's place
+    assert torch.allclose(result.distribution.mean[0, 0], goals[0, :2], atol=0.2)
+
+
+def test_cem_config_rejects_bad_values():
+    for bad in ({"samples": 1}, {"iterations": 0}, {"elite_frac": 0.0}, {"momentum": 1.0}, {"mppi_temperature": 0.0}):
+        with pytest.raises(ValueError):
+            CEMConfig(**bad)
+
+
+def test_mppi_weighting_plans_too():
+    target = torch.tensor([[0.2, 0.2, -0.4, 0.4]], dtype=torch.float64)
+    start = BoxPickPlace().initial(1, torch.ones(1, dtype=torch.bool), torch.zeros(1, 3), torch.ones(1, dtype=torch.bool))
+    result = CEM(CEMConfig(samples=200, iterations=8, mppi_temperature=0.05, min_std=0.001)).plan(
+        lambda c: ((c - target) ** 2).sum((-1, -2)), start, torch.Generator().manual_seed(0))
+    assert torch.allclose(result.best, target, atol=0.1)
+
+
+def test_a_later_pick_of_a_moved_object_aims_where_the_plan_put_it():
+    positions = torch.tensor([[0.1, 0.2, 0.5], [-0.3, 0.4, 0.5]], dtype=torch.float64)
+    candidates = torch.tensor([[[0, 0.5, 0.6], [0, -0.7, 0.1]], [[0, 0.5, 0.6], [1, 0.0, 0.0]]], dtype=torch.float64)
+    actions = ObjectPickPlace().to_env(candidates, positions)  # (2, 2, 4)
+    assert actions[0, 0].tolist() == [0.1, 0.2, 0.5, 0.6]
+    assert actions[0, 1].tolist() == [0.5, 0.6, -0.7, 0.1]  # object 0 again: picked where step 1 placed it
+    assert actions[1, 1].tolist() == [-0.3, 0.4, 0.0, 0.0]
+
+
+# --- goals ----------------------------------------------------------------------------------------------------
+
+def test_goal_matching_is_invariant_to_a_permutation_of_the_slots():
+    rng = np.random.default_rng(0)
+    identity = rng.uniform(size=(6, 3))  # e.g. mean slot colours
+    valid = np.array([1, 1, 0, 1, 1, 1], bool)
+    goal_identity = identity[[3, 0, 5, 1, 4, 2]] + rng.normal(0, 0.01, (6, 3))
+    goal_valid = np.array([1, 1, 1, 1, 1, 0], bool)  # goal slot 5 shows object 2, which is not present
+    match = match_goal(identity, valid, goal_identity, goal_valid)
+    assert match.tolist() == [1, 3, -1, 0, 4, 2]
+    for seed in range(3):
+        order = np.random.default_rng(seed).permutation(6)
+        assert (match_goal(identity[order], valid[order], goal_identity, goal_valid) == match[order]).all()
+        goal_order = np.random.default_rng(seed + 10).permutation(6)  # new goal slot j is old slot goal_order[j]
+        regoal = match_goal(identity, valid, goal_identity[goal_order], goal_valid[goal_order])
+        assert (np.where(regoal >= 0, goal_order[np.maximum(regoal, 0)], -1) == match).all()
+
+
+# --- the oracle planner ---------------------------------------------------------------------------------------
+
+def test_the_simulator_model_predicts_the_real_step_and_restores_the_scene():
+    env = gym.make("daft/Stacking-v0", num_blocks=2, split="test", image_size=16)
+    _, info = env.reset(seed=3)
+    model = SimulatorModel(env.unwrapped)
+    before = info["objects"][:, :3].copy()
+    action = np.array([*before[0, :2], 0.3, -0.4])
+    states = torch.from_numpy(info["objects"]).double()
+    predicted = model.predict(states, None, None, torch.tensor(action)[None, None])  # (1, 1, 2, 12)
+    assert np.allclose(env.unwrapped.block_positions(), before, atol=1e-6)  # restored
+    _, _, _, _, info = env.step(action.astype(np.float32))
+    assert np.allclose(predicted[0, 0, :, :3].numpy(), info["objects"][:, :3], atol=1e-3)
+
+
+def test_the_oracle_planner_solves_a_two_block_goal():
+    env = gym.make("daft/Stacking-v0", num_blocks=2, split="train", image_size=16)
+    model = SimulatorModel(env.unwrapped)
+    agent = MPCAgent(model, ObjectPickPlace(), CEMConfig(samples=64, iterations=3), horizon=2)
+    observer = SymbolicObserver(model.attribute_names)
+    seed = episode_seed(0, 2, 1)
+    obs, info = env.reset(seed=seed)
+    agent.reset(seed)
+    done = False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(agent.act(observer.observe(obs, info)).action)
+        done = terminated or truncated
+    assert info["is_success"], info["goal_distance"]
+
+
+# --- the command ----------------------------------------------------------------------------------------------
+
+def run(args, capsys):
+    code = main(["stacking", *map(str, args)])
+    return code, capsys.readouterr()
+
+
+QUICK = ["--blocks", 2, "--episodes", 2, "--samples", 16, "--iterations", 2]
+
+
+def test_same_seed_same_results_and_a_resumed_run_equals_an_uninterrupted_one(tmp_path, capsys):
+    model = untrained_checkpoint(tmp_path / "wm.ckpt", ("x", "y", "z", "colour", "mass"))
+    args = ["--model", "random", "scripted", "nochange", model, *QUICK]
+    assert run([*args, "--out", tmp_path / "a"], capsys)[0] == 0
+    assert run([*args, "--out", tmp_path / "b", "--workers", 2], capsys)[0] == 0
+    a = json.loads((tmp_path / "a" / "results.json").read_text())
+    b = json.loads((tmp_path / "b" / "results.json").read_text())
+    assert without_timing(a) == without_timing(b)
+    assert {r["model"] for r in a["rows"]} == {"random", "scripted", "nochange", str(model)}
+    row = a["rows"][-1]
+    assert row["episodes"] == 2 and 0 <= row["ci_low"] <= row["success_rate"] <= row["ci_high"] <= 1
+    assert (tmp_path / "a" / "success_vs_blocks.png").stat().st_size > 0
+    # a kill after some episodes: remove the results and half of the episode files, then run again
+    episodes = sorted((tmp_path / "a" / "episodes").rglob("*.json"))
+    for path in episodes[::2]:
+        path.unlink()
+    (tmp_path / "a" / "results.json").unlink()
+    code, out = run([*args, "--out", tmp_path / "a"], capsys)
+    assert code == 0
+    assert without_timing(json.loads((tmp_path / "a" / "results.json").read_text())) == without_timing(a)
+    assert "| scripted | 2 |" in out.out
+
+
+def test_a_recording_holds_the_views_of_every_step(tmp_path, capsys):
+    from rerun.chunk import RrdReader
+
+    rrd = tmp_path / "plans.rrd"
+    code, out = run(["--model", "nochange", "--blocks", 2, "--episodes", 1, "--samples", 8, "--iterations", 1,
+                     "--out", tmp_path / "out", "--rerun", rrd], capsys)
+    assert code == 0, out.err
+    paths = set()
+    for chunk in RrdReader(str(rrd)).stream():
+        paths.add(str(chunk.entity_path))
+    base = "/nochange/seed0/blocks2/episode0"
+    for view in ("frame/image", "frame/masks", "goal", "top/blocks", "top/goal", "top/action", "top/elite_places",
+                 "cem/best_cost", "cost/goal_distance", "top/predicted_landing"):
+        assert f"{base}/{view}" in paths, sorted(paths)
+
+
+def bad_inputs(tmp_path: Path) -> dict[str, list]:
+    corrupt = tmp_path / "corrupt.ckpt"
+    corrupt.write_bytes(b"PK\x03\x04 not a checkpoint")
+    perception = tmp_path / "perception.ckpt"
+    torch.save({"model_class": "perception.autoencoder.SlotAttentionAutoEncoder", "state_dict": {}}, perception)
+    no_xyz = untrained_checkpoint(tmp_path / "no_xyz.ckpt", ("colour", "mass"))
+    return {
+        "no blocks": ["--model", "random", "--blocks", 0],
+        "too many blocks": ["--model", "random", "--blocks", 9],
+        "unknown model": ["--model", "randum"],
+        "missing checkpoint": ["--model", tmp_path / "missing.ckpt"],
+        "corrupt checkpoint": ["--model", corrupt],
+        "perception checkpoint as model": ["--model", perception],
+        "model without x, y, z": ["--model", no_xyz],
+        "pixel mode without perception": ["--model", "nochange", "--mode", "pixel"],
+        "no episodes": ["--model", "random", "--episodes", 0],
+    }
+
+
+def test_bad_inputs_get_one_line_errors_and_write_nothing(tmp_path, capsys):
+    for name, args in bad_inputs(tmp_path).items():
+        out = tmp_path / f"out_{name.replace(' ', '_')}"
+        code, printed = run([*args, "--out", out], capsys)
+        lines = printed.err.strip().splitlines()
+        assert code == 2 and len(lines) == 1 and lines[0].startswith("daft-control: error: "), (name, printed.err)
+        assert "Traceback" not in printed.err
+        assert not out.exists(), name
+
+
+def test_an_existing_out_with_other_settings_is_refused_unless_overwrite(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert run(["--model", "random", "--blocks", 2, "--episodes", 1, "--out", out], capsys)[0] == 0
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    code, printed = run(["--model", "random", "--blocks", 2, "--episodes", 1, "--seed", 5, "--out", out], capsys)
+    assert code == 2 and "other settings" in printed.err and len(printed.err.strip().splitlines()) == 1
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+    assert run(["--model", "random", "--blocks", 2, "--episodes", 1, "--seed", 5, "--out", out, "--overwrite"],
+               capsys)[0] == 0
+    assert json.loads((out / "results.json").read_text())["settings"]["seeds"] == [5]
+
+
+def test_outputs_never_replace_an_input(tmp_path, capsys):
+    model = untrained_checkpoint(tmp_path / "wm.ckpt", ("x", "y", "z"))
+    before = model.read_bytes()
+    code, printed = run(["--model", model, *QUICK, "--out", tmp_path / "out", "--rerun", model], capsys)
+    assert code == 2 and "inputs" in printed.err
+    assert model.read_bytes() == before
+
+
+def test_the_shipped_demo_model_is_small_loads_and_plans():
+    assert DEMO_MODEL.stat().st_size < 5e6  # made by `make demo-models`
+    planner = WorldModelPlanner.load(DEMO_MODEL)
+    assert {"x", "y", "z"} <= set(planner.attribute_names)
+    states = torch.zeros(3, len(planner.attribute_names))
+    predicted = planner.predict(states, torch.zeros(3, dtype=torch.long), torch.ones(3, dtype=torch.bool),
+                                torch.zeros(5, 2, 4))
+    assert predicted.shape == (5, 2, 3, len(planner.attribute_names)) and torch.isfinite(predicted).all()
