@@ -1,10 +1,8 @@
-"""``daft-control``: the pixel-based stacking benchmark, success rate against the number of blocks.
+"""``daft-control``: the stacking benchmark, success rate against the number of blocks.
 
     daft-control stacking --preset quick --out outputs/control/quick
     daft-control stacking --model random scripted oracle nochange MODEL.ckpt --blocks 2 4 6 8 --episodes 20 \\
         --seed 0 1 2 --split test --out outputs/control/paper
-    daft-control stacking --model MODEL.ckpt --mode pixel --perception SA.ckpt --readout-data TRAIN.h5 \\
-        --blocks 2 4 --episodes 10 --out outputs/control/pixel
 
 A model is ``random``, ``scripted`` (the goal-aware planner on the true state), ``oracle`` (CEM with the simulator
 as the model), ``nochange`` (CEM with a model that predicts nothing moves) or a ``daft-worldmodel fit`` checkpoint
@@ -59,11 +57,8 @@ def _parser() -> argparse.ArgumentParser:
     st.add_argument("--episodes", type=int, default=None, help="episodes per model, block count and seed (default 20)")
     st.add_argument("--seed", type=int, nargs="+", default=None, help="evaluation seeds; each gives its own goals")
     st.add_argument("--split", choices=("train", "test"), default="test", help="block masses (default test: unseen)")
-    st.add_argument("--mode", choices=("symbolic", "pixel"), default="symbolic",
-                    help="what the world models see: the simulator's attributes, or slots of the camera images")
-    st.add_argument("--perception", type=Path, default=None, help="pixel mode: a `daft-perception fit` checkpoint")
-    st.add_argument("--readout-data", type=Path, default=None,
-                    help="pixel mode: a stacking dataset whose frames fit the slot -> attribute read-out")
+    st.add_argument("--mode", choices=("symbolic",), default="symbolic",
+                    help="what the world models see: the simulator's attributes (pixel mode is not built yet)")
     st.add_argument("--samples", type=int, default=None, help="CEM population per iteration (default 200)")
     st.add_argument("--oracle-samples", type=int, default=None,
                     help="the oracle's population (default 96: each candidate is a physics simulation)")
@@ -102,8 +97,7 @@ def _check_model(name: str) -> None:
     except Exception as error:  # a corrupt file raises any of several unpickling errors
         raise UserError(f"cannot read checkpoint {name} ({type(error).__name__}): is the file complete?") from None
     if isinstance(checkpoint, dict) and "model_class" in checkpoint:
-        raise UserError(f"{name} is a daft-perception checkpoint: pass it as --perception with --mode pixel, and a "
-                        f"world model as --model")
+        raise UserError(f"{name} is a daft-perception checkpoint; --model takes a `daft-worldmodel fit` checkpoint")
     WorldModelPlanner.load(path)
 
 
@@ -119,28 +113,16 @@ def settings_from(args: argparse.Namespace) -> BenchmarkSettings:
         raise UserError(f"--episodes must be >= 1, got {value['episodes']}")
     if args.workers < 1 or (args.threads is not None and args.threads < 1):
         raise UserError("--workers and --threads must be >= 1")
-    if args.mode == "pixel" and (args.perception is None or args.readout_data is None):
-        raise UserError("--mode pixel needs --perception (a `daft-perception fit` checkpoint) and --readout-data "
-                        "(a stacking dataset, e.g. the one the perception model was trained on)")
-    if args.mode == "symbolic" and (args.perception or args.readout_data):
-        raise UserError("--perception and --readout-data are read in --mode pixel only")
     for name in value["model"]:
         _check_model(name)
-    extra = [p for p in (args.perception, args.readout_data) if p is not None]
-    missing = [p for p in extra if not p.is_file()]
-    if missing:
-        raise UserError(f"no such file: {missing[0]}")
-    inputs = [Path(m) for m in value["model"] if m not in NAMED_MODELS] + extra
+    inputs = [Path(m) for m in value["model"] if m not in NAMED_MODELS]
     try:
         settings = BenchmarkSettings(
             models=tuple(dict.fromkeys(value["model"])), blocks=tuple(dict.fromkeys(value["blocks"])),
             episodes=value["episodes"], split=args.split, mode=args.mode, seeds=tuple(dict.fromkeys(value["seed"])),
             samples=value["samples"], oracle_samples=value["oracle_samples"], iterations=value["iterations"],
             horizon=args.horizon, elite_frac=args.elite_frac, mppi_temperature=args.mppi_temperature,
-            action_space=args.action_space,
-            perception=None if args.perception is None else str(args.perception),
-            readout_data=None if args.readout_data is None else str(args.readout_data),
-            fingerprints={str(p): _fingerprint(p) for p in inputs})
+            action_space=args.action_space, fingerprints={str(p): _fingerprint(p) for p in inputs})
         for model in settings.models:
             settings.cem_config(model)
     except ValueError as error:

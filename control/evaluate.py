@@ -51,8 +51,6 @@ class BenchmarkSettings:
     mppi_temperature: float | None = None
     action_space: str = "object"
     image_size: int = 64
-    perception: str | None = None
-    readout_data: str | None = None
     fingerprints: dict[str, str] = field(default_factory=dict)  # checkpoint path -> sha256, so a retrained one differs
 
     def cem_config(self, model: str) -> CEMConfig:
@@ -86,23 +84,13 @@ class Runner:
     def __init__(self, settings: BenchmarkSettings, recorder: Any = None) -> None:
         self.settings, self.recorder = settings, recorder
         self._checkpoints: dict[str, WorldModelPlanner] = {}
-        self._pixel = None
-
-    def observer(self, attribute_names: tuple[str, ...]):
-        if self.settings.mode == "symbolic":
-            return SymbolicObserver(attribute_names)
-        if self._pixel is None:
-            from control.pixel import PixelObserver
-
-            self._pixel = PixelObserver.from_settings(self.settings)
-        return self._pixel.for_attributes(attribute_names)
 
     def agent_and_observer(self, model: str, env) -> tuple[Any, Any]:
         if model == "random":
             return RandomAgent(), SymbolicObserver(("x", "y", "z"))
         if model == "scripted":
             return ScriptedAgent(), SymbolicObserver(("x", "y", "z"))
-        if model == "oracle":  # the simulator plans on its own true state, in either mode
+        if model == "oracle":  # the simulator plans on its own true state
             planning = SimulatorModel(env.unwrapped)
             return self._mpc(model, planning), SymbolicObserver(planning.attribute_names)
         if model == "nochange":
@@ -111,7 +99,7 @@ class Runner:
             if model not in self._checkpoints:
                 self._checkpoints[model] = WorldModelPlanner.load(model)
             planning = self._checkpoints[model]
-        return self._mpc(model, planning), self.observer(planning.attribute_names)
+        return self._mpc(model, planning), SymbolicObserver(planning.attribute_names)
 
     def _mpc(self, model: str, planning) -> MPCAgent:
         s = self.settings

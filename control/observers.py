@@ -1,8 +1,8 @@
 """Observers: what the agent knows of the scene at each real step, in the layout its planning model reads.
 
 ``SymbolicObserver`` reads the simulator's attributes (``info["objects"]``) and takes each block's goal from
-``info["goal_positions"]`` by identity (block i is block i). The pixel observer (``control.pixel``) reads the
-same from the camera and goal images through a perception checkpoint.
+``info["goal_positions"]`` by identity (block i is block i). ``Observation`` is also the shape a pixel observer
+will fill from the camera and goal images (slots as objects, goals matched by ``goals.match_goal``).
 """
 
 from __future__ import annotations

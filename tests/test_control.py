@@ -203,7 +203,6 @@ def bad_inputs(tmp_path: Path) -> dict[str, list]:
         "corrupt checkpoint": ["--model", corrupt],
         "perception checkpoint as model": ["--model", perception],
         "model without x, y, z": ["--model", no_xyz],
-        "pixel mode without perception": ["--model", "nochange", "--mode", "pixel"],
         "no episodes": ["--model", "random", "--episodes", 0],
     }
 
