@@ -56,6 +56,9 @@ class MPCAgent:
         self._previous = None
 
     def act(self, ob: Observation) -> Decision:
+        if not ob.valid.any():  # perception found no object: nothing to plan over, so explore
+            action = torch.rand(4, generator=self._generator, dtype=torch.float64) * 2 - 1
+            return Decision(action.numpy().astype(np.float32))
         states = torch.from_numpy(ob.states)
         classes, valid = torch.from_numpy(ob.classes), torch.from_numpy(ob.valid)
         positions = torch.from_numpy(ob.positions)

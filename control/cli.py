@@ -3,10 +3,13 @@
     daft-control stacking --preset quick --out outputs/control/quick
     daft-control stacking --model random scripted oracle nochange MODEL.ckpt --blocks 2 4 6 8 --episodes 20 \\
         --seed 0 1 2 --split test --out outputs/control/paper
+    daft-control stacking --model nochange MODEL.ckpt --mode pixel --perception SA.ckpt --readout-data TRAIN.h5 \\
+        --blocks 2 4 --episodes 10 --out outputs/control/pixel
 
 A model is ``random``, ``scripted`` (the goal-aware planner on the true state), ``oracle`` (CEM with the simulator
 as the model), ``nochange`` (CEM with a model that predicts nothing moves) or a ``daft-worldmodel fit`` checkpoint
-(CEM with that model). Rerunning the same command after a kill continues from the finished episodes.
+(CEM with that model). Rerunning the same command after a kill continues from the finished episodes; a run with
+more models, blocks, seeds or episodes and the same planner settings reuses the episodes already in ``--out``.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from control.evaluate import NAMED_MODELS, BenchmarkSettings, pending_jobs, run_jobs, write_json
+from control.evaluate import NAMED_MODELS, RUN_LIST, BenchmarkSettings, pending_jobs, run_jobs, write_json
 from control.models import WorldModelPlanner
 from control.results import plot, summarise, table
 
@@ -57,8 +60,13 @@ def _parser() -> argparse.ArgumentParser:
     st.add_argument("--episodes", type=int, default=None, help="episodes per model, block count and seed (default 20)")
     st.add_argument("--seed", type=int, nargs="+", default=None, help="evaluation seeds; each gives its own goals")
     st.add_argument("--split", choices=("train", "test"), default="test", help="block masses (default test: unseen)")
-    st.add_argument("--mode", choices=("symbolic",), default="symbolic",
-                    help="what the world models see: the simulator's attributes (pixel mode is not built yet)")
+    st.add_argument("--mode", choices=("symbolic", "pixel"), default="symbolic",
+                    help="what the world models and nochange see: the simulator's attributes, or the slots of the "
+                         "camera and goal images (random, scripted and oracle read the simulator in both)")
+    st.add_argument("--perception", type=Path, default=None, help="pixel mode: a `daft-perception fit` checkpoint")
+    st.add_argument("--readout-data", type=Path, default=None,
+                    help="pixel mode: a stacking trajectory file (e.g. the perception training file) on which the "
+                         "slot -> attribute read-out is fitted")
     st.add_argument("--samples", type=int, default=None, help="CEM population per iteration (default 200)")
     st.add_argument("--oracle-samples", type=int, default=None,
                     help="the oracle's population (default 96: each candidate is a physics simulation)")
@@ -97,8 +105,31 @@ def _check_model(name: str) -> None:
     except Exception as error:  # a corrupt file raises any of several unpickling errors
         raise UserError(f"cannot read checkpoint {name} ({type(error).__name__}): is the file complete?") from None
     if isinstance(checkpoint, dict) and "model_class" in checkpoint:
-        raise UserError(f"{name} is a daft-perception checkpoint; --model takes a `daft-worldmodel fit` checkpoint")
+        raise UserError(f"{name} is a daft-perception checkpoint: pass it as --perception with --mode pixel, and a "
+                        f"world model as --model")
     WorldModelPlanner.load(path)
+
+
+def _check_pixel_inputs(args: argparse.Namespace) -> list[Path]:
+    """The pixel mode's input files, checked; none in symbolic mode."""
+    given = [p for p in (args.perception, args.readout_data) if p is not None]
+    if args.mode == "symbolic":
+        if given:
+            raise UserError("--perception and --readout-data are read in --mode pixel only")
+        return []
+    if len(given) < 2:
+        raise UserError("--mode pixel needs --perception (a `daft-perception fit` checkpoint) and --readout-data (a "
+                        "stacking trajectory file with ground truth, e.g. the one the perception model trained on)")
+    missing = [p for p in given if not p.is_file()]
+    if missing:
+        raise UserError(f"no such file: {missing[0]}")
+    from control.pixel import load_perception
+
+    try:
+        load_perception(args.perception)
+    except (ValueError, FileNotFoundError, TypeError) as error:
+        raise UserError(f"--perception: {error}") from None
+    return given
 
 
 def settings_from(args: argparse.Namespace) -> BenchmarkSettings:
@@ -115,14 +146,17 @@ def settings_from(args: argparse.Namespace) -> BenchmarkSettings:
         raise UserError("--workers and --threads must be >= 1")
     for name in value["model"]:
         _check_model(name)
-    inputs = [Path(m) for m in value["model"] if m not in NAMED_MODELS]
+    inputs = [Path(m) for m in value["model"] if m not in NAMED_MODELS] + _check_pixel_inputs(args)
     try:
         settings = BenchmarkSettings(
             models=tuple(dict.fromkeys(value["model"])), blocks=tuple(dict.fromkeys(value["blocks"])),
             episodes=value["episodes"], split=args.split, mode=args.mode, seeds=tuple(dict.fromkeys(value["seed"])),
             samples=value["samples"], oracle_samples=value["oracle_samples"], iterations=value["iterations"],
             horizon=args.horizon, elite_frac=args.elite_frac, mppi_temperature=args.mppi_temperature,
-            action_space=args.action_space, fingerprints={str(p): _fingerprint(p) for p in inputs})
+            action_space=args.action_space,
+            perception=None if args.perception is None else f"{args.perception}#{_fingerprint(args.perception)}",
+            readout_data=None if args.readout_data is None else f"{args.readout_data}#{_fingerprint(args.readout_data)}",
+            fingerprints={m: _fingerprint(Path(m)) for m in value["model"] if m not in NAMED_MODELS})
         for model in settings.models:
             settings.cem_config(model)
     except ValueError as error:
@@ -147,16 +181,32 @@ def _claim_out(out: Path, settings: BenchmarkSettings, overwrite: bool):
     recorded = out / "settings.json"
     if recorded.is_file():
         try:
-            previous = json.loads(recorded.read_text())
-        except json.JSONDecodeError:
+            previous = {k: v for k, v in json.loads(recorded.read_text()).items() if k not in RUN_LIST}
+        except (json.JSONDecodeError, AttributeError):
             previous = None
-        if previous != settings.to_json():
+        if previous != settings.how():
             if not overwrite:
-                raise UserError(f"{out} holds a run with other settings; choose another --out, or --overwrite to "
-                                f"replace it")
+                changed = sorted(k for k in settings.how() if (previous or {}).get(k) != settings.how()[k])
+                raise UserError(f"{out} holds episodes planned with other settings ({', '.join(changed)}); choose "
+                                f"another --out, or --overwrite to replace them")
             shutil.rmtree(out / "episodes", ignore_errors=True)
+            (out / "readout.npz").unlink(missing_ok=True)
     write_json(recorded, settings.to_json())
     return lock
+
+
+def _readout(settings: BenchmarkSettings, out: Path) -> Path | None:
+    """Pixel mode: the slot read-out, fitted once per run directory (``DIR/readout.npz``)."""
+    if settings.mode != "pixel":
+        return None
+    path = out / "readout.npz"
+    if not path.is_file():
+        from control.pixel import SlotReadout, load_perception
+
+        model, resize = load_perception(settings.perception_path)
+        print(f"fitting the slot read-out on {settings.readout_path} ...", flush=True)
+        SlotReadout.fit(model, settings.readout_path, resize).save(path)
+    return path
 
 
 def stacking(args: argparse.Namespace) -> None:
@@ -164,6 +214,7 @@ def stacking(args: argparse.Namespace) -> None:
     lock = _claim_out(args.out, settings, args.overwrite)
     try:
         records, jobs = pending_jobs(settings, args.out)
+        readout = _readout(settings, args.out)
         recorder = None
         if args.rerun is not None:
             from control.recording import EpisodeRecorder
@@ -172,14 +223,21 @@ def stacking(args: argparse.Namespace) -> None:
         threads = args.threads or max(1, torch.get_num_threads() // args.workers)
         bar = tqdm(total=len(records) + len(jobs), initial=len(records), unit="episode", desc="stacking",
                    dynamic_ncols=True)
-        for record in run_jobs(settings, jobs, args.out, args.workers, threads, recorder):
+        for record in run_jobs(settings, jobs, args.out, args.workers, threads, recorder, readout):
             records.append(record)
-            mine = [r["success"] for r in records if r["model"] == record["model"]]
+            mine = [r["success"] for r in records if (r["model"], r["blocks"]) == (record["model"], record["blocks"])]
             bar.set_postfix_str(f"{record['model'][-24:]} {record['blocks']} blocks: success {sum(mine)}/{len(mine)}")
             bar.update()
         bar.close()
         rows = summarise(records, settings)
-        write_json(args.out / "results.json", {"settings": settings.to_json(), "rows": rows})
+        results = {"settings": settings.to_json(), "rows": rows}
+        if readout is not None:
+            from control.pixel import SlotReadout
+
+            fitted = SlotReadout.load(readout)
+            results["readout"] = {"position_error": fitted.position_error, "frames": fitted.frames}
+            print(f"slot read-out: position error {fitted.position_error:.2f} block widths on held-out frames")
+        write_json(args.out / "results.json", results)
         plot(rows, args.out / "success_vs_blocks.png",
              f"stacking, {settings.split} split, {settings.mode} mode, {len(settings.seeds)} seed(s)")
         print(table(rows))

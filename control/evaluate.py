@@ -2,7 +2,8 @@
 
 Episode ``i`` with ``m`` blocks resets the scene with a seed drawn from ``(seed, m, i)`` alone, so every model
 meets the same goals, and the planner's own randomness comes from the same triple. Each finished episode is
-written to ``DIR/episodes/`` (a temporary name, then a rename), so a rerun after a kill skips it; the results
+written to ``DIR/episodes/`` (a temporary name, then a rename), so a rerun after a kill skips it, and so does a
+later run that asks for more models, block counts, seeds or episodes with the same planner settings; the results
 are computed from those files only, and equal those of an uninterrupted run (up to the timing fields).
 """
 
@@ -30,6 +31,7 @@ from control.observers import SymbolicObserver
 from data.envs.stacking_goals import goal_errors
 
 REFERENCE_MODELS = ("random", "scripted")  # policies that read the simulator, no planning model
+RUN_LIST = ("models", "blocks", "episodes", "seeds", "fingerprints")
 NAMED_MODELS = (*REFERENCE_MODELS, "oracle", "nochange")
 
 
@@ -50,8 +52,10 @@ class BenchmarkSettings:
     elite_frac: float = 0.1
     mppi_temperature: float | None = None
     action_space: str = "object"
+    perception: str | None = None  # pixel mode: the perception checkpoint, as PATH#FINGERPRINT
+    readout_data: str | None = None  # pixel mode: the file the slot read-out is fitted on, as PATH#FINGERPRINT
     image_size: int = 64
-    fingerprints: dict[str, str] = field(default_factory=dict)  # checkpoint path -> sha256, so a retrained one differs
+    fingerprints: dict[str, str] = field(default_factory=dict)  # checkpoint -> sha256 prefix: a retrained one differs
 
     def cem_config(self, model: str) -> CEMConfig:
         samples = self.oracle_samples if model == "oracle" else self.samples
@@ -61,45 +65,72 @@ class BenchmarkSettings:
     def to_json(self) -> dict[str, Any]:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in self.__dict__.items()}
 
+    @property
+    def perception_path(self) -> str:
+        return self.perception.rpartition("#")[0]
+
+    @property
+    def readout_path(self) -> str:
+        return self.readout_data.rpartition("#")[0]
+
+    def how(self) -> dict[str, Any]:
+        """The settings that decide an episode's outcome; what to run (models, blocks, seeds, episodes) is not
+        among them, so a later run may add to a directory's episodes."""
+        return {k: v for k, v in self.to_json().items() if k not in RUN_LIST}
+
 
 def episode_seed(seed: int, blocks: int, index: int) -> int:
     return int(np.random.SeedSequence([seed, blocks, index]).generate_state(1)[0])
 
 
-def model_key(model: str) -> str:
-    """A file-name-safe name of a model: its own for the named ones, the checkpoint's stem and parent otherwise."""
+def model_key(model: str, fingerprint: str | None = None) -> str:
+    """A file-name-safe name of a model: its own for the named ones; for a checkpoint, its parent and stem (and
+    the fingerprint of its contents, so that episodes of a retrained checkpoint are never mistaken for its own)."""
     if model in NAMED_MODELS:
         return model
     path = Path(model)
-    return "-".join(p for p in (path.parent.name, path.stem) if p).replace(" ", "_")
+    return "-".join(p for p in (path.parent.name, path.stem, fingerprint) if p).replace(" ", "_")
 
 
-def episode_path(out: Path, model: str, seed: int, blocks: int, index: int) -> Path:
-    return out / "episodes" / model_key(model) / f"seed{seed}_blocks{blocks}_episode{index:03d}.json"
+def episode_path(out: Path, settings: BenchmarkSettings, model: str, seed: int, blocks: int, index: int) -> Path:
+    key = model_key(model, settings.fingerprints.get(model))
+    return out / "episodes" / key / f"seed{seed}_blocks{blocks}_episode{index:03d}.json"
 
 
 class Runner:
     """Builds an agent and observer per model (once per process) and runs episodes with them."""
 
-    def __init__(self, settings: BenchmarkSettings, recorder: Any = None) -> None:
-        self.settings, self.recorder = settings, recorder
+    def __init__(self, settings: BenchmarkSettings, recorder: Any = None, readout: Path | None = None) -> None:
+        self.settings, self.recorder, self.readout = settings, recorder, readout
         self._checkpoints: dict[str, WorldModelPlanner] = {}
+        self._perception = None
+
+    def observer(self, attribute_names: tuple[str, ...]):
+        """What a world model or ``nochange`` sees: the simulator's attributes, or the read-out of the slots."""
+        if self.settings.mode == "symbolic":
+            return SymbolicObserver(attribute_names)
+        from control.pixel import PixelObserver, SlotReadout, load_perception
+
+        if self._perception is None:
+            self._perception = (*load_perception(self.settings.perception_path), SlotReadout.load(self.readout))
+        model, resize, readout = self._perception
+        return PixelObserver(model, readout, resize, attribute_names)
 
     def agent_and_observer(self, model: str, env) -> tuple[Any, Any]:
         if model == "random":
             return RandomAgent(), SymbolicObserver(("x", "y", "z"))
         if model == "scripted":
             return ScriptedAgent(), SymbolicObserver(("x", "y", "z"))
-        if model == "oracle":  # the simulator plans on its own true state
+        if model == "oracle":  # the simulator plans on its own true state, in either mode
             planning = SimulatorModel(env.unwrapped)
-            return self._mpc(model, planning), SymbolicObserver(planning.attribute_names)
+            return self._mpc(model, planning), self.observer(planning.attribute_names)
         if model == "nochange":
             planning = NoChangeModel()
         else:
             if model not in self._checkpoints:
                 self._checkpoints[model] = WorldModelPlanner.load(model)
             planning = self._checkpoints[model]
-        return self._mpc(model, planning), SymbolicObserver(planning.attribute_names)
+        return self._mpc(model, planning), self.observer(planning.attribute_names)
 
     def _mpc(self, model: str, planning) -> MPCAgent:
         s = self.settings
@@ -159,16 +190,16 @@ def write_json(path: Path, payload: dict[str, Any]) -> None:
 _WORKER: Runner | None = None
 
 
-def _init_worker(settings: BenchmarkSettings, threads: int) -> None:
+def _init_worker(settings: BenchmarkSettings, threads: int, readout: Path | None) -> None:
     global _WORKER
     torch.set_num_threads(threads)
-    _WORKER = Runner(settings)
+    _WORKER = Runner(settings, readout=readout)
 
 
 def _run_one(job: tuple[str, int, int, int, str]) -> dict[str, Any]:
     model, seed, blocks, index, out = job
     record = _WORKER.run_episode(model, seed, blocks, index)
-    write_json(episode_path(Path(out), model, seed, blocks, index), record)
+    write_json(episode_path(Path(out), _WORKER.settings, model, seed, blocks, index), record)
     return record
 
 
@@ -179,7 +210,7 @@ def pending_jobs(settings: BenchmarkSettings, out: Path) -> tuple[list[dict], li
         for blocks in settings.blocks:
             for seed in settings.seeds:
                 for index in range(settings.episodes):
-                    path = episode_path(out, model, seed, blocks, index)
+                    path = episode_path(out, settings, model, seed, blocks, index)
                     if path.is_file():
                         done.append(json.loads(path.read_text()))
                     else:
@@ -188,16 +219,16 @@ def pending_jobs(settings: BenchmarkSettings, out: Path) -> tuple[list[dict], li
 
 
 def run_jobs(settings: BenchmarkSettings, jobs: list, out: Path, workers: int, threads: int,
-             recorder: Any = None) -> Iterator[dict[str, Any]]:
+             recorder: Any = None, readout: Path | None = None) -> Iterator[dict[str, Any]]:
     """Run the jobs, yielding each finished episode's record (in completion order)."""
     if workers <= 1 or recorder is not None:  # a recording is one stream: episodes run in this process
         torch.set_num_threads(threads)
-        runner = Runner(settings, recorder)
+        runner = Runner(settings, recorder, readout)
         for model, seed, blocks, index, _ in jobs:
             record = runner.run_episode(model, seed, blocks, index)
-            write_json(episode_path(out, model, seed, blocks, index), record)
+            write_json(episode_path(out, settings, model, seed, blocks, index), record)
             yield record
         return
-    with mp.get_context("spawn").Pool(workers, _init_worker, (settings, threads)) as pool:
+    with mp.get_context("spawn").Pool(workers, _init_worker, (settings, threads, readout)) as pool:
         yield from pool.imap_unordered(_run_one, jobs)
 

@@ -41,7 +41,7 @@ def summarise(records: list[dict[str, Any]], settings: BenchmarkSettings) -> lis
             steps = [s for r in eps for s in r["step_log"]]
             rows.append({
                 "model": model, "blocks": blocks, "split": settings.split,
-                "mode": "symbolic" if model in (*REFERENCE_MODELS, "oracle") else settings.mode,
+                "mode": settings.mode,
                 "episodes": len(eps), "successes": successes, "success_rate": successes / max(len(eps), 1),
                 "ci_low": low, "ci_high": high,
                 "success_per_seed": [_mean(r["success"] for r in eps if r["eval_seed"] == seed)

@@ -204,6 +204,9 @@ def bad_inputs(tmp_path: Path) -> dict[str, list]:
         "perception checkpoint as model": ["--model", perception],
         "model without x, y, z": ["--model", no_xyz],
         "no episodes": ["--model", "random", "--episodes", 0],
+        "pixel mode without perception": ["--model", "nochange", "--mode", "pixel"],
+        "a world model as perception": ["--model", "nochange", "--mode", "pixel", "--perception", no_xyz,
+                                        "--readout-data", corrupt],
     }
 
 
@@ -221,12 +224,23 @@ def test_an_existing_out_with_other_settings_is_refused_unless_overwrite(tmp_pat
     out = tmp_path / "out"
     assert run(["--model", "random", "--blocks", 2, "--episodes", 1, "--out", out], capsys)[0] == 0
     before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
-    code, printed = run(["--model", "random", "--blocks", 2, "--episodes", 1, "--seed", 5, "--out", out], capsys)
-    assert code == 2 and "other settings" in printed.err and len(printed.err.strip().splitlines()) == 1
+    code, printed = run(["--model", "random", "--blocks", 2, "--episodes", 1, "--split", "train", "--out", out], capsys)
+    assert code == 2 and "other settings (split)" in printed.err and len(printed.err.strip().splitlines()) == 1
     assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
-    assert run(["--model", "random", "--blocks", 2, "--episodes", 1, "--seed", 5, "--out", out, "--overwrite"],
+    assert run(["--model", "random", "--blocks", 2, "--episodes", 1, "--split", "train", "--out", out, "--overwrite"],
                capsys)[0] == 0
-    assert json.loads((out / "results.json").read_text())["settings"]["seeds"] == [5]
+    assert json.loads((out / "results.json").read_text())["settings"]["split"] == "train"
+
+
+def test_a_later_run_adds_to_the_episodes_already_there(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert run(["--model", "scripted", "--blocks", 2, "--episodes", 1, "--out", out], capsys)[0] == 0
+    first = (out / "episodes" / "scripted" / "seed0_blocks2_episode000.json").read_bytes()
+    assert run(["--model", "scripted", "random", "--blocks", 2, "3", "--episodes", 2, "--out", out], capsys)[0] == 0
+    assert (out / "episodes" / "scripted" / "seed0_blocks2_episode000.json").read_bytes() == first  # reused
+    rows = json.loads((out / "results.json").read_text())["rows"]
+    assert [(r["model"], r["blocks"], r["episodes"]) for r in rows] == [
+        ("scripted", 2, 2), ("scripted", 3, 2), ("random", 2, 2), ("random", 3, 2)]
 
 
 def test_outputs_never_replace_an_input(tmp_path, capsys):
@@ -245,3 +259,30 @@ def test_the_shipped_demo_model_is_small_loads_and_plans():
     predicted = planner.predict(states, torch.zeros(3, dtype=torch.long), torch.ones(3, dtype=torch.bool),
                                 torch.zeros(5, 2, 4))
     assert predicted.shape == (5, 2, 3, len(planner.attribute_names)) and torch.isfinite(predicted).all()
+
+
+def test_pixel_mode_runs_end_to_end_on_a_tiny_perception_model(tmp_path, capsys):
+    from test_perception_data import tiny_fit
+
+    from data.datasets.generate import GenerationSettings, generate_dataset
+
+    frames = tmp_path / "stacking.h5"
+    generate_dataset(GenerationSettings("daft/Stacking-v0", {"num_blocks": 2, "image_size": 16, "max_steps": 4}, 4, 4, 0),
+                     frames)
+    model = {"class_path": "perception.SlotAttentionAutoEncoder",
+             "init_args": {"resolution": [16, 16], "num_slots": 3, "slot_dim": 16, "slot_mlp_dim": 32,
+                           "feature_dim": 16, "encoder_channels": [16, 16], "encoder_kernel": 3,
+                           "decoder_channels": [16], "decoder_kernel": 3, "warmup_steps": 5, "num_classes": 2,
+                           "classifier_hidden": 16}}
+    tiny_fit(tmp_path, model, "--data.train_path", str(frames), "--data.test_path", str(frames))
+    perception = tmp_path / "ckpt" / "last.ckpt"
+    world = untrained_checkpoint(tmp_path / "wm.ckpt", ("x", "y", "z", "colour"))
+    out = tmp_path / "pixel"
+    code, printed = run(["--model", "nochange", world, "--mode", "pixel", "--perception", perception,
+                         "--readout-data", frames, "--blocks", 2, "--episodes", 1, "--samples", 8, "--iterations", 1,
+                         "--out", out, "--rerun", tmp_path / "pixel.rrd"], capsys)
+    assert code == 0, printed.err
+    results = json.loads((out / "results.json").read_text())
+    assert {r["mode"] for r in results["rows"]} == {"pixel"} and all(r["episodes"] == 1 for r in results["rows"])
+    assert np.isfinite(results["readout"]["position_error"]) and results["readout"]["frames"] > 0
+    assert "slot read-out: position error" in printed.out
