@@ -13,8 +13,8 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/daft-control stacking --preset quick --out outputs/demo/control \
-		--rerun outputs/demo/control/plans.rrd
+	$(BIN)/daft-control stacking --preset quick --out outputs/demo/control \
+		--rerun outputs/demo/control/plans.rrd --overwrite
 
 # Rebuilds the world model that `make demo` plans with (control/checkpoints/stacking_daft.ckpt): symbolic
 # stacking data, then steps 1, 2.1 and 2.2 (about 15 minutes on 2 cores).

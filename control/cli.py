@@ -78,11 +78,13 @@ def _parser() -> argparse.ArgumentParser:
                     help="object: pick an object + place (x, y); box: the raw (pick x, y, place x, y)")
     st.add_argument("--workers", type=int, default=1, help="episodes run in parallel processes")
     st.add_argument("--threads", type=int, default=None, help="torch threads per worker (default: cores / workers)")
-    st.add_argument("--rerun", type=Path, default=None, help="write a Rerun recording of every episode (one process)")
+    st.add_argument("--rerun", type=Path, default=None,
+                    help="write a Rerun recording of every requested episode (one process; finished ones play again)")
     st.add_argument("--preset", choices=sorted(PRESETS), default=None,
                     help="quick: what `make demo` runs; paper: the full table. Flags given override it")
     st.add_argument("--out", type=Path, required=True, help="directory for results.json, the plot and the episodes")
-    st.add_argument("--overwrite", action="store_true", help="replace a run in --out made with other settings")
+    st.add_argument("--overwrite", action="store_true",
+                    help="replace the episodes in --out made with other settings, and an existing --rerun file")
     return parser
 
 
@@ -167,6 +169,8 @@ def settings_from(args: argparse.Namespace) -> BenchmarkSettings:
     for path in outputs:
         if any(path.resolve() == p.resolve() for p in inputs):
             raise UserError(f"{path} is one of the command's inputs; choose another --out or --rerun")
+    if args.rerun is not None and args.rerun.exists() and not args.overwrite:
+        raise UserError(f"{args.rerun} exists; choose another --rerun, or --overwrite to replace it")
     return settings
 
 
@@ -216,9 +220,10 @@ def stacking(args: argparse.Namespace) -> None:
         records, jobs = pending_jobs(settings, args.out)
         readout = _readout(settings, args.out)
         recorder = None
-        if args.rerun is not None:
+        if args.rerun is not None:  # a recording shows every requested episode: finished ones are played again
             from control.recording import EpisodeRecorder
 
+            records, jobs = [], pending_jobs(settings, args.out, include_done=True)[1]
             recorder = EpisodeRecorder(args.rerun, [job[:4] for job in jobs])
         threads = args.threads or max(1, torch.get_num_threads() // args.workers)
         bar = tqdm(total=len(records) + len(jobs), initial=len(records), unit="episode", desc="stacking",

@@ -203,15 +203,17 @@ def _run_one(job: tuple[str, int, int, int, str]) -> dict[str, Any]:
     return record
 
 
-def pending_jobs(settings: BenchmarkSettings, out: Path) -> tuple[list[dict], list[tuple[str, int, int, int, str]]]:
-    """The records already on disk and the (model, seed, blocks, episode, out) jobs still to run."""
+def pending_jobs(settings: BenchmarkSettings, out: Path,
+                 include_done: bool = False) -> tuple[list[dict], list[tuple[str, int, int, int, str]]]:
+    """The records already on disk and the (model, seed, blocks, episode, out) jobs still to run (all of them
+    with ``include_done``)."""
     done, todo = [], []
     for model in settings.models:
         for blocks in settings.blocks:
             for seed in settings.seeds:
                 for index in range(settings.episodes):
                     path = episode_path(out, settings, model, seed, blocks, index)
-                    if path.is_file():
+                    if path.is_file() and not include_done:
                         done.append(json.loads(path.read_text()))
                     else:
                         todo.append((model, seed, blocks, index, str(out)))
