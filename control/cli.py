@@ -1,6 +1,7 @@
 """``daft-control``: the stacking benchmark, success rate against the number of blocks.
 
     daft-control stacking --preset quick --out outputs/control/quick
+    daft-control table outputs/control/quick outputs/control/paper
     daft-control stacking --model random scripted oracle nochange MODEL.ckpt --blocks 2 4 6 8 --episodes 20 \\
         --seed 0 1 2 --split test --out outputs/control/paper
     daft-control stacking --model nochange MODEL.ckpt --mode pixel --perception SA.ckpt --readout-data TRAIN.h5 \\
@@ -83,6 +84,8 @@ def _parser() -> argparse.ArgumentParser:
     st.add_argument("--preset", choices=sorted(PRESETS), default=None,
                     help="quick: what `make demo` runs; paper: the full table. Flags given override it")
     st.add_argument("--out", type=Path, required=True, help="directory for results.json, the plot and the episodes")
+    tab = sub.add_parser("table", help="print the markdown table of one or more results.json files, rows in order")
+    tab.add_argument("results", type=Path, nargs="+", help="results.json files (or their directories)")
     st.add_argument("--overwrite", action="store_true",
                     help="replace the episodes in --out made with other settings, and an existing --rerun file")
     return parser
@@ -253,10 +256,24 @@ def stacking(args: argparse.Namespace) -> None:
         lock.close()
 
 
+def print_table(paths: list[Path]) -> None:
+    rows = []
+    for path in paths:
+        path = path / "results.json" if path.is_dir() else path
+        try:
+            rows += json.loads(path.read_text())["rows"]
+        except (OSError, json.JSONDecodeError, KeyError, TypeError) as error:
+            raise UserError(f"{path}: not a daft-control results file ({type(error).__name__})") from None
+    print(table(rows))
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
-        stacking(args)
+        if args.command == "table":
+            print_table(args.results)
+        else:
+            stacking(args)
     except (UserError, ValueError) as error:
         print(f"daft-control: error: {error}", file=sys.stderr)
         return 2

@@ -171,6 +171,9 @@ def test_same_seed_same_results_and_a_resumed_run_equals_an_uninterrupted_one(tm
     assert code == 0
     assert without_timing(json.loads((tmp_path / "a" / "results.json").read_text())) == without_timing(a)
     assert "| scripted | 2 |" in out.out
+    assert main(["table", str(tmp_path / "a"), str(tmp_path / "b" / "results.json")]) == 0
+    assert capsys.readouterr().out.count("| scripted | 2 |") == 2
+    assert main(["table", str(tmp_path / "missing")]) == 2
 
 
 def test_a_recording_holds_the_views_of_every_step(tmp_path, capsys):
