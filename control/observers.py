@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from data.envs.stacking import ATTRIBUTE_NAMES
+from data.envs.stacking_scene import COLOUR_NAMES, PALETTE
 from control.models import position_columns
 
 
@@ -27,6 +28,7 @@ class Observation:
     goal: np.ndarray  # (K, 3) each object's goal position (rows without a goal: anything)
     has_goal: np.ndarray  # (K,) bool, the object was matched to a goal block
     masks: np.ndarray | None = None  # (H, W) uint8 object ids (0 background) for the recording
+    colours: np.ndarray | None = None  # (K, 3) uint8 each object's colour as seen, for the recording
 
     def __post_init__(self) -> None:
         k = self.states.shape[0]
@@ -59,4 +61,10 @@ class SymbolicObserver:
                            positions=objects[:, self.position_columns].astype(np.float64),
                            classes=info["classes"].astype(np.int64), valid=np.ones(k, bool),
                            goal=info["goal_positions"].astype(np.float64), has_goal=np.ones(k, bool),
-                           masks=info["masks"])
+                           masks=info["masks"], colours=block_colours(objects[:, ATTRIBUTE_NAMES.index("colour")]))
+
+
+def block_colours(indices: np.ndarray) -> np.ndarray:
+    """(m,) colour indices of the stacking scene -> (m, 3) uint8 RGB."""
+    rgb = np.array([PALETTE[COLOUR_NAMES[int(i)]] for i in indices]).reshape(-1, 3)
+    return (rgb * 255).round().astype(np.uint8)

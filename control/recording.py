@@ -1,9 +1,10 @@
 """Rerun recording of benchmark episodes (``daft-control stacking --rerun PATH``), on a ``step`` timeline.
 
-Per episode: the camera frame with the object masks over it and the goal image; a top view of the table (table
-frame, block widths as the unit of the grid) with the blocks, their goals, the chosen pick and place, the last CEM
-iteration's elite place points, and where the model expected the moved block to land against where it landed;
-and the planner's best and mean elite cost over the CEM iterations of each step.
+Per episode: the camera frame with the object masks over it and the goal image; a top view of the table (block
+widths) with the blocks in the colours the agent sees (labelled with their height), their goals (squares), the
+chosen pick and place (an arrow), the last CEM iteration's elite place points (grey), and where the model expected
+the moved block to land (magenta) against where it landed (green); the planner's best cost per CEM iteration; and
+the predicted against the real goal distance after each step.
 """
 
 from __future__ import annotations
@@ -46,23 +47,29 @@ class EpisodeRecorder:
                  decision: Decision, info: dict[str, Any]) -> None:
         """Log the state the agent saw before ``step`` and the decision it took, then the outcome at ``step``."""
         base, rec = self.base(model, seed, blocks, index), self.rec
+        colours = _PALETTE[np.arange(len(ob.valid)) % len(_PALETTE)] if ob.colours is None else ob.colours
         if base not in self._started:
             self._started.add(base)
             rec.log(f"{base}/goal", rr.Image(obs["goal_image"]), static=True)
-            rec.log(f"{base}/top/goal", rr.Boxes2D(centers=self._top(ob.goal[ob.has_goal]), sizes=[[1.0, 1.0]],
-                                                   colors=_PALETTE[np.flatnonzero(ob.has_goal) % len(_PALETTE)],
-                                                   labels=[f"goal {k}" for k in np.flatnonzero(ob.has_goal)]),
+            # masks: the background transparent, each object in the colour the agent sees it in
+            rec.log(f"{base}/frame", rr.AnnotationContext(
+                [(0, "background", (0, 0, 0, 0))]
+                + [(k + 1, f"object {k}", tuple(int(c) for c in colours[k])) for k in range(len(colours))]),
+                static=True)
+            goals = np.flatnonzero(ob.has_goal)
+            rec.log(f"{base}/top/goal", rr.Boxes2D(centers=self._top(ob.goal[goals]), sizes=[[1.0, 1.0]],
+                                                   colors=colours[goals], labels=[f"goal {k}" for k in goals]),
                     static=True)
         rec.set_time("step", sequence=step - 1)
         if ob.masks is not None:
-            rec.log(f"{base}/frame/masks", rr.SegmentationImage(ob.masks, opacity=0.45, draw_order=1.0))
+            rec.log(f"{base}/frame/masks", rr.SegmentationImage(ob.masks, opacity=0.35, draw_order=1.0))
         k = np.flatnonzero(ob.valid)
-        rec.log(f"{base}/top/blocks", rr.Points2D(self._top(ob.positions[k]), radii=0.45,
-                                                  colors=_PALETTE[k % len(_PALETTE)], labels=[str(i) for i in k]))
+        rec.log(f"{base}/top/blocks", rr.Points2D(self._top(ob.positions[k]), radii=0.45, colors=colours[k],
+                                                  labels=[f"{i}: z {ob.positions[i, 2]:.1f}" for i in k]))
         a = decision.action
         rec.log(f"{base}/top/action", rr.Arrows2D(origins=self._top(a[None, :2]),
                                                   vectors=self._top(a[None, 2:]) - self._top(a[None, :2]),
-                                                  colors=[(255, 255, 255)], labels=["pick -> place"]))
+                                                  colors=[(255, 255, 255)]))
         if decision.elite_places is not None:
             rec.log(f"{base}/top/elite_places", rr.Points2D(self._top(decision.elite_places), radii=0.08,
                                                             colors=[(200, 200, 200)]))
