@@ -38,13 +38,17 @@ class SearchDistribution:
     def horizon(self) -> int:
         return self.mean.shape[0]
 
-    def sample(self, n: int, generator: torch.Generator) -> Tensor:
-        """``n`` candidates (n, H, P), continuous parts clipped to ``[low, high]``."""
+    def sample(self, n: int, generator: torch.Generator, uniform: int = 0) -> Tensor:
+        """``n`` candidates (n, H, P), continuous parts clipped to ``[low, high]``; the last ``uniform`` of them
+        draw their continuous parts uniformly within the bounds instead (exploration beyond the Gaussians)."""
         choice = torch.multinomial(self.probs, n, replacement=True, generator=generator).T  # (n, H)
         steps = torch.arange(self.horizon)
         mean, std = self.mean[steps, choice], self.std[steps, choice]  # (n, H, D)
         noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype)
         continuous = torch.clamp(mean + std * noise, self.low, self.high)
+        if uniform:
+            spread = torch.rand((uniform, *mean.shape[1:]), generator=generator, dtype=mean.dtype)
+            continuous[n - uniform:] = self.low + (self.high - self.low) * spread
         if not self.categorical:
             return continuous
         return torch.cat([choice[..., None].to(continuous.dtype), continuous], dim=-1)
@@ -90,13 +94,14 @@ class CEMConfig:
     min_prob: float = 0.02  # floor of each categorical choice, so that no object is ruled out for good
     mppi_temperature: float | None = None  # weight elites by exp(-(cost - best) / T) instead of equally
     keep_frac: float = 0.3  # share of the elites that join the next iteration's population (iCEM)
+    explore_frac: float = 0.0  # share of the population drawn uniformly within the bounds (continuous part)
 
     def __post_init__(self) -> None:
         if self.samples < 2 or self.iterations < 1:
             raise ValueError(f"CEM needs samples >= 2 and iterations >= 1, got {self.samples} and {self.iterations}")
-        if not 0 < self.elite_frac <= 1 or not 0 <= self.keep_frac <= 1:
-            raise ValueError(f"elite_frac must be in (0, 1] and keep_frac in [0, 1], got {self.elite_frac} and "
-                             f"{self.keep_frac}")
+        if not 0 < self.elite_frac <= 1 or not 0 <= self.keep_frac <= 1 or not 0 <= self.explore_frac < 1:
+            raise ValueError(f"elite_frac must be in (0, 1], keep_frac in [0, 1] and explore_frac in [0, 1), got "
+                             f"{self.elite_frac}, {self.keep_frac} and {self.explore_frac}")
         if not 0 <= self.momentum < 1 or self.min_std < 0:
             raise ValueError(f"momentum must be in [0, 1) and min_std >= 0, got {self.momentum} and {self.min_std}")
         if self.mppi_temperature is not None and not self.mppi_temperature > 0:
@@ -138,7 +143,7 @@ class CEM:
         dist, best, best_cost, history = start, None, float("inf"), []
         kept = carried  # (E', H, P) re-entered into the population, as iCEM keeps its elites
         for _ in range(cfg.iterations):
-            candidates = dist.sample(cfg.samples, generator)  # (B, H, P)
+            candidates = dist.sample(cfg.samples, generator, round(cfg.explore_frac * cfg.samples))  # (B, H, P)
             if kept is not None and len(kept):
                 candidates[-len(kept):] = kept[:cfg.samples]
             costs = cost_fn(candidates)  # (B,)

@@ -123,7 +123,7 @@ class Runner:
             return ScriptedAgent(), SymbolicObserver(("x", "y", "z"))
         if model == "oracle":  # the simulator plans on its own true state, in either mode
             planning = SimulatorModel(env.unwrapped)
-            return self._mpc(model, planning), self.observer(planning.attribute_names)
+            return self._mpc(model, planning), SymbolicObserver(planning.attribute_names)
         if model == "nochange":
             planning = NoChangeModel()
         else:
