@@ -173,6 +173,8 @@ def _step_record(decision: Decision, info: dict[str, Any]) -> dict[str, Any]:
         record["planned_cost"] = decision.planned_cost
     if decision.predicted_landing is not None and info["action_target"] >= 0:
         real = info["objects"][info["action_target"], :3]
+        record["predicted_landing"] = [round(float(v), 6) for v in decision.predicted_landing]
+        record["real_landing"] = [round(float(v), 6) for v in real]
         record["landing_error"] = float(goal_errors(decision.predicted_landing[None], real[None])[0])
     return record
 
