@@ -100,7 +100,8 @@ class SimulatorModel:
         env, model, data = self.env, self.env.model, self.env.data
         mujoco.mj_getState(model, data, self._state, _MJ_STATE)
         out = torch.empty((*actions.shape[:2], *states.shape), dtype=states.dtype)
-        actions = actions.double().numpy()
+        # float32 as the agent hands actions to the scene: contact outcomes can turn on the last bits
+        actions = actions.float().double().numpy()
         try:
             for b, plan in enumerate(actions):
                 mujoco.mj_setState(model, data, self._state, _MJ_STATE)
