@@ -30,6 +30,7 @@ from tqdm import tqdm
 from control.evaluate import NAMED_MODELS, RUN_LIST, BenchmarkSettings, pending_jobs, run_jobs, write_json
 from control.models import WorldModelPlanner
 from control.results import plot, summarise, table
+from perception.checkpoint import read_checkpoint
 
 SHIPPED = Path(__file__).parent / "checkpoints"
 DEMO_MODEL = SHIPPED / "stacking_daft.ckpt"  # made by `make demo-models`
@@ -106,9 +107,9 @@ def _check_model(name: str) -> None:
                         f"`daft-worldmodel fit` checkpoint" + (" (`make demo-models` makes the shipped one)"
                                                                if path == DEMO_MODEL else ""))
     try:
-        checkpoint = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as error:  # a corrupt file raises any of several unpickling errors
-        raise UserError(f"cannot read checkpoint {name} ({type(error).__name__}): is the file complete?") from None
+        checkpoint = read_checkpoint(path)
+    except ValueError as error:
+        raise UserError(f"{error}: is the file complete?") from None
     if isinstance(checkpoint, dict) and "model_class" in checkpoint:
         raise UserError(f"{name} is a daft-perception checkpoint: pass it as --perception with --mode pixel, and a "
                         f"world model as --model")
@@ -180,7 +181,7 @@ def settings_from(args: argparse.Namespace) -> BenchmarkSettings:
 def _claim_out(out: Path, settings: BenchmarkSettings, overwrite: bool):
     """Lock ``out`` for this run and check (or record) its settings; returns the open lock file."""
     out.mkdir(parents=True, exist_ok=True)
-    lock = open(out / ".lock", "w")
+    lock = open(out / ".lock", "w")  # noqa: SIM115  (held open, and so locked, until the run ends)
     try:
         fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
@@ -278,7 +279,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"daft-control: error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"daft-control: interrupted; run the same command again to continue from the finished episodes",
+        print("daft-control: interrupted; run the same command again to continue from the finished episodes",
               file=sys.stderr)
         return 130
     except BrokenPipeError:

@@ -97,7 +97,7 @@ class SimulatorModel:
         self._state = np.empty(mujoco.mj_stateSize(env.model, _MJ_STATE))
 
     def predict(self, states: Tensor, classes: Tensor, valid: Tensor, actions: Tensor) -> Tensor:
-        env, model, data = self.env, self.env.model, self.env.data
+        model, data = self.env.model, self.env.data
         mujoco.mj_getState(model, data, self._state, _MJ_STATE)
         out = torch.empty((*actions.shape[:2], *states.shape), dtype=states.dtype)
         # float32 as the agent hands actions to the scene: contact outcomes can turn on the last bits

@@ -12,9 +12,9 @@ from typing import Any
 
 import numpy as np
 
+from control.models import position_columns
 from data.envs.stacking import ATTRIBUTE_NAMES
 from data.envs.stacking_scene import COLOUR_NAMES, PALETTE
-from control.models import position_columns
 
 
 @dataclass(frozen=True)
