@@ -96,7 +96,7 @@ def _fingerprint(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
 
 
-def _check_model(name: str) -> None:
+def _check_model(name: str, blocks: list[int]) -> None:
     """Refuse a model that cannot be planned with, before anything is written."""
     if name in NAMED_MODELS:
         return
@@ -113,7 +113,10 @@ def _check_model(name: str) -> None:
     if isinstance(checkpoint, dict) and "model_class" in checkpoint:
         raise UserError(f"{name} is a daft-perception checkpoint: pass it as --perception with --mode pixel, and a "
                         f"world model as --model")
-    WorldModelPlanner.load(path)
+    limit = WorldModelPlanner.load(path).max_objects
+    if limit is not None and max(blocks) > limit:
+        raise UserError(f"{name} takes at most {limit} objects (an MLP baseline's fixed slots): run it with --blocks "
+                        f"up to {limit}")
 
 
 def _check_pixel_inputs(args: argparse.Namespace) -> list[Path]:
@@ -151,7 +154,7 @@ def settings_from(args: argparse.Namespace) -> BenchmarkSettings:
     if args.workers < 1 or (args.threads is not None and args.threads < 1):
         raise UserError("--workers and --threads must be >= 1")
     for name in value["model"]:
-        _check_model(name)
+        _check_model(name, value["blocks"])
     inputs = [Path(m) for m in value["model"] if m not in NAMED_MODELS] + _check_pixel_inputs(args)
     try:
         settings = BenchmarkSettings(

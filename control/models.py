@@ -70,6 +70,11 @@ class WorldModelPlanner:
             raise ValueError(f"cannot read world-model checkpoint {path}: {type(error).__name__}: {error}") from None
         return cls(model, str(path))
 
+    @property
+    def max_objects(self) -> int | None:
+        """The most objects the model takes (the MLP baseline's fixed slots), None when any number."""
+        return getattr(self.model.core, "max_objects", None)
+
     def predict(self, states: Tensor, classes: Tensor, valid: Tensor, actions: Tensor) -> Tensor:
         predicted, _ = self.model.rollout(states, classes, actions.float(), valid)
         return predicted
