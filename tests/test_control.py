@@ -16,21 +16,26 @@ from control.actions import BoxPickPlace
 from control.cli import DEMO_MODEL, main
 from control.evaluate import episode_seed
 from control.models import WorldModelPlanner
+from worldmodel.baselines import MLPWorldModel
 from worldmodel.model import FactoredWorldModel
 from worldmodel.training import CORE_CLASS_KEY, CORE_KEY
 
 TIMING = ("seconds_per_action",)
 
 
-def untrained_checkpoint(path: Path, attributes: tuple[str, ...]) -> Path:
-    """A world-model checkpoint in the format of `daft-worldmodel fit` (untrained: for plumbing, not for skill)."""
+def untrained_checkpoint(path: Path, attributes: tuple[str, ...], mlp_slots: int | None = None) -> Path:
+    """A world-model checkpoint in the format of `daft-worldmodel fit` (untrained: for plumbing, not for skill);
+    an MLP baseline with ``mlp_slots`` object slots when given."""
     n = len(attributes)
     spec = {"attribute_names": list(attributes), "class_names": ["cube", "cylinder"], "attribute_dim": 1,
             "action_kind": "continuous", "action_size": 4, "state_mean": [0.0] * n, "state_std": [1.0] * n,
             "reward_mean": 0.0, "reward_std": 1.0}
-    config = {"spec": spec, "mlp_hidden": 8, "gru_hidden": 8}
-    core = FactoredWorldModel(**config)
-    torch.save({CORE_KEY: config, CORE_CLASS_KEY: "FactoredWorldModel",
+    if mlp_slots is None:
+        config, core_class = {"spec": spec, "mlp_hidden": 8, "gru_hidden": 8}, FactoredWorldModel
+    else:
+        config, core_class = {"spec": spec, "max_objects": mlp_slots, "hidden": 8}, MLPWorldModel
+    core = core_class(**config)
+    torch.save({CORE_KEY: config, CORE_CLASS_KEY: core_class.__name__,
                 "state_dict": {f"core.{k}": v for k, v in core.state_dict().items()}}, path)
     return path
 
@@ -207,6 +212,8 @@ def bad_inputs(tmp_path: Path) -> dict[str, list]:
         "perception checkpoint as model": ["--model", perception],
         "model without x, y, z": ["--model", no_xyz],
         "no episodes": ["--model", "random", "--episodes", 0],
+        "an MLP baseline with too few slots": ["--model", untrained_checkpoint(tmp_path / "mlp.ckpt", ("x", "y", "z"), 2),
+                                               "--blocks", 2, 3],
         "pixel mode without perception": ["--model", "nochange", "--mode", "pixel"],
         "a world model as perception": ["--model", "nochange", "--mode", "pixel", "--perception", no_xyz,
                                         "--readout-data", corrupt],
