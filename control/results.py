@@ -62,11 +62,13 @@ def _fmt(value: float | None, spec: str) -> str:
 
 
 def table(rows: list[dict[str, Any]]) -> str:
-    """Markdown table: success with its Wilson 95% interval, final distance, steps, seconds per action."""
-    lines = ["| model | blocks | success (95% CI) | final distance (bw) | steps | s / action | landing error (bw) |",
-             "|---|---|---|---|---|---|---|"]
+    """Markdown table: success with its Wilson 95% interval, final distance, steps, seconds per action, the
+    planner's landing error."""
+    lines = ["| model | mode | blocks | success (95% CI) | final distance (bw) | steps | s / action | landing error (bw) |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['model']} | {r['blocks']} | {r['successes']}/{r['episodes']} = {r['success_rate']:.2f} "
+        lines.append(f"| {r['model']} | {r['mode']} | {r['blocks']} | {r['successes']}/{r['episodes']} = "
+                     f"{r['success_rate']:.2f} "
                      f"({r['ci_low']:.2f}-{r['ci_high']:.2f}) | {_fmt(r['final_distance'], '.2f')} | "
                      f"{_fmt(r['steps'], '.1f')} | {_fmt(r['seconds_per_action'], '.3f')} | "
                      f"{_fmt(r['landing_error'], '.2f')} |")

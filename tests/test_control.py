@@ -175,9 +175,9 @@ def test_same_seed_same_results_and_a_resumed_run_equals_an_uninterrupted_one(tm
     code, out = run([*args, "--out", tmp_path / "a"], capsys)
     assert code == 0
     assert without_timing(json.loads((tmp_path / "a" / "results.json").read_text())) == without_timing(a)
-    assert "| scripted | 2 |" in out.out
+    assert "| scripted | symbolic | 2 |" in out.out
     assert main(["table", str(tmp_path / "a"), str(tmp_path / "b" / "results.json")]) == 0
-    assert capsys.readouterr().out.count("| scripted | 2 |") == 2
+    assert capsys.readouterr().out.count("| scripted | symbolic | 2 |") == 2
     assert main(["table", str(tmp_path / "missing")]) == 2
 
 
