@@ -29,7 +29,7 @@ from tqdm import tqdm
 
 from control.evaluate import NAMED_MODELS, RUN_LIST, BenchmarkSettings, pending_jobs, run_jobs, write_json
 from control.models import WorldModelPlanner
-from control.results import plot, summarise, table
+from control.results import plot, success_table, summarise, table
 from perception.checkpoint import read_checkpoint
 
 SHIPPED = Path(__file__).parent / "checkpoints"
@@ -87,6 +87,8 @@ def _parser() -> argparse.ArgumentParser:
     st.add_argument("--out", type=Path, required=True, help="directory for results.json, the plot and the episodes")
     tab = sub.add_parser("table", help="print the markdown table of one or more results.json files, rows in order")
     tab.add_argument("results", type=Path, nargs="+", help="results.json files (or their directories)")
+    tab.add_argument("--by-blocks", action="store_true", help="success rates only, one column per block count")
+    tab.add_argument("--name", action="append", default=[], metavar="MODEL=NAME", help="a model's name in the table")
     st.add_argument("--overwrite", action="store_true",
                     help="replace the episodes in --out made with other settings, and an existing --rerun file")
     return parser
@@ -260,7 +262,7 @@ def stacking(args: argparse.Namespace) -> None:
         lock.close()
 
 
-def print_table(paths: list[Path]) -> None:
+def print_table(paths: list[Path], by_blocks: bool = False, names: Sequence[str] = ()) -> None:
     rows = []
     for path in paths:
         path = path / "results.json" if path.is_dir() else path
@@ -268,14 +270,20 @@ def print_table(paths: list[Path]) -> None:
             rows += json.loads(path.read_text())["rows"]
         except (OSError, json.JSONDecodeError, KeyError, TypeError) as error:
             raise UserError(f"{path}: not a daft-control results file ({type(error).__name__})") from None
-    print(table(rows))
+    renames = dict(n.split("=", 1) for n in names if "=" in n)
+    if len(renames) != len(names):
+        raise UserError(f"--name takes MODEL=NAME, got {[n for n in names if '=' not in n][0]!r}")
+    if by_blocks:
+        print(success_table(rows, renames))
+    else:
+        print(table([{**r, "model": renames.get(r["model"], r["model"])} for r in rows]))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         if args.command == "table":
-            print_table(args.results)
+            print_table(args.results, args.by_blocks, args.name)
         else:
             stacking(args)
     except (UserError, ValueError) as error:

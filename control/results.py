@@ -75,6 +75,20 @@ def table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def success_table(rows: list[dict[str, Any]], names: dict[str, str] | None = None) -> str:
+    """Markdown table of success rates, one row per (model, mode) and one column per block count."""
+    names = names or {}
+    blocks = sorted({r["blocks"] for r in rows})
+    lines = ["| model | mode | " + " | ".join(f"{b} blocks" for b in blocks) + " |",
+             "|---|---|" + "---|" * len(blocks)]
+    for model, mode in dict.fromkeys((r["model"], r["mode"]) for r in rows):
+        cells = {r["blocks"]: r for r in rows if (r["model"], r["mode"]) == (model, mode)}
+        lines.append(f"| {names.get(model, model)} | {mode} | " + " | ".join(
+            f"{cells[b]['success_rate']:.2f} ({cells[b]['successes']}/{cells[b]['episodes']})" if b in cells else "-"
+            for b in blocks) + " |")
+    return "\n".join(lines)
+
+
 def plot(rows: list[dict[str, Any]], path: Path, title: str) -> None:
     """Success rate against the number of blocks, one line per model with its interval as a band; the random and
     scripted rows as dashed reference lines."""

@@ -179,6 +179,8 @@ def test_same_seed_same_results_and_a_resumed_run_equals_an_uninterrupted_one(tm
     assert main(["table", str(tmp_path / "a"), str(tmp_path / "b" / "results.json")]) == 0
     assert capsys.readouterr().out.count("| scripted | symbolic | 2 |") == 2
     assert main(["table", str(tmp_path / "missing")]) == 2
+    assert main(["table", "--by-blocks", "--name", "scripted=rules", str(tmp_path / "a")]) == 0
+    assert "| rules | symbolic | " in capsys.readouterr().out
 
 
 def test_a_recording_holds_the_views_of_every_step(tmp_path, capsys):
