@@ -31,7 +31,7 @@ class Decision:
 
     action: np.ndarray  # (4,) float32 scene action
     picked: int = -1  # the object (slot) the plan picks, -1 when not known
-    predicted_landing: np.ndarray | None = None  # (3,) where the model puts the picked object after this step
+    predicted_positions: np.ndarray | None = None  # (K, 3) every object's predicted position after this step
     predicted_distance: float | None = None  # predicted mean goal distance after this step (block widths)
     planned_cost: float | None = None  # the best candidate's cost over the whole horizon
     elite_places: np.ndarray | None = None  # (E, 2) the last iteration's elite place points of the first step
@@ -83,9 +83,16 @@ class MPCAgent:
         action = self.space.to_env(best, positions)[0, 0].clamp(-1.0, 1.0)
         distance = goal_distances(first, goal)[scored].mean() if scored.any() else torch.tensor(float("nan"))
         places = result.elites[:, 0, -2:]  # (E, 2): the place point ends every parameterisation
-        return Decision(action.numpy().astype(np.float32), picked,
-                        first[picked].numpy() if picked >= 0 else None, float(distance), result.best_cost,
+        return Decision(action.numpy().astype(np.float32), picked, first.numpy(), float(distance), result.best_cost,
                         places.numpy(), result.iteration_costs.numpy())
+
+    def landing(self, decision: Decision, ob: Observation, moved: int) -> np.ndarray | None:
+        """Where the plan expected the block that moved (``moved``, a block index) to land, (3,): that block's own
+        prediction when the objects are the blocks, else the picked slot's."""
+        if decision.predicted_positions is None or moved < 0:
+            return None
+        index = moved if ob.slots_are_blocks else decision.picked
+        return None if index < 0 else decision.predicted_positions[index]
 
 
 class RandomAgent:

@@ -153,9 +153,11 @@ class Runner:
                 decision = agent.act(ob)
                 seconds.append(time.perf_counter() - start)
                 obs, _, terminated, truncated, info = env.step(decision.action)
-                steps.append(_step_record(decision, info))
+                landing = agent.landing(decision, ob, info["action_target"]) if hasattr(agent, "landing") else None
+                steps.append(_step_record(decision, info, landing))
                 if self.recorder is not None:
-                    self.recorder.log_step(model, eval_seed, blocks, index, len(steps), obs, ob, decision, info)
+                    self.recorder.log_step(model, eval_seed, blocks, index, len(steps), obs, ob, decision, info,
+                                           landing)
         finally:
             env.close()
         return {"model": model, "eval_seed": eval_seed, "blocks": blocks, "episode": index, "reset_seed": seed,
@@ -164,18 +166,18 @@ class Runner:
                 "seconds_per_action": float(np.mean(seconds)), "step_log": steps}
 
 
-def _step_record(decision: Decision, info: dict[str, Any]) -> dict[str, Any]:
+def _step_record(decision: Decision, info: dict[str, Any], landing: np.ndarray | None) -> dict[str, Any]:
     """Per real step: the action, and for a planner its predicted against the real outcome."""
     record: dict[str, Any] = {"action": [round(float(a), 6) for a in decision.action],
                               "moved": int(info["action_target"]), "distance": float(info["goal_distance"])}
     if decision.predicted_distance is not None:
         record["predicted_distance"] = decision.predicted_distance
         record["planned_cost"] = decision.planned_cost
-    if decision.predicted_landing is not None and info["action_target"] >= 0:
+    if landing is not None:
         real = info["objects"][info["action_target"], :3]
-        record["predicted_landing"] = [round(float(v), 6) for v in decision.predicted_landing]
+        record["predicted_landing"] = [round(float(v), 6) for v in landing]
         record["real_landing"] = [round(float(v), 6) for v in real]
-        record["landing_error"] = float(goal_errors(decision.predicted_landing[None], real[None])[0])
+        record["landing_error"] = float(goal_errors(landing[None], real[None])[0])
     return record
 
 

@@ -29,6 +29,7 @@ class Observation:
     has_goal: np.ndarray  # (K,) bool, the object was matched to a goal block
     masks: np.ndarray | None = None  # (H, W) uint8 object ids (0 background) for the recording
     colours: np.ndarray | None = None  # (K, 3) uint8 each object's colour as seen, for the recording
+    slots_are_blocks: bool = True  # object k is the scene's block k (symbolic mode), not a slot
 
     def __post_init__(self) -> None:
         k = self.states.shape[0]

@@ -160,4 +160,4 @@ class PixelObserver:
                            positions=attributes[:, self.position_columns], classes=classes.astype(np.int64),
                            valid=valid, goal=goal, has_goal=match >= 0,
                            masks=cv2.resize(ids, (width, height), interpolation=cv2.INTER_NEAREST),
-                           colours=(identity * 255).round().clip(0, 255).astype(np.uint8))
+                           colours=(identity * 255).round().clip(0, 255).astype(np.uint8), slots_are_blocks=False)

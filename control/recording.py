@@ -44,7 +44,7 @@ class EpisodeRecorder:
         return f"{model_key(model)}/seed{seed}/blocks{blocks}/episode{index}"
 
     def log_step(self, model: str, seed: int, blocks: int, index: int, step: int, obs: dict[str, Any], ob: Observation,
-                 decision: Decision, info: dict[str, Any]) -> None:
+                 decision: Decision, info: dict[str, Any], landing: np.ndarray | None = None) -> None:
         """Log the state the agent saw before ``step`` and the decision it took, then the outcome at ``step``."""
         base, rec = self.base(model, seed, blocks, index), self.rec
         colours = _PALETTE[np.arange(len(ob.valid)) % len(_PALETTE)] if ob.colours is None else ob.colours
@@ -73,8 +73,8 @@ class EpisodeRecorder:
         if decision.elite_places is not None:
             rec.log(f"{base}/top/elite_places", rr.Points2D(self._top(decision.elite_places), radii=0.08,
                                                             colors=[(200, 200, 200)]))
-        if decision.predicted_landing is not None:
-            rec.log(f"{base}/top/predicted_landing", rr.Points2D(self._top(decision.predicted_landing[None, :2]),
+        if landing is not None:
+            rec.log(f"{base}/top/predicted_landing", rr.Points2D(self._top(landing[None, :2]),
                                                                  radii=0.2, colors=[(255, 0, 255)],
                                                                  labels=["predicted"]))
         if decision.iteration_costs is not None:
