@@ -34,11 +34,21 @@ from perception.checkpoint import read_checkpoint
 
 SHIPPED = Path(__file__).parent / "checkpoints"
 DEMO_MODEL = SHIPPED / "stacking_daft.ckpt"  # made by `make demo-models`
+
+
+def _shown(path: Path) -> str:
+    """``path`` relative to the working directory when it lies below it (shorter in tables and file names)."""
+    try:
+        return str(path.relative_to(Path.cwd()))
+    except ValueError:
+        return str(path)
+
+
 #: Preset values, used where the command line does not set them.
 PRESETS = {
-    "quick": {"model": ["random", "scripted", "oracle", str(DEMO_MODEL)], "blocks": [2, 3], "episodes": 5,
+    "quick": {"model": ["random", "scripted", "oracle", _shown(DEMO_MODEL)], "blocks": [2, 3], "episodes": 5,
               "seed": [0], "samples": 100, "oracle_samples": 64, "iterations": 3},
-    "paper": {"model": ["random", "scripted", "oracle", "nochange", str(DEMO_MODEL)], "blocks": [2, 4, 6, 8],
+    "paper": {"model": ["random", "scripted", "oracle", "nochange", _shown(DEMO_MODEL)], "blocks": [2, 4, 6, 8],
               "episodes": 20, "seed": [0, 1, 2], "samples": 200, "oracle_samples": 96, "iterations": 3},
 }
 DEFAULTS = {"model": None, "blocks": [2, 4, 6, 8], "episodes": 20, "seed": [0], "samples": 200,
@@ -107,7 +117,7 @@ def _check_model(name: str, blocks: list[int]) -> None:
         hint = "" if path.suffix == ".ckpt" else f"unknown model {name!r}: "
         raise UserError(f"{hint}no world-model checkpoint at {name}; give one of {', '.join(NAMED_MODELS)} or a "
                         f"`daft-worldmodel fit` checkpoint" + (" (`make demo-models` makes the shipped one)"
-                                                               if path == DEMO_MODEL else ""))
+                                                               if path.resolve() == DEMO_MODEL.resolve() else ""))
     try:
         checkpoint = read_checkpoint(path)
     except ValueError as error:

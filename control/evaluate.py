@@ -158,6 +158,8 @@ class Runner:
                 if self.recorder is not None:
                     self.recorder.log_step(model, eval_seed, blocks, index, len(steps), obs, ob, decision, info,
                                            landing)
+            if self.recorder is not None:
+                self.recorder.log_final(model, eval_seed, blocks, index, len(steps), observer.observe(obs, info))
         finally:
             env.close()
         return {"model": model, "eval_seed": eval_seed, "blocks": blocks, "episode": index, "reset_seed": seed,

@@ -61,11 +61,7 @@ class EpisodeRecorder:
                                                    colors=colours[goals], labels=[f"goal {k}" for k in goals]),
                     static=True)
         rec.set_time("step", sequence=step - 1)
-        if ob.masks is not None:
-            rec.log(f"{base}/frame/masks", rr.SegmentationImage(ob.masks, opacity=0.35, draw_order=1.0))
-        k = np.flatnonzero(ob.valid)
-        rec.log(f"{base}/top/blocks", rr.Points2D(self._top(ob.positions[k]), radii=0.45, colors=colours[k],
-                                                  labels=[f"{i}: z {ob.positions[i, 2]:.1f}" for i in k]))
+        self._log_view(base, ob)
         a = decision.action
         rec.log(f"{base}/top/action", rr.Arrows2D(origins=self._top(a[None, :2]),
                                                   vectors=self._top(a[None, 2:]) - self._top(a[None, :2]),
@@ -88,6 +84,21 @@ class EpisodeRecorder:
             real = info["objects"][info["action_target"], :2]
             rec.log(f"{base}/top/real_landing", rr.Points2D(self._top(real[None]), radii=0.2, colors=[(0, 255, 0)],
                                                             labels=["landed"]))
+
+    def log_final(self, model: str, seed: int, blocks: int, index: int, step: int, ob: Observation) -> None:
+        """The scene as the agent sees it after the episode's last action."""
+        base = self.base(model, seed, blocks, index)
+        self.rec.set_time("step", sequence=step)
+        self._log_view(base, ob)
+
+    def _log_view(self, base: str, ob: Observation) -> None:
+        """The masks over the frame and the blocks in the top view, at the current time."""
+        colours = _PALETTE[np.arange(len(ob.valid)) % len(_PALETTE)] if ob.colours is None else ob.colours
+        if ob.masks is not None:
+            self.rec.log(f"{base}/frame/masks", rr.SegmentationImage(ob.masks, opacity=0.35, draw_order=1.0))
+        k = np.flatnonzero(ob.valid)
+        self.rec.log(f"{base}/top/blocks", rr.Points2D(self._top(ob.positions[k]), radii=0.45, colors=colours[k],
+                                                       labels=[f"{i}: z {ob.positions[i, 2]:.1f}" for i in k]))
 
     @staticmethod
     def _top(xy: np.ndarray) -> np.ndarray:
