@@ -71,15 +71,16 @@ class SearchDistribution:
         seen = (total > 0)[..., None]  # (H, C, 1)
         mean = torch.where(seen, momentum * self.mean + (1 - momentum) * fitted_mean, self.mean)
         std = torch.where(seen, torch.maximum(fitted_std, min_std), self.std)
-        probs = (momentum * self.probs + (1 - momentum) * total).clamp_min(min_prob)
+        # the floor keeps every allowed choice alive; a choice ruled out (an empty slot) stays out
+        probs = torch.where(self.probs > 0, (momentum * self.probs + (1 - momentum) * total).clamp_min(min_prob), 0.0)
         return replace(self, probs=probs / probs.sum(-1, keepdim=True), mean=mean, std=std)
 
     def shifted(self, initial: SearchDistribution) -> SearchDistribution:
         """Warm start for the next real step: this plan from its second step on, then ``initial``'s last step;
         the spread starts afresh and the choice probabilities halfway back to ``initial``'s."""
         mean = torch.cat([self.mean[1:], initial.mean[-1:]])
-        probs = 0.5 * torch.cat([self.probs[1:], initial.probs[-1:]]) + 0.5 * initial.probs
-        return replace(initial, mean=mean, probs=probs)
+        probs = (0.5 * torch.cat([self.probs[1:], initial.probs[-1:]]) + 0.5 * initial.probs) * (initial.probs > 0)
+        return replace(initial, mean=mean, probs=probs / probs.sum(-1, keepdim=True))
 
 
 @dataclass(frozen=True)

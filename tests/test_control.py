@@ -74,6 +74,20 @@ def test_cem_learns_the_choice_and_its_own_place_per_choice():
     assert torch.allclose(result.distribution.mean[0, 0], goals[0, :2], atol=0.2)
 
 
+def test_an_empty_slot_is_never_picked_even_after_a_warm_start():
+    space = ObjectPickPlace()
+    goals = torch.zeros(3, 3, dtype=torch.float64)
+    first = space.initial(2, torch.ones(3, dtype=torch.bool), goals, torch.ones(3, dtype=torch.bool))
+    result = CEM(CEMConfig(samples=50, iterations=2)).plan(lambda c: c[:, :, 1].sum(-1), first,
+                                                           torch.Generator().manual_seed(0))
+    valid = torch.tensor([True, False, True])  # slot 1 no longer holds an object
+    start = result.distribution.shifted(space.initial(2, valid, goals, valid))
+    assert (start.probs[:, 1] == 0).all()
+    later = CEM(CEMConfig(samples=50, iterations=3)).plan(lambda c: c[:, :, 1].sum(-1), start,
+                                                          torch.Generator().manual_seed(1))
+    assert (later.distribution.probs[:, 1] == 0).all() and (later.elites[..., 0] != 1).all()
+
+
 def test_cem_config_rejects_bad_values():
     for bad in ({"samples": 1}, {"iterations": 0}, {"elite_frac": 0.0}, {"momentum": 1.0}, {"mppi_temperature": 0.0}):
         with pytest.raises(ValueError):
