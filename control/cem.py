@@ -38,6 +38,13 @@ class SearchDistribution:
     def horizon(self) -> int:
         return self.mean.shape[0]
 
+    def allows(self, candidates: Tensor) -> Tensor:
+        """(n,) bool: every step of each candidate (n, H, P) makes a choice of nonzero probability."""
+        if not self.categorical:
+            return torch.ones(len(candidates), dtype=torch.bool)
+        steps = torch.arange(self.horizon)
+        return (self.probs[steps, candidates[..., 0].long()] > 0).all(-1)
+
     def sample(self, n: int, generator: torch.Generator, uniform: int = 0) -> Tensor:
         """``n`` candidates (n, H, P), continuous parts clipped to ``[low, high]``; the last ``uniform`` of them
         draw their continuous parts uniformly within the bounds instead (exploration beyond the Gaussians)."""
@@ -142,7 +149,7 @@ class CEM:
         cfg = self.config
         min_std = cfg.min_std * (start.high - start.low)  # (D,)
         dist, best, best_cost, history = start, None, float("inf"), []
-        kept = carried  # (E', H, P) re-entered into the population, as iCEM keeps its elites
+        kept = None if carried is None else carried[start.allows(carried)]  # (E', H, P), as iCEM keeps elites
         for _ in range(cfg.iterations):
             candidates = dist.sample(cfg.samples, generator, round(cfg.explore_frac * cfg.samples))  # (B, H, P)
             if kept is not None and len(kept):
