@@ -42,8 +42,6 @@ class Observation:
 class SymbolicObserver:
     """The simulator's ground truth, in the columns ``attribute_names`` of ``info["objects"]``."""
 
-    mode = "symbolic"
-
     def __init__(self, attribute_names: tuple[str, ...]) -> None:
         unknown = [name for name in attribute_names if name not in ATTRIBUTE_NAMES]
         if unknown:

@@ -110,8 +110,6 @@ def _ridge(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 class PixelObserver:
     """Slots of the frames seen so far (``reset`` at each episode), in the planning model's attribute columns."""
 
-    mode = "pixel"
-
     def __init__(self, model: ObjectCentricModule, readout: SlotReadout, resize: str,
                  attribute_names: tuple[str, ...]) -> None:
         unknown = [n for n in attribute_names if n not in readout.names]

@@ -20,9 +20,8 @@ import rerun.blueprint as rrb
 from control.agents import Decision
 from control.evaluate import model_key
 from control.observers import Observation
+from data.datasets.rerun_view import SEGMENTATION_PALETTE
 
-_PALETTE = np.array([(230, 25, 75), (60, 180, 75), (255, 225, 25), (0, 130, 200), (245, 130, 48), (145, 30, 180),
-                     (70, 240, 240), (240, 50, 230), (210, 245, 60), (250, 190, 212)], np.uint8)
 _SCALE = 4.0  # table units -> block widths in the top view, so one grid cell is one block
 _FLIP = np.array([_SCALE, -_SCALE])  # the 2D view's y axis points down; the table's y points away from the camera
 
@@ -47,7 +46,7 @@ class EpisodeRecorder:
                  decision: Decision, info: dict[str, Any], landing: np.ndarray | None = None) -> None:
         """Log the state the agent saw before ``step`` and the decision it took, then the outcome at ``step``."""
         base, rec = self.base(model, seed, blocks, index), self.rec
-        colours = _PALETTE[np.arange(len(ob.valid)) % len(_PALETTE)] if ob.colours is None else ob.colours
+        colours = _colours(ob)
         if base not in self._started:
             self._started.add(base)
             rec.log(f"{base}/goal", rr.Image(obs["goal_image"]), static=True)
@@ -93,7 +92,7 @@ class EpisodeRecorder:
 
     def _log_view(self, base: str, ob: Observation) -> None:
         """The masks over the frame and the blocks in the top view, at the current time."""
-        colours = _PALETTE[np.arange(len(ob.valid)) % len(_PALETTE)] if ob.colours is None else ob.colours
+        colours = _colours(ob)
         if ob.masks is not None:
             self.rec.log(f"{base}/frame/masks", rr.SegmentationImage(ob.masks, opacity=0.35, draw_order=1.0))
         k = np.flatnonzero(ob.valid)
@@ -122,3 +121,10 @@ def _blueprint(bases: list[str]) -> rrb.Blueprint:
                              rrb.TimeSeriesView(origin=f"{base}/cost", name="goal distance (bw): predicted, real"))
         tabs.append(rrb.Horizontal(images, top, plots, column_shares=[1, 2, 1], name=base))
     return rrb.Blueprint(rrb.Tabs(*tabs), collapse_panels=True)
+
+
+def _colours(ob: Observation) -> np.ndarray:
+    """(K, 3) uint8: each object's colour as the agent sees it, else a distinct one per slot."""
+    if ob.colours is not None:
+        return ob.colours
+    return SEGMENTATION_PALETTE[np.arange(len(ob.valid)) % len(SEGMENTATION_PALETTE)]

@@ -13,7 +13,7 @@ import rerun.blueprint as rrb
 from data.datasets.store import DatasetError, open_checked
 
 #: Distinct segmentation colours (background black), so masks read clearly over the frames.
-_PALETTE = np.array([(230, 25, 75), (60, 180, 75), (255, 225, 25), (0, 130, 200), (245, 130, 48), (145, 30, 180), (70, 240, 240), (240, 50, 230), (210, 245, 60), (250, 190, 212)], np.uint8)
+SEGMENTATION_PALETTE = np.array([(230, 25, 75), (60, 180, 75), (255, 225, 25), (0, 130, 200), (245, 130, 48), (145, 30, 180), (70, 240, 240), (240, 50, 230), (210, 245, 60), (250, 190, 212)], np.uint8)
 
 
 def _episode_rows(ends: np.ndarray, episodes: slice) -> list[tuple[int, int, int]]:
@@ -70,7 +70,7 @@ def _object_labels(ep: dict[str, np.ndarray], attribute_names: list[str], class_
 
 def _log_episode(rec: rr.RecordingStream, base: str, ep: dict[str, np.ndarray], attribute_names: list[str], labels: dict[int, str]) -> None:
     n = len(ep["images"])
-    rec.log(f"{base}/scene", rr.AnnotationContext([(0, "background", (0, 0, 0))] + [(k + 1, label, tuple(int(v) for v in _PALETTE[k % len(_PALETTE)])) for k, label in labels.items()]), static=True)
+    rec.log(f"{base}/scene", rr.AnnotationContext([(0, "background", (0, 0, 0))] + [(k + 1, label, tuple(int(v) for v in SEGMENTATION_PALETTE[k % len(SEGMENTATION_PALETTE)])) for k, label in labels.items()]), static=True)
     has_xy = {"x", "y"} <= set(attribute_names)
     ix, iy = (attribute_names.index("x"), attribute_names.index("y")) if has_xy else (0, 0)
     for t in range(n):
