@@ -1,8 +1,8 @@
 """Held-out quality of trained AIR checkpoints: counting accuracy, position error, reconstruction error, seeds.
 
     daft-perception fit --config perception/configs/air_sprites_cpu.yaml --seed_everything S ...   # one per seed
-    python benchmarks/air_quality.py --data datasets/air_sprites_test.h5 --ckpt RUN0/last.ckpt RUN1/last.ckpt ...
-    python benchmarks/air_quality.py --data FILE.h5 --ckpt RUN0/last.ckpt --picture boxes.png  # + a picture
+    daft-bench perception air --data datasets/air_sprites_test.h5 --ckpt RUN0/last.ckpt RUN1/last.ckpt ...
+    daft-bench perception air --data FILE.h5 --ckpt RUN0/last.ckpt --picture boxes.png  # + a picture
 
 Per checkpoint, on every frame of ``--data`` (a file no run trained on), resized to the model's resolution:
 ``count_acc`` (predicted number of present objects == number of objects visible in the ground-truth mask),
@@ -15,7 +15,6 @@ A seed succeeds when its count accuracy reaches ``--success``.
 from __future__ import annotations
 
 import argparse
-import time
 from collections import defaultdict
 
 import cv2
@@ -79,36 +78,26 @@ def save_boxes_picture(model: AIR, data: str, path: str, frames: int = 6, zoom: 
     cv2.imwrite(path, cv2.cvtColor(np.concatenate(rows, axis=0), cv2.COLOR_RGB2BGR))
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", required=True, help="held-out trajectory file with masks")
     parser.add_argument("--ckpt", nargs="+", required=True, help="one checkpoint per seed")
     parser.add_argument("--success", type=float, default=0.95, help="count accuracy a seed must reach")
     parser.add_argument("--batch-size", type=int, default=64)
-    parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--picture", help="also write a PNG of the first checkpoint's boxes on frames of --data")
-    args = parser.parse_args()
-    torch.set_num_threads(args.threads)
-    results = []
+
+
+def run(args: argparse.Namespace) -> list[dict]:
+    rows = []
     for path in args.ckpt:
         model = load_model(path)
         if not isinstance(model, AIR):
             raise SystemExit(f"{path}: not an AIR checkpoint ({type(model).__name__})")
         step = int(torch.load(path, map_location="cpu", weights_only=True)["global_step"])
-        start = time.perf_counter()
         scores = evaluate(model, args.data, args.batch_size)
-        results.append(scores)
-        print(f"{path}  (step {step}, scored in {time.perf_counter() - start:.0f} s)")
-        print("  " + "  ".join(f"{k}={v:.3f}" for k, v in scores.items()))
-        if args.picture and len(results) == 1:
+        rows.append({"checkpoint": path, "step": step, **scores, "success": scores["count_acc"] >= args.success})
+        print(f"{path} (step {step}): " + "  ".join(f"{k}={v:.3f}" for k, v in scores.items()), flush=True)
+        if args.picture and len(rows) == 1:
             save_boxes_picture(model, args.data, args.picture)
             print(f"wrote {args.picture}")
-    ok = sum(r["count_acc"] >= args.success for r in results)
-    print(f"success (count_acc >= {args.success}): {ok}/{len(results)} seeds")
-    for key in ("count_acc", "pos_err_px", "mse", "fg_ari", "class_acc"):
-        values = np.array([r[key] for r in results])
-        print(f"{key}: mean {values.mean():.3f}  min {values.min():.3f}  max {values.max():.3f}")
-
-
-if __name__ == "__main__":
-    main()
+    print(f"success (count_acc >= {args.success}): {sum(r['success'] for r in rows)}/{len(rows)} seeds")
+    return rows

@@ -1,24 +1,21 @@
 """Planning cost of the stacking MPC agent: seconds per real action against the number of blocks and the population.
 
-    python benchmarks/control_planning_cost.py --models STEP21.ckpt STEP22.ckpt [--blocks 2 4 8] \\
+    daft-bench control planning-cost --models STEP21.ckpt STEP22.ckpt [--blocks 2 4 8] \\
         [--samples 50 100 200 400] [--horizon 2] [--iterations 4] [--actions 5] [--threads 2] [--out DIR]
 
 For each model and block count, a scene of the test split is reset and the agent plans ``--actions`` times from
 its first state (each a full CEM run: one model call per iteration on all ``B x H`` candidate steps); the median
 seconds per action is reported at the default population (the first of ``--samples`` that equals 200, else the
-largest) for every block count, and at every population for the largest block count. Writes ``DIR/results.json``.
+largest) for every block count, and at every population for the largest block count.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import time
-from pathlib import Path
 
 import gymnasium as gym
-import torch
 
 import data  # noqa: F401  (registers the scenes)
 from control import CEMConfig, MPCAgent, ObjectPickPlace, SymbolicObserver, WorldModelPlanner
@@ -40,18 +37,16 @@ def seconds_per_action(planner: WorldModelPlanner, blocks: int, samples: int, ar
     return statistics.median(times)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--models", nargs="+", required=True, help="world-model checkpoints")
     parser.add_argument("--blocks", type=int, nargs="+", default=[2, 4, 8])
     parser.add_argument("--samples", type=int, nargs="+", default=[50, 100, 200, 400])
     parser.add_argument("--horizon", type=int, default=2)
     parser.add_argument("--iterations", type=int, default=4)
-    parser.add_argument("--actions", type=int, default=5)
-    parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--out", type=Path, default=Path("outputs/benchmarks/control_planning_cost"))
-    args = parser.parse_args()
-    torch.set_num_threads(args.threads)
+    parser.add_argument("--actions", type=int, default=5, help="timed plans per cell (median)")
+
+
+def run(args: argparse.Namespace) -> list[dict]:
     default = 200 if 200 in args.samples else max(args.samples)
     rows = []
     for path in args.models:
@@ -63,11 +58,4 @@ def main() -> None:
             rows.append({"model": path, "core": kind, "blocks": blocks, "samples": samples, "horizon": args.horizon,
                          "iterations": args.iterations, "seconds_per_action": seconds})
             print(f"{kind:22s} blocks {blocks}  B {samples:4d}  {seconds:.3f} s / action", flush=True)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "results.json").write_text(json.dumps({"settings": vars(args) | {"out": str(args.out)}, "rows": rows},
-                                                      indent=1, default=str))
-    print(f"wrote {args.out / 'results.json'}")
-
-
-if __name__ == "__main__":
-    main()
+    return rows

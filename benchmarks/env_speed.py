@@ -1,6 +1,6 @@
 """Environment speed: steps per second with rendering, and dataset-generation throughput.
 
-To run: python benchmarks/env_speed.py [--scene {sprites,stacking,all}] [--steps 20000]
+    daft-bench speed env [--scene {sprites,stacking,all}] [--steps 20000]
 
 For the sprite scenes it prints the stepping rate at 64x64 with 4 and 8 sprites besides the agent (through
 ``gym.make``, wrappers included, and on the unwrapped env), the rate of collecting ground-truth frames into
@@ -8,7 +8,7 @@ arrays the way a dataset writer does, the throughput of ``data.datasets.generate
 and, where a Python with Spriteworld 1.0.2 (plus ``numpy<2`` and ``pillow<10``) is available
 (``--spriteworld-python``, ``SPRITEWORLD_PYTHON`` or ``/tmp/sw-venv/bin/python``), Spriteworld's own rate with its
 PIL renderer and HSV colour map at the same image size and object count, measured in the same run, with the
-ratio. For the stacking scene it runs ``benchmarks/stacking_speed.py``'s measurement.
+ratio. For the stacking scene it runs ``daft-bench speed stacking``'s measurement.
 """
 
 from __future__ import annotations
@@ -17,7 +17,6 @@ import argparse
 import json
 import os
 import subprocess
-import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -124,39 +123,40 @@ def spriteworld_rate(python: str, steps: int, anti_aliasing: int) -> float | Non
     return float(json.loads(run.stdout.strip().splitlines()[-1])["steps_per_second"])
 
 
-def measure_sprites(args: argparse.Namespace) -> None:
+def measure_sprites(args: argparse.Namespace) -> list[dict]:
     """Every sprite-scene figure; Spriteworld first so both stepping rates come from this one run."""
     print(f"daft/Sprites-v0 at {IMAGE_SIZE}x{IMAGE_SIZE}, random actions, {args.steps} steps each")
     reference = spriteworld_rate(args.spriteworld_python, args.steps, args.spriteworld_anti_aliasing)
+    rows = []
     for n in SPRITE_COUNTS:
         wrapped = sprites_step_rate(n, args.steps, unwrapped=False)
         raw = sprites_step_rate(n, args.steps, unwrapped=True)
-        print(f"  {n} sprites + agent: {wrapped:8.0f} steps/s via gym.make, {raw:8.0f} steps/s unwrapped")
+        row = {"scene": "sprites", "objects": n + 1, "what": "env steps/s (gym.make)", "rate": wrapped,
+               "unwrapped": raw}
         if n == SPRITE_COUNTS[0] and reference is not None:
-            print(
-                f"  spriteworld 1.0.2 (PIL, anti_aliasing={args.spriteworld_anti_aliasing}, HSV), {n} sprites + agent: "
-                f"{reference:8.0f} steps/s -> ours is {wrapped / reference:.1f}x via gym.make, "
-                f"{raw / reference:.1f}x unwrapped"
-            )
+            row |= {"spriteworld": reference, "ratio": wrapped / reference}
+        rows.append(row)
+        print(f"  {n} sprites + agent: {wrapped:8.0f} steps/s via gym.make, {raw:8.0f} steps/s unwrapped", flush=True)
     for n in SPRITE_COUNTS:
-        print(f"  collection into arrays, {n} sprites + agent: {sprites_collection_rate(n, args.steps):8.0f} frames/s")
-    rate = generate_dataset_rate(args.steps)
-    print(f"  generate_dataset (HDF5 file, 1 worker), {SPRITE_COUNTS[0]} sprites + agent: {rate:8.0f} env steps/s")
+        rows.append({"scene": "sprites", "objects": n + 1, "what": "frames/s collected into arrays",
+                     "rate": sprites_collection_rate(n, args.steps)})
+    rows.append({"scene": "sprites", "objects": SPRITE_COUNTS[0] + 1, "what": "env steps/s of generate_dataset (1 worker)",
+                 "rate": generate_dataset_rate(args.steps)})
+    return rows
 
 
-def measure_stacking(args: argparse.Namespace) -> None:
-    """The stacking scene's figures, from ``benchmarks/stacking_speed.py`` (imported here: it loads MuJoCo)."""
-    from stacking_speed import bench_stacking
+def measure_stacking(args: argparse.Namespace) -> list[dict]:
+    """The stacking scene's figures, from ``benchmarks.stacking_speed`` (imported here: it loads MuJoCo)."""
+    from benchmarks.stacking_speed import bench_stacking
 
-    bench_stacking()
+    return bench_stacking()
 
 
 #: Scene name -> measurement.
-SCENES: dict[str, Callable[[argparse.Namespace], None]] = {"sprites": measure_sprites, "stacking": measure_stacking}
+SCENES: dict[str, Callable[[argparse.Namespace], list[dict]]] = {"sprites": measure_sprites, "stacking": measure_stacking}
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scene", choices=[*SCENES, "all"], default="all")
     parser.add_argument("--steps", type=int, default=20000, help="env steps per measurement")
     parser.add_argument(
@@ -165,11 +165,7 @@ def main(argv: list[str] | None = None) -> None:
         help="a Python with spriteworld 1.0.2 and numpy<2 installed",
     )
     parser.add_argument("--spriteworld-anti-aliasing", type=int, default=SPRITEWORLD_ANTI_ALIASING)
-    args = parser.parse_args(argv)
-    for name, measure in SCENES.items():
-        if args.scene in (name, "all"):
-            measure(args)
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+def run(args: argparse.Namespace) -> list[dict]:
+    return [row for name, measure in SCENES.items() if args.scene in (name, "all") for row in measure(args)]

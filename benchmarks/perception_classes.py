@@ -1,6 +1,6 @@
 """Where the slot classifier's errors come from: clean slots against merged or partial ones.
 
-    python benchmarks/perception_classes.py --config perception/configs/slot_attention_sprites_cpu.yaml \\
+    daft-bench perception classes --config perception/configs/slot_attention_sprites_cpu.yaml \\
         --ckpt RUN/best.ckpt RUN/last.ckpt [--train-batches 32] [--test]
 
 ``val/class_acc`` scores the predicted class of every slot matched to a ground-truth object (Hungarian on mask
@@ -21,17 +21,14 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import sys
 from collections.abc import Callable, Sequence
-from pathlib import Path
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the checkout's packages, from any directory
-from perception.checkpoint import load_model  # noqa: E402
-from perception.cli import cli_main  # noqa: E402
-from perception.metrics import match_slots, object_accuracy, overlap_counts  # noqa: E402
+from perception.checkpoint import load_model
+from perception.cli import cli_main
+from perception.metrics import match_slots, object_accuracy, overlap_counts
 
 GROUPS = ("clean", "merged", "partial")
 OWN, PURE = 0.5, 0.9  # a clean slot holds more than OWN of its object, and its object pixels are >= PURE this object's
@@ -85,29 +82,20 @@ def frame_splits(config: str, test: bool, train_batches: int = 0, overrides: Seq
     return splits
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", required=True, help="the training config (its data section gives the frames)")
     parser.add_argument("--ckpt", nargs="+", required=True)
     parser.add_argument("--train-batches", type=int, default=32, help="training batches to score too (0: none)")
     parser.add_argument("--test", action="store_true", help="score data.test_path too")
-    parser.add_argument("--threads", type=int, default=None)
     parser.add_argument("overrides", nargs="*", help="extra CLI overrides, e.g. --data.max_val_frames=null")
-    args = parser.parse_args()
-    if args.threads:
-        torch.set_num_threads(args.threads)
+
+
+def run(args: argparse.Namespace) -> list[dict]:
     splits = frame_splits(args.config, args.test, args.train_batches, args.overrides)
-    print("| checkpoint | frames | objects | class acc (as val/class_acc) | over objects | "
-          + " | ".join(f"{g}: share, acc" for g in GROUPS) + " | errors predicted empty |")
-    print("|" + "---|" * (6 + len(GROUPS)))
+    rows = []
     for path in args.ckpt:
         model = load_model(path)
         for split, batches in splits.items():
-            r = score(model, batches())
-            groups = " | ".join(f"{r[f'{g}_share']:.3f}, {r[f'{g}_acc']:.3f}" for g in GROUPS)
-            print(f"| {path} | {split} | {r['objects']} | {r['frame_acc']:.3f} | {r['object_acc']:.3f} | {groups} | "
-                  f"{r['empty_share_of_errors']:.2f} |", flush=True)
-
-
-if __name__ == "__main__":
-    main()
+            rows.append({"checkpoint": path, "split": split, **score(model, batches())})
+            print(f"{path} {split}: class acc {rows[-1]['frame_acc']:.3f}", flush=True)
+    return rows

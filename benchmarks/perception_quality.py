@@ -1,15 +1,14 @@
 """Perception quality against wall-clock time: FG-ARI curves over seeds, classifier accuracy, tracking consistency.
 
-    python benchmarks/perception_quality.py --config perception/configs/slot_attention_sprites_cpu.yaml \\
-        --minutes 30 --seeds 0 1 2 --out-dir outputs/quality_sprites
-    python benchmarks/perception_quality.py --config CFG --merge RUN0/results.json RUN1/results.json --out-dir DIR
+    daft-bench perception quality --config perception/configs/slot_attention_sprites_cpu.yaml \\
+        --minutes 30 --seeds 0 1 2 --out outputs/quality_sprites
+    daft-bench perception quality --config CFG --merge RUN0/runs.json RUN1/runs.json --out DIR
 
 Each seed trains the config for ``--minutes`` of wall-clock time (``trainer.max_time``), recording the
 validation metrics (held-out episodes) against elapsed minutes, then scores the last checkpoint on validation
 and on ``data.test_path`` (the test split) when it exists, and on the test split also the checkpoint kept for
-its best validation FG-ARI when the config keeps one (``checkpoint.monitor``). Writes ``results.json`` and
-``fg_ari_vs_minutes.png`` (matplotlib when installed, else OpenCV) to ``--out-dir`` and prints mean +- std
-over seeds. Run it under ``nice`` on a shared machine; ``--threads`` sets torch's intra-op threads.
+its best validation FG-ARI when the config keeps one (``checkpoint.monitor``). Writes ``runs.json`` (the curves)
+and ``fg_ari_vs_minutes.png`` to ``--out`` besides the results, and prints mean +- std over seeds.
 """
 
 from __future__ import annotations
@@ -17,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 import time
 from pathlib import Path
 
@@ -25,8 +23,7 @@ import lightning.pytorch as pl
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the checkout's packages, from any directory
-from perception.cli import cli_main  # noqa: E402
+from perception.cli import cli_main
 
 METRICS = ("val/fg_ari", "val/mse", "val/class_acc", "val/tracking")
 
@@ -75,46 +72,27 @@ def run_seed(config: str, seed: int, minutes: float, out_dir: Path, extra: list[
 
 def plot(runs: list[dict], path: Path, title: str) -> None:
     """FG-ARI against minutes, one line per seed."""
-    try:
-        import matplotlib
+    import matplotlib
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
 
-        fig, ax = plt.subplots(figsize=(6, 4))
-        for run in runs:
-            ax.plot([p["minutes"] for p in run["curve"]], [p.get("val/fg_ari", np.nan) for p in run["curve"]], label=f"seed {run['seed']}")
-        ax.set(xlabel="wall-clock minutes", ylabel="validation FG-ARI", title=title, ylim=(0, 1))
-        ax.legend()
-        fig.savefig(path, dpi=120, bbox_inches="tight")
-    except ImportError:
-        plot_cv2(runs, path, title)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for run in runs:
+        ax.plot([p["minutes"] for p in run["curve"]], [p.get("val/fg_ari", np.nan) for p in run["curve"]],
+                label=f"seed {run['seed']}")
+    ax.set(xlabel="wall-clock minutes", ylabel="validation FG-ARI", title=title, ylim=(0, 1))
+    ax.legend()
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(fig)
 
 
-def plot_cv2(runs: list[dict], path: Path, title: str) -> None:
-    import cv2
-
-    w, h, m = 640, 420, 50  # pixels
-    canvas = np.full((h, w, 3), 255, np.uint8)
-    t_max = max((p["minutes"] for r in runs for p in r["curve"]), default=1.0) or 1.0
-    to_px = lambda t, v: (int(m + (w - 2 * m) * t / t_max), int(h - m - (h - 2 * m) * v))  # noqa: E731
-    cv2.rectangle(canvas, (m, m), (w - m, h - m), (0, 0, 0), 1)
-    for v in np.linspace(0, 1, 6):
-        cv2.putText(canvas, f"{v:.1f}", (8, to_px(0, v)[1] + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1)
-        cv2.line(canvas, (m, to_px(0, v)[1]), (w - m, to_px(0, v)[1]), (220, 220, 220), 1)
-    for t in np.linspace(0, t_max, 6):
-        cv2.putText(canvas, f"{t:.0f}", (to_px(t, 0)[0] - 6, h - m + 18), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1)
-    colours = [(200, 60, 40), (40, 140, 40), (40, 60, 200), (150, 40, 150), (0, 150, 150)]
-    for i, run in enumerate(runs):
-        pts = [to_px(p["minutes"], p["val/fg_ari"]) for p in run["curve"] if "val/fg_ari" in p]
-        colour = colours[i % len(colours)]
-        if len(pts) > 1:
-            cv2.polylines(canvas, [np.array(pts, np.int32)], False, colour, 2)
-        cv2.putText(canvas, f"seed {run['seed']}", (w - m - 80, m + 18 + 16 * i), cv2.FONT_HERSHEY_SIMPLEX, 0.45, colour, 1)
-    cv2.putText(canvas, title, (m, 30), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1)
-    cv2.putText(canvas, "wall-clock minutes", (w // 2 - 60, h - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1)
-    cv2.putText(canvas, "FG-ARI", (4, m - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1)
-    cv2.imwrite(str(path), canvas[:, :, ::-1])
+def row(run: dict) -> dict:
+    """One results row per seed: the final validation, test and best-checkpoint test metrics."""
+    return {"seed": run["seed"], "steps": run["steps"], "threads": run.get("threads"),
+            **{f"final {k}": run["final_val"].get(k) for k in METRICS},
+            **{k: run["test"].get(k) for k in ("test/fg_ari", "test/class_acc", "test/tracking")},
+            **{f"best {k}": run["best_test"].get(k) for k in ("test/fg_ari", "test/class_acc", "test/tracking")}}
 
 
 def summary(values: list[float]) -> str:
@@ -122,31 +100,32 @@ def summary(values: list[float]) -> str:
     return f"{np.mean(values):.3f} +- {np.std(values):.3f} (n={len(values)})" if values else "n/a"
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+#: unknown options are training overrides for the config (``--data.batch_size=16``)
+EXTRA_OVERRIDES = True
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", required=True)
     parser.add_argument("--minutes", type=float, default=30.0, help="wall-clock training budget per seed")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--out-dir", default="outputs/perception_quality")
-    parser.add_argument("--merge", nargs="+", metavar="RESULTS_JSON",
-                        help="train nothing: plot and summarise the runs of these results.json files (seeds run apart)")
-    parser.add_argument("overrides", nargs="*", help="extra CLI overrides, e.g. --data.batch_size=16")
-    args, unknown = parser.parse_known_args()
-    torch.set_num_threads(args.threads)
-    out_dir = Path(args.out_dir)
+    parser.add_argument("--merge", nargs="+", metavar="RUNS_JSON",
+                        help="train nothing: plot and summarise the runs of these runs.json files (seeds run apart)")
+
+
+def run(args: argparse.Namespace) -> list[dict]:
+    out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
+    runs_path = out_dir / "runs.json"  # the curves, which --merge reads back
     if args.merge:
         runs = [run for path in args.merge for run in json.loads(Path(path).read_text())["runs"]]
-        (out_dir / "results.json").write_text(json.dumps({"config": args.config, "merged": args.merge, "runs": runs}, indent=1))
+        runs_path.write_text(json.dumps({"config": args.config, "merged": args.merge, "runs": runs}, indent=1))
     else:
         runs = []
         for seed in args.seeds:
             print(f"seed {seed}: training {args.minutes} min with {args.config}", flush=True)
-            runs.append({**run_seed(args.config, seed, args.minutes, out_dir, [*args.overrides, *unknown]),
-                         "threads": args.threads})
-            (out_dir / "results.json").write_text(json.dumps({"config": args.config, "minutes": args.minutes, "runs": runs}, indent=1))
-    threads = [run.get("threads") for run in runs]  # merged files from before runs recorded it have none
+            runs.append({**run_seed(args.config, seed, args.minutes, out_dir, args.overrides), "threads": args.threads})
+            runs_path.write_text(json.dumps({"config": args.config, "minutes": args.minutes, "runs": runs}, indent=1))
+    threads = [run.get("threads") for run in runs]
     threads_label = f"threads per seed {'/'.join(map(str, threads))}" if None not in threads else "threads not recorded"
     plot(runs, out_dir / "fg_ari_vs_minutes.png", f"{Path(args.config).stem}, {threads_label}")
     print(f"\n{args.config}: {len(runs)} seed(s); steps {[r['steps'] for r in runs]}")
@@ -155,8 +134,5 @@ def main() -> None:
     for label, part in (("", "test"), ("best checkpoint ", "best_test")):
         for key in ("test/fg_ari", "test/class_acc", "test/tracking"):
             print(f"  {label}{key:<22} {summary([r[part].get(key, float('nan')) for r in runs])}")
-    print(f"wrote {out_dir / 'results.json'} and {out_dir / 'fg_ari_vs_minutes.png'}")
-
-
-if __name__ == "__main__":
-    main()
+    print(f"wrote {runs_path} and {out_dir / 'fg_ari_vs_minutes.png'}")
+    return [row(run) for run in runs]

@@ -1,6 +1,6 @@
 """Where FG-ARI is lost: objects that share a slot, objects split over slots, object pixels in the background slot.
 
-    python benchmarks/perception_segments.py --config perception/configs/slot_attention_stacking_cpu.yaml \\
+    daft-bench perception segments --config perception/configs/slot_attention_stacking_cpu.yaml \\
         --ckpt RUN/last.ckpt [RUN2/last.ckpt ...] [--test] [--train-batches 16]
 
 On the held-out frames of the config (``--test`` adds its test split, ``--train-batches`` training frames), per
@@ -17,17 +17,14 @@ checkpoint:
 from __future__ import annotations
 
 import argparse
-import sys
-from pathlib import Path
 
 import torch
 from torch import Tensor
 from torch.nn import functional as F
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the checkout's packages, from any directory
-from perception.checkpoint import load_model  # noqa: E402
-from perception.metrics import fg_ari, overlap_counts  # noqa: E402
-from perception_classes import frame_splits  # noqa: E402  (beside this script)
+from perception.checkpoint import load_model
+from perception.metrics import fg_ari, overlap_counts
+from benchmarks.perception_classes import frame_splits
 
 SPLIT = 0.25  # an object is split when a second slot holds at least this share of its pixels
 
@@ -72,35 +69,32 @@ def score(model, batches) -> dict[str, Tensor]:
     return {key: torch.cat([p[key] for p in parts]) for key in parts[0]}
 
 
-def row(path: str, split: str, r: dict[str, Tensor]) -> str:
+def summarise(path: str, split: str, r: dict[str, Tensor]) -> dict:
+    """One results row: means over frames, shares over visible objects."""
     objects = r["visible"].sum().clamp(min=1)
-    by_count = ", ".join(f"{n}: {r['fg_ari'][r['visible'] == n].mean():.3f} ({int((r['visible'] == n).sum())})"
-                         for n in r["visible"].unique().tolist() if n > 0)
-    return (f"| {path} | {split} | {len(r['fg_ari'])} | {r['fg_ari'].nanmean():.3f} | {r['interior_fg_ari'].nanmean():.3f} "
-            f"| {by_count} | {r['merged'].sum() / objects:.3f} | {r['split'].sum() / objects:.3f} "
-            f"| {r['background_pixels'].sum() / r['object_pixels'].sum().clamp(min=1):.3f} |")
+    by_count = {f"fg_ari_{n}_objects": float(r["fg_ari"][r["visible"] == n].mean())
+                for n in r["visible"].unique().tolist() if n > 0}
+    return {"checkpoint": path, "split": split, "frames": len(r["fg_ari"]), "fg_ari": float(r["fg_ari"].nanmean()),
+            "interior_fg_ari": float(r["interior_fg_ari"].nanmean()), "merged": float(r["merged"].sum() / objects),
+            "split_objects": float(r["split"].sum() / objects),
+            "background_share": float(r["background_pixels"].sum() / r["object_pixels"].sum().clamp(min=1)),
+            **by_count}
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", required=True, help="the training config (its data section gives the frames)")
     parser.add_argument("--ckpt", nargs="+", required=True)
     parser.add_argument("--test", action="store_true", help="score data.test_path too")
     parser.add_argument("--train-batches", type=int, default=0,
                         help="shuffled training batches to score too (0: none), against held-out frames: does it overfit?")
-    parser.add_argument("--threads", type=int, default=None)
-    args = parser.parse_args()
-    if args.threads:
-        torch.set_num_threads(args.threads)
+
+
+def run(args: argparse.Namespace) -> list[dict]:
     splits = frame_splits(args.config, args.test, args.train_batches)
-    print("| checkpoint | split | frames | FG-ARI | interior FG-ARI | FG-ARI by visible objects: n: FG-ARI (frames) "
-          "| objects merged | objects split | object px in the background slot |")
-    print("|" + "---|" * 9)
+    rows = []
     for path in args.ckpt:
         model = load_model(path)
         for split, batches in splits.items():
-            print(row(path, split, score(model, batches())), flush=True)
-
-
-if __name__ == "__main__":
-    main()
+            rows.append(summarise(path, split, score(model, batches())))
+            print(f"{path} {split}: FG-ARI {rows[-1]['fg_ari']:.3f}", flush=True)
+    return rows

@@ -1,8 +1,8 @@
 """Training throughput and peak memory of Slot Attention (a plain eager baseline against the project's model) and AIR.
 
-    python benchmarks/perception_speed.py                       # CPU, both configs
-    python benchmarks/perception_speed.py --device cuda --batch-size 64
-    python benchmarks/perception_speed.py --configs --air air_sprites_cpu air_stacking_cpu   # AIR only
+    daft-bench speed perception                       # CPU, both configs
+    daft-bench speed perception --device cuda --batch-size 64
+    daft-bench speed perception --configs --air air_sprites_cpu air_stacking_cpu   # AIR only
 
 Configs: ``reference`` (the 64x64 architecture of perception/configs/slot_attention_sprites.yaml) and ``cpu``
 (perception/configs/slot_attention_sprites_cpu.yaml). A training step is forward, pixel-MSE backward and an Adam
@@ -21,7 +21,6 @@ import argparse
 import math
 import multiprocessing as mp
 import resource
-import sys
 import time
 from pathlib import Path
 
@@ -37,7 +36,6 @@ CONFIGS = {
 AIR_CONFIGS = {name: f"perception/configs/{name}.yaml" for name in ("air_sprites_cpu", "air_stacking_cpu", "air_sprites",
                                                                      "air_stacking")}
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))  # the checkout's packages, also when run from another directory
 
 
 def init_args(config: str) -> dict:
@@ -230,23 +228,24 @@ def agreement(config: str, device: str, batch_size: int, bf16: bool) -> tuple[fl
     return loss_diff, grad_diff
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu", choices=("cpu", "cuda"))
     parser.add_argument("--configs", nargs="*", default=list(CONFIGS), choices=list(CONFIGS))
     parser.add_argument("--air", nargs="*", default=[], choices=list(AIR_CONFIGS), help="AIR configs to time too")
     parser.add_argument("--batch-size", type=int, default=None, help="default: 64 on cuda, 16 on cpu")
-    parser.add_argument("--steps", type=int, default=None, help="timed steps (default: 30 on cuda, 5 on cpu)")
-    parser.add_argument("--threads", type=int, default=torch.get_num_threads())
+    parser.add_argument("--steps", type=int, default=None, help="timed steps (default: 30 on cuda, 7 on cpu)")
     parser.add_argument("--bf16", choices=("auto", "on", "off"), default="auto",
                         help="bf16 autocast of the optimised model: auto = where the device computes bf16 natively")
-    args = parser.parse_args()
+
+
+def run(args: argparse.Namespace) -> list[dict]:
     bf16 = native_bf16(args.device) if args.bf16 == "auto" else args.bf16 == "on"
     batch_size = args.batch_size or (64 if args.device == "cuda" else 16)
     steps = args.steps or (30 if args.device == "cuda" else 7)
     ctx = mp.get_context("spawn")
 
-    def run(target, *target_args) -> dict[str, float]:
+    def in_process(target, *target_args) -> dict[str, float]:
+        """A fresh process per measurement, so its peak memory is its own."""
         queue = ctx.Queue()
         proc = ctx.Process(target=target, args=(*target_args, args.device, batch_size, steps, args.threads, queue))
         proc.start()
@@ -255,19 +254,15 @@ def main() -> None:
         return result
 
     print(f"device={args.device} batch={batch_size} steps={steps} threads={args.threads} bf16={bf16} torch={torch.__version__}")
-    print(f"{'config':<16} {'variant':<10} {'img/s':>9} {'peak MiB':>9} {'warm-up s':>9}")
+    rows = []
     for config in args.configs:
         loss_diff, grad_diff = agreement(config, args.device, min(batch_size, 8), bf16)
-        results = {}
-        for variant in ("eager", "optimised"):
-            results[variant] = r = run(measure, config, variant, bf16)
-            print(f"{config:<16} {variant:<10} {r['images_per_s']:9.1f} {r['peak_mib']:9.0f} {r['warmup_s']:9.1f}")
+        results = {variant: in_process(measure, config, variant, bf16) for variant in ("eager", "optimised")}
         speedup = results["optimised"]["images_per_s"] / results["eager"]["images_per_s"]
         print(f"{config:<16} speed-up x{speedup:.2f}; loss rel. diff {loss_diff:.1e}, gradient rel. diff {grad_diff:.1e}")
+        rows += [{"config": config, "variant": variant, **r, "bf16": bf16 and variant == "optimised"}
+                 for variant, r in results.items()]
+        rows[-1] |= {"speed_up": speedup, "loss_rel_diff": loss_diff, "grad_rel_diff": grad_diff}
     for config in args.air:
-        r = run(measure_air, config)
-        print(f"{config:<16} {'AIR':<10} {r['images_per_s']:9.1f} {r['peak_mib']:9.0f} {r['warmup_s']:9.1f}")
-
-
-if __name__ == "__main__":
-    main()
+        rows.append({"config": config, "variant": "AIR", **in_process(measure_air, config)})
+    return rows

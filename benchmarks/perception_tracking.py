@@ -1,6 +1,6 @@
 """Slot tracking of ``encode_sequence`` against its settings, ``sequence_iters`` and ``sequence_reorder``.
 
-    python benchmarks/perception_tracking.py --config perception/configs/slot_attention_sprites_cpu.yaml \\
+    daft-bench perception tracking --config perception/configs/slot_attention_sprites_cpu.yaml \\
         --ckpt RUN0/best.ckpt RUN1/best.ckpt --iters 3 2 1 [--reorder off on] [--breakdown]
 
 For each checkpoint and each setting, on the config's held-out windows (``data.sequence_length`` + 1
@@ -18,8 +18,6 @@ the Slot Attention iterations alone.
 from __future__ import annotations
 
 import argparse
-import sys
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -27,10 +25,9 @@ from einops import rearrange
 from torch import Tensor
 from torch.nn import functional as F
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the checkout's packages, from any directory
-from perception.checkpoint import load_model  # noqa: E402
-from perception.cli import cli_main  # noqa: E402
-from perception.metrics import fg_ari, overlap_counts  # noqa: E402
+from perception.checkpoint import load_model
+from perception.cli import cli_main
+from perception.metrics import fg_ari, overlap_counts
 
 STILL_PX = 0.5  # an object whose centre moved at most this far between two frames counts as still
 
@@ -93,40 +90,30 @@ def describe(result: dict) -> str:
             f" of events, kept {rate[0]}; clean still {rate[1]}; clean moving {rate[2]}")
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", required=True, help="the training config (its data section gives the windows)")
     parser.add_argument("--ckpt", nargs="+", required=True)
     parser.add_argument("--iters", type=int, nargs="+", default=[3, 2, 1])
     parser.add_argument("--reorder", nargs="+", choices=["off", "on"], default=["off"],
                         help="sequence_reorder settings to score (each with every --iters)")
     parser.add_argument("--breakdown", action="store_true", help="also print where the tracking breaks come from")
-    parser.add_argument("--threads", type=int, default=None)
-    args = parser.parse_args()
-    if args.threads:
-        torch.set_num_threads(args.threads)
+
+
+def run(args: argparse.Namespace) -> list[dict]:
     datamodule = cli_main(["--config", args.config, "--trainer.logger", "false"], run=False).datamodule
     datamodule.setup("validate")
     windows = datamodule.val_dataloader()[1]
-    settings = [(iters, reorder) for iters in args.iters for reorder in args.reorder]
-    names = [f"{iters} iters" + (f", reorder {reorder}" if len(args.reorder) > 1 else "") for iters, reorder in settings]
-    results = np.zeros((len(args.ckpt), len(settings), 2))
-    print("checkpoint | " + " | ".join(f"{name}: tracking, FG-ARI" for name in names))
-    for i, path in enumerate(args.ckpt):
+    rows = []
+    for path in args.ckpt:
         model = load_model(path)
-        details = []
-        for j, (iters, reorder) in enumerate(settings):
-            model.hparams.sequence_iters, model.hparams.sequence_reorder = iters, reorder == "on"
-            result = score(model, windows, args.breakdown)
-            results[i, j] = result["tracking"], result["fg_ari"]
-            if args.breakdown:
-                details.append(f"  {names[j]}: {describe(result)}")
-        print(f"{path} | " + " | ".join(f"{t:.3f}, {a:.3f}" for t, a in results[i]), flush=True)
-        if args.breakdown:
-            print("\n".join(details), flush=True)
-    mean = results.mean(axis=0)
-    print(f"mean of {len(args.ckpt)} | " + " | ".join(f"{t:.3f}, {a:.3f}" for t, a in mean))
-
-
-if __name__ == "__main__":
-    main()
+        for iters in args.iters:
+            for reorder in args.reorder:
+                model.hparams.sequence_iters, model.hparams.sequence_reorder = iters, reorder == "on"
+                result = score(model, windows, args.breakdown)
+                rows.append({"checkpoint": path, "iters": iters, "reorder": reorder,
+                             "tracking": result["tracking"], "fg_ari": result["fg_ari"]})
+                print(f"{path} {iters} iters, reorder {reorder}: tracking {result['tracking']:.3f}, "
+                      f"FG-ARI {result['fg_ari']:.3f}", flush=True)
+                if args.breakdown:
+                    print(f"  {describe(result)}", flush=True)
+    return rows

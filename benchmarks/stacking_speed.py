@@ -4,7 +4,7 @@ For each block count it runs the exploration policy, timing physics (pick-and-pl
 (image plus segmentation masks) separately, then renders the same state with the scene's lean renderer and with a
 ``mujoco.Renderer`` built with MuJoCo's default settings (4x multisampling, shadows, 640x480 buffer) as baseline.
 
-To run: python benchmarks/stacking_speed.py [--blocks 2 4 8] [--steps 40] [--frames 200]
+    daft-bench speed stacking [--blocks 2 4 8] [--steps 40] [--frames 200]
 """
 
 from __future__ import annotations
@@ -56,12 +56,13 @@ def _lean_rgb_fps(env, frames: int) -> float:
     return _frames_per_second(draw, frames)
 
 
-def bench_stacking(num_blocks: Sequence[int] = (2, 4, 8), steps: int = 40, frames: int = 200, seed: int = 0) -> None:
-    """Print transitions/s, frames/s (lean vs default renderer), the physics/render split and reset time."""
+def bench_stacking(num_blocks: Sequence[int] = (2, 4, 8), steps: int = 40, frames: int = 200, seed: int = 0) -> list[dict]:
+    """Transitions/s, frames/s (lean vs default renderer), the physics/render split and reset time, a row per count."""
     print(f"daft/Stacking-v0 at 64x64, exploration policy, {steps} steps per block count (seed {seed})")
     header = (f"{'blocks':>6} {'trans/s':>8} {'physics ms':>10} {'render ms':>9} {'phys steps':>10} {'settled':>7} "
               f"{'lean fps':>8} {'views/s':>8} {'default fps':>11} {'speed-up':>8} {'reset ms':>8}")
     print(header)
+    rows = []
     for n in num_blocks:
         env = gym.make("daft/Stacking-v0", num_blocks=n, max_steps=10 * steps).unwrapped
         rng = np.random.default_rng(seed)
@@ -96,21 +97,23 @@ def bench_stacking(num_blocks: Sequence[int] = (2, 4, 8), steps: int = 40, frame
         print(f"{n:>6} {steps / total:>8.1f} {(total - render_time) / steps * 1e3:>10.2f} "
               f"{render_time / steps * 1e3:>9.2f} {physics_steps / steps:>10.0f} {settled / steps:>7.0%} "
               f"{lean:>8.0f} {views:>8.0f} {default:>11.1f} {lean / default:>7.0f}x {reset_ms:>8.1f}")
+        rows.append({"scene": "stacking", "blocks": n, "transitions_per_s": steps / total,
+                     "physics_ms": (total - render_time) / steps * 1e3, "render_ms": render_time / steps * 1e3,
+                     "lean_fps": lean, "views_per_s": views, "default_fps": default, "speed_up": lean / default,
+                     "reset_ms": reset_ms})
         env.close()
     print("trans/s: env.step with the exploration policy; physics/render ms: per step; phys steps: MuJoCo steps per "
           "transition (timestep 4 ms); settled: share of steps at rest before the cap; lean fps: RGB frames of the "
           "scene's renderer; views/s: RGB + segmentation masks; default fps: mujoco.Renderer with default settings.")
+    return rows
 
 
-def main(argv: Sequence[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--blocks", type=int, nargs="+", default=[2, 4, 8])
     parser.add_argument("--steps", type=int, default=40)
     parser.add_argument("--frames", type=int, default=200)
     parser.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args(argv)
-    bench_stacking(args.blocks, args.steps, args.frames, args.seed)
 
 
-if __name__ == "__main__":
-    main()
+def run(args: argparse.Namespace) -> list[dict]:
+    return bench_stacking(args.blocks, args.steps, args.frames, args.seed)

@@ -2,9 +2,9 @@
 (step 2.1 and step 2.2 models; the latter predicts the interaction edges of all m^2 pairs at every step) and the
 time of ``infer`` on a few trajectories of a new scene.
 
-    python benchmarks/worldmodel_speed.py [--device cuda] [--threads 1] [--horizon 10]
+    daft-bench speed worldmodel [--device cuda] [--threads 1] [--horizon 10]
 
-Prints a markdown table; the weights are untrained (speed does not depend on them).
+The weights are untrained (speed does not depend on them).
 """
 
 from __future__ import annotations
@@ -88,15 +88,14 @@ def infer_seconds(model: DAFTWorldModel, objects: int, repeats: int) -> float:
     return median_seconds(lambda: model.infer(trajectories, classes), device, repeats)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", default="cpu")
-    parser.add_argument("--threads", type=int, default=1, help="CPU threads")
     parser.add_argument("--horizon", type=int, default=10)
     parser.add_argument("--train-steps", type=int, default=60)
     parser.add_argument("--repeats", type=int, default=3, help="timed rollout calls per cell (median)")
-    args = parser.parse_args()
-    torch.set_num_threads(args.threads)
+
+
+def run(args: argparse.Namespace) -> list[dict]:
     world = SyntheticWorld.sample(0)
     with tempfile.TemporaryDirectory() as tmp:
         single, multi = Path(tmp) / "single.h5", Path(tmp) / "multi.h5"
@@ -104,37 +103,30 @@ def main() -> None:
         write_hdf5(multi, world, world.generate(100, 30, (2, 4), seed=1), 1)
         data1 = SymbolicTrajectoryData(str(single), window=8, batch_size=64)
         step1 = ClassLearning(data1.data_spec)
-        rate1 = training_rate(step1, data1, args.train_steps, args.device)
+        rates = {"1 (class learning, 1 object)": training_rate(step1, data1, args.train_steps, args.device)}
         ckpt = Path(tmp) / "step1.ckpt"
         torch.save({CORE_KEY: step1.core_config, "state_dict": step1.state_dict()}, ckpt)
         data2 = SymbolicTrajectoryData(str(multi), window=8, batch_size=64)
         step2 = ActionBindingLearning(data2.data_spec, str(ckpt))
-        rate2 = training_rate(step2, data2, args.train_steps, args.device)
+        rates["2.1 (action binding, 2-4 objects)"] = training_rate(step2, data2, args.train_steps, args.device)
         ckpt2 = Path(tmp) / "step2.ckpt"
         torch.save({CORE_KEY: step2.core_config, "state_dict": step2.state_dict()}, ckpt2)
-        rate22_relaxed = training_rate(InteractionLearning(data2.data_spec, str(ckpt2), edge_estimator="relaxed"), data2,
-                                       args.train_steps, args.device)
+        relaxed = InteractionLearning(data2.data_spec, str(ckpt2), edge_estimator="relaxed")
         step22 = InteractionLearning(data2.data_spec, str(ckpt2))
-        rate22 = training_rate(step22, data2, args.train_steps, args.device)
+        rates["2.2 (interactions and theta, 2-4 objects)"] = training_rate(step22, data2, args.train_steps, args.device)
+        rates["2.2 with relaxed edges"] = training_rate(relaxed, data2, args.train_steps, args.device)
         model = DAFTWorldModel(step2.core.to(args.device))
         model22 = DAFTWorldModel(step22.core.to(args.device))
     print(f"device {args.device}, {args.threads} CPU thread(s); batch 64 windows of 8 steps")
-    print(f"| training step | steps/s |\n|---|---|\n| 1 (class learning, 1 object) | {rate1:.1f} |")
-    print(f"| 2.1 (action binding, 2-4 objects) | {rate2:.1f} |")
-    print(f"| 2.2 (interactions and theta, 2-4 objects; counterfactual edges) | {rate22:.1f} |")
-    print(f"| 2.2 with relaxed edges | {rate22_relaxed:.1f} |\n")
+    rows = [{"what": f"training step {step}", "steps_per_s": rate} for step, rate in rates.items()]
     for name, world_model, batches in (("step 2.1", model, BATCHES), ("step 2.2", model22, INTERACTION_BATCHES)):
-        print(f"{name} rollout of horizon {args.horizon}, seconds per call (median of {args.repeats})\n")
-        print("| objects m | " + " | ".join(f"B={b}" for b in batches) + " |")
-        print("|---|" + "---|" * len(batches))
         for m in OBJECTS:
-            row = [rollout_seconds(world_model, m, b, args.horizon, args.repeats) for b in batches]
-            print(f"| {m} | " + " | ".join(f"{t:.4f}" for t in row) + " |", flush=True)
-        print()
-    print(f"infer on {INFER_TRAJECTORIES} trajectories of {INFER_STEPS} steps, seconds\n\n| objects m | seconds |\n|---|---|")
+            for b in batches:
+                seconds = rollout_seconds(world_model, m, b, args.horizon, args.repeats)
+                rows.append({"what": f"{name} rollout, horizon {args.horizon}", "objects": m, "batch": b,
+                             "seconds": seconds})
+                print(f"{name} rollout m={m} B={b}: {seconds:.4f} s", flush=True)
     for m in OBJECTS:
-        print(f"| {m} | {infer_seconds(model22, m, args.repeats):.4f} |", flush=True)
-
-
-if __name__ == "__main__":
-    main()
+        rows.append({"what": f"infer, {INFER_TRAJECTORIES} trajectories of {INFER_STEPS} steps", "objects": m,
+                     "seconds": infer_seconds(model22, m, args.repeats)})
+    return rows

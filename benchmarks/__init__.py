@@ -1,0 +1,1 @@
+"""Speed and quality benchmarks, run as ``daft-bench GROUP NAME`` (see ``benchmarks/cli.py``)."""

@@ -1,0 +1,48 @@
+"""``daft-bench``: one results format, no overwrite, one-line errors, every registered benchmark importable."""
+
+import importlib
+import json
+
+import pytest
+
+from benchmarks.cli import BENCHMARKS, main, markdown_table
+
+
+@pytest.mark.parametrize("module", sorted({module for names in BENCHMARKS.values() for module, _ in names.values()}))
+def test_every_benchmark_has_the_protocol(module):
+    bench = importlib.import_module(module)
+    assert callable(bench.add_arguments) and callable(bench.run), module
+
+
+def test_run_writes_results_and_refuses_to_overwrite(tmp_path, capsys):
+    out = tmp_path / "stacking"
+    argv = ["speed", "stacking", "--blocks", "2", "--steps", "2", "--frames", "2", "--out", str(out)]
+    assert main(argv) == 0
+    record = json.loads((out / "results.json").read_text())
+    assert record["benchmark"] == "speed stacking" and record["settings"]["blocks"] == [2]
+    assert [row["blocks"] for row in record["rows"]] == [2] and record["rows"][0]["transitions_per_s"] > 0
+    before = (out / "results.json").read_text()
+    assert main(argv) == 2
+    assert "pass --overwrite" in capsys.readouterr().err
+    assert (out / "results.json").read_text() == before
+    assert main(["table", str(out / "results.json")]) == 0
+    assert "| scene | blocks |" in capsys.readouterr().out
+
+
+def test_table_of_a_wrong_file_is_one_line(tmp_path, capsys):
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    assert main(["table", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "not a daft-bench results file" in err
+
+
+def test_unknown_benchmark_is_an_argparse_error(capsys):
+    with pytest.raises(SystemExit) as stop:
+        main(["speed", "nothing"])
+    assert stop.value.code == 2 and "invalid choice" in capsys.readouterr().err
+
+
+def test_markdown_table_fills_missing_cells():
+    table = markdown_table([{"a": 1, "b": 0.123456}, {"a": 2, "c": None}])
+    assert table.splitlines() == ["| a | b | c |", "|---|---|---|", "| 1 | 0.1235 | - |", "| 2 | - | - |"]
