@@ -24,9 +24,8 @@ import torch
 from torch.utils.data import DataLoader
 
 from data import TrajectoryDataset
-from perception.air import AIR
-from perception.air_metrics import count_accuracy, position_errors, true_counts
-from perception.air_transform import window_boxes
+from perception.air import AIR, count_accuracy, position_errors, true_counts
+from perception.air.transform import window_boxes
 from perception.checkpoint import load_model
 from perception.datamodule import IMAGE_KEYS, TRUTH_KEYS, Resized
 from perception.metrics import fg_ari, object_accuracy

@@ -27,8 +27,8 @@ from control.models import POSITION_NAMES
 from control.observers import Observation
 from data.envs.stacking import ATTRIBUTE_NAMES
 from data.envs.stacking_goals import goal_errors
-from perception.base import ObjectCentricModule
 from perception.checkpoint import model_from_checkpoint, read_checkpoint, training_interpolation
+from perception.object_centric import ObjectCentricModule
 
 
 def load_perception(path: str | Path) -> tuple[ObjectCentricModule, str]:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import torch
 
-from perception.base import ObjectCentricModule
+from perception.object_centric import ObjectCentricModule
 
 
 def read_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> dict:

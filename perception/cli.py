@@ -25,10 +25,10 @@ from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 
 from data import TrajectoryDataset
-from perception.base import ObjectCentricModule
 from perception.checkpoint import model_from_checkpoint, read_checkpoint, training_interpolation
 from perception.datamodule import IMAGE_KEYS, TrajectoryFramesDataModule
 from perception.encode import encode_file
+from perception.object_centric import ObjectCentricModule
 from perception.rerun_views import RerunCallback, show_episodes
 
 TOOLS = ("encode", "show")

@@ -33,9 +33,9 @@ import numpy as np
 import torch
 
 from data import TrajectoryDataset
-from perception.base import ObjectCentricModule
 from perception.datamodule import IMAGE_KEYS, TRUTH_KEYS, has_masks, resize_frames
 from perception.metrics import match_slots
+from perception.object_centric import ObjectCentricModule
 from perception.outputs import ObjectsOutput
 
 FORMAT, FORMAT_VERSION = "daft-perception-features", 2

@@ -19,8 +19,8 @@ import torch
 from torch.nn import functional as F
 
 from data.recording import RecordingCallback
-from perception.base import ObjectCentricModule
 from perception.encode import encode_episode, episode_frames
+from perception.object_centric import ObjectCentricModule
 from perception.outputs import ObjectsOutput
 
 APPLICATION_ID = "daft-perception"

@@ -15,7 +15,7 @@ from perception.cli import main
 from perception.encode import encode_file
 
 MODEL = {
-    "class_path": "perception.air.AIR",
+    "class_path": "perception.AIR",
     "init_args": {"resolution": [16, 16], "max_objects": 3, "glimpse_size": 6, "z_what_dim": 4, "encoder_channels": [8, 16],
                   "code_dim": 32, "hidden_dim": 32, "baseline_width": 16, "classifier_hidden": 16, "scale_prior_mean": 0.4},
 }
@@ -59,7 +59,7 @@ def test_encode_matches_the_slot_attention_format(run, tmp_path):
         n = f["slots"].shape[0]
         assert f["slots"].shape == (n, 4, 3 + 4)  # 3 steps + background; (scale, x, y) + z_what
         assert np.all(np.abs(f["slot_masks"][()].astype(int).sum(1) - 255) <= 3)
-        assert f.attrs["model_class"] == "perception.air.AIR" and f.attrs["num_slots"] == 4
+        assert f.attrs["model_class"] == "perception.air.model.AIR" and f.attrs["num_slots"] == 4
         assert np.all(f["slots"][:, -1] == 0)  # the background slot
 
 

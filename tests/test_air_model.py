@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 import torch
 
-from perception.air import AIR, presence_prior
-from perception.air_inference import residual_peak
-from perception.air_metrics import count_accuracy, position_errors
-from perception.air_tracking import track_order
-from perception.air_transform import centres_to_pixels
+from perception.air.inference import residual_peak
+from perception.air.metrics import count_accuracy, position_errors
+from perception.air.model import AIR, presence_prior
+from perception.air.tracking import track_order
+from perception.air.transform import centres_to_pixels
 
 TINY = dict(resolution=(24, 24), max_objects=3, glimpse_size=8, z_what_dim=8, encoder_channels=(16, 32), code_dim=64,
             hidden_dim=64, baseline_width=32, classifier_hidden=16, likelihood_std=0.4, scale_prior_mean=0.3,

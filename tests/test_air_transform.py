@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from perception.air_transform import centres_to_pixels, extract, mask_centres, render, window_boxes
+from perception.air.transform import centres_to_pixels, extract, mask_centres, render, window_boxes
 
 
 def blob(size: int = 12) -> torch.Tensor:

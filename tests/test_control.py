@@ -217,7 +217,7 @@ def bad_inputs(tmp_path: Path) -> dict[str, list]:
     corrupt = tmp_path / "corrupt.ckpt"
     corrupt.write_bytes(b"PK\x03\x04 not a checkpoint")
     perception = tmp_path / "perception.ckpt"
-    torch.save({"model_class": "perception.autoencoder.SlotAttentionAutoEncoder", "state_dict": {}}, perception)
+    torch.save({"model_class": "perception.slot_attention.autoencoder.SlotAttentionAutoEncoder", "state_dict": {}}, perception)
     no_xyz = untrained_checkpoint(tmp_path / "no_xyz.ckpt", ("colour", "mass"))
     return {
         "no blocks": ["--model", "random", "--blocks", 0],

@@ -90,7 +90,7 @@ def test_encode_writes_the_promised_file(run):
         for key in src:  # the frames and every ground truth, as they were
             np.testing.assert_array_equal(f[key][()], src[key][()])
         assert f.attrs["format"] == FORMAT and json.loads(f.attrs["class_names"]) == ["red", "green", "blue"]
-        assert f.attrs["model_class"] == "perception.autoencoder.SlotAttentionAutoEncoder"
+        assert f.attrs["model_class"] == "perception.slot_attention.autoencoder.SlotAttentionAutoEncoder"
         assert f.attrs["schema_version"] == src.attrs["schema_version"]
         slot_classes = f["slot_classes"][()]
     pixels = SymbolicTrajectoryData(str(out), features_key="slots", attribute_dim=4, window=2)  # pixel mode reads it

@@ -8,9 +8,9 @@ import torch
 from torch.utils.data import DataLoader
 
 from perception import ObjectClassifier, SlotAttention, SlotAttentionAutoEncoder, SlotAttentionOutput
-from perception.autoencoder import warmup_decay
 from perception.networks import BroadcastDecoder
-from perception.slot_order import order_like
+from perception.slot_attention.autoencoder import warmup_decay
+from perception.slot_attention.slot_order import order_like
 
 TINY = dict(resolution=(12, 16), num_slots=3, slot_dim=16, slot_mlp_dim=32, feature_dim=16, encoder_channels=(8, 8),
             encoder_kernel=3, decoder_channels=(8,), decoder_kernel=3, classifier_hidden=16, warmup_steps=2)

@@ -2,7 +2,7 @@
 #   daft-perception fit --config perception/configs/air_sprites.yaml
 seed_everything: 0
 model:
-  class_path: perception.air.AIR
+  class_path: perception.AIR
   init_args:
     resolution: [64, 64]
     max_objects: 5

@@ -3,7 +3,7 @@
 #   daft-perception fit --config perception/configs/air_stacking_cpu.yaml
 seed_everything: 0
 model:
-  class_path: perception.air.AIR
+  class_path: perception.AIR
   init_args:
     resolution: [32, 32]
     max_objects: 4           # 2 to 4 blocks

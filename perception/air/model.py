@@ -1,10 +1,10 @@
 """Attend-Infer-Repeat (Eslami et al., 2016) as a LightningModule, with an object classifier on its latents.
 
 Output convention (:class:`ObjectsOutput`, K = N + 1 slots): slots 0..N-1 are the inference steps (after
-``encode_sequence``: tracks, see :mod:`perception.air_tracking`), slot N is the background.
+``encode_sequence``: tracks, see :mod:`perception.air.tracking`), slot N is the background.
 
 * ``slots`` (..., K, 3 + D): ``concat(z_where, z_what)`` times z_pres, with ``z_where = (scale, x, y)`` in the
-  spatial transformer's units (:mod:`perception.air_transform`); absent objects and the background are zero.
+  spatial transformer's units (:mod:`perception.air.transform`); absent objects and the background are zero.
 * ``masks``: each present object's placed opacity, normalised where opacities overlap; the background takes the rest.
 * ``slot_rgb``: each object's decoded colour in the image; the background image for slot N.
 * ``attn``: (..., K, H, W) the glimpse windows (1 inside a present object's window).
@@ -19,16 +19,15 @@ import torch
 from einops import rearrange
 from torch import Tensor
 
-from perception.air_elbo import AIRObjective, ELBOTerms
-from perception.air_inference import AIRInference, AIRSample
-from perception.air_metrics import count_accuracy, position_errors
-from perception.air_tracking import track_order
-from perception.air_transform import render
-from perception.air_views import log_air_views
-from perception.base import ObjectCentricModule
+from perception.air.elbo import AIRObjective, ELBOTerms
+from perception.air.inference import AIRInference, AIRSample
+from perception.air.metrics import count_accuracy, position_errors
+from perception.air.tracking import track_order
+from perception.air.transform import render
+from perception.air.views import log_air_views
 from perception.classifier import ObjectClassifier
+from perception.object_centric import ObjectCentricModule
 from perception.outputs import ObjectsOutput
-
 
 #: Ways to start the background image (see ``AIR(background_init=...)``).
 BACKGROUND_INITS = ("median", "black")
@@ -54,9 +53,9 @@ class AIR(ObjectCentricModule):
         hidden_dim: LSTM and glimpse-network width.
         residual: feed the image minus the reconstruction so far to each step (DAIR) rather than the image.
         squash_shift: pass the window shift through tanh so windows stay on the image (see
-            :func:`perception.air_inference.squash_shift`).
+            :func:`perception.air.inference.squash_shift`).
         propose_windows: centre each step's window posterior on the peak of the (blurred) residual, the core
-            learning an offset from it (:func:`perception.air_inference.residual_peak`); AIR's own inference
+            learning an offset from it (:func:`perception.air.inference.residual_peak`); AIR's own inference
             network finds tiny objects on a large empty image too rarely to learn where they are.
         proposal_sigma: blur of that peak search, in pixels (about a third of an object's side).
         likelihood_std: standard deviation of the Gaussian pixel likelihood.
@@ -254,5 +253,5 @@ class AIR(ObjectCentricModule):
                                  {"params": background, "lr": self.hparams.background_lr}])
 
     def log_extra_views(self, rec: rr.RecordingStream, prefix: str, image: Tensor, out: ObjectsOutput) -> None:
-        """Rerun boxes and glimpses of one unbatched frame (see :func:`perception.air_views.log_air_views`)."""
+        """Rerun boxes and glimpses of one unbatched frame (see :func:`perception.air.views.log_air_views`)."""
         log_air_views(rec, prefix, image, out, self.hparams.glimpse_size)

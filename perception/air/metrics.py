@@ -11,7 +11,7 @@ import torch
 from scipy.optimize import linear_sum_assignment
 from torch import Tensor
 
-from perception.air_transform import centres_to_pixels, mask_centres
+from perception.air.transform import centres_to_pixels, mask_centres
 
 
 def true_counts(masks: Tensor, num_objects: int) -> Tensor:

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
-from perception.air_inference import AIRSample
-from perception.air_networks import Baseline
+from perception.air.inference import AIRSample
+from perception.air.networks import Baseline
 
 EPS = 1e-6  # keeps Bernoulli log-probabilities finite
 

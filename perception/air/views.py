@@ -12,7 +12,7 @@ import rerun as rr
 import torch
 from torch import Tensor
 
-from perception.air_transform import extract, window_boxes
+from perception.air.transform import extract, window_boxes
 from perception.outputs import ObjectsOutput
 from perception.rerun_views import to_hwc
 

@@ -9,12 +9,12 @@ from einops import rearrange
 from torch import Tensor, nn
 from torch.nn import functional as F
 
-from perception.base import ObjectCentricModule
 from perception.classifier import ObjectClassifier
 from perception.networks import BroadcastDecoder, CNNEncoder
+from perception.object_centric import ObjectCentricModule
 from perception.outputs import ObjectsOutput
-from perception.slot_attention import SlotAttention
-from perception.slot_order import order_like
+from perception.slot_attention.attention import SlotAttention
+from perception.slot_attention.slot_order import order_like
 
 
 def warmup_decay(step: int, warmup_steps: int, decay_rate: float, decay_steps: int) -> float:
@@ -55,7 +55,7 @@ class SlotAttentionAutoEncoder(ObjectCentricModule):
             (tracking 0.927 against 0.862 on average) for slightly worse masks on those frames (FG-ARI 0.804
             against 0.824; one checkpoint lost 0.08, two gained 0.01).
         sequence_reorder: in ``encode_sequence``, put each later frame's slots in the order of the previous
-            frame's (Hungarian on soft-mask overlap, ``perception.slot_order``), for models whose iterations
+            frame's (Hungarian on soft-mask overlap, ``perception.slot_attention.slot_order``), for models whose iterations
             exchange slots between objects; SAVi has no such step. On the sprite CPU config's three seeds
             it raises tracking from 0.850 to 0.894 on average (0.735 to 0.834 on the worst), masks unchanged.
         feature_dim: size of the encoder's output vectors.

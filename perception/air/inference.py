@@ -21,8 +21,8 @@ import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
 
-from perception.air_networks import GlimpseDecoder, GlimpseEncoder, ImageEncoder, InferenceCore
-from perception.air_transform import extract, render
+from perception.air.networks import GlimpseDecoder, GlimpseEncoder, ImageEncoder, InferenceCore
+from perception.air.transform import extract, render
 
 
 @dataclass(frozen=True)
