@@ -19,7 +19,8 @@ def read_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
     try:
         return torch.load(path, map_location=map_location, weights_only=True)
     except Exception as err:  # torch raises several types for corrupt or foreign files
-        raise ValueError(f"{path}: not a readable checkpoint ({type(err).__name__}: {err})") from None
+        first_line = next(iter(str(err).splitlines()), "")  # torch's own messages run to many lines
+        raise ValueError(f"{path}: not a readable checkpoint ({type(err).__name__}: {first_line})") from None
 
 
 def training_interpolation(checkpoint: dict) -> str:

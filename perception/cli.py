@@ -1,37 +1,56 @@
 """``daft-perception``: train, evaluate and use object-centric perception models.
 
-    daft-perception fit --config perception/configs/slot_attention_sprites_cpu.yaml
-    daft-perception fit --config perception/configs/slot_attention_sprites_cpu.yaml --ckpt_path last   # resume
-    daft-perception validate --config CFG --ckpt_path last
-    daft-perception test --config CFG --data.test_path datasets/sprites_test.h5 --ckpt_path last
-    daft-perception fit --config CFG --rerun.path outputs/train.rrd       # Rerun views at each validation
-    daft-perception fit --config CFG --print_config
-    daft-perception encode --ckpt CKPT --data FILE.h5 --out FEATURES.h5
-    daft-perception show --ckpt CKPT --data FILE.h5 --episodes 0:2 --out slots.rrd
-
 ``fit``/``validate``/``test`` are a LightningCLI (any ``ObjectCentricModule`` subclass as ``model.class_path``);
 the last checkpoint is written at every validation (``checkpoint.save_last``), also when ``checkpoint.monitor``
-keeps a best one. ``encode`` and ``show`` work for any model.
+keeps a best one. ``encode`` and ``show`` work for any model. perception/README.md lists every switch.
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
+import warnings
 from collections.abc import Sequence
 
 import torch
+from lightning.pytorch import Callback
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
+from tqdm import tqdm
 
 from data import TrajectoryDataset
+from data.datasets import DatasetError
 from perception.checkpoint import model_from_checkpoint, read_checkpoint, training_interpolation
 from perception.datamodule import IMAGE_KEYS, TrajectoryFramesDataModule
 from perception.encode import encode_file
+from perception.errors import UserError
 from perception.object_centric import ObjectCentricModule
 from perception.rerun_views import RerunCallback, show_episodes
 
 TOOLS = ("encode", "show")
+LIGHTNING_COMMANDS = ("fit", "validate", "test")
+LIGHTNING_CKPT_NAMES = ("last", "best", "hpc", "registry")  # ckpt_path values Lightning resolves itself
+HELP = """usage: daft-perception {fit,validate,test,encode,show} ...
+
+Train, score and use object-centric perception models (Slot Attention, AIR).
+
+subcommands:
+  fit        train a model       daft-perception fit --config perception/configs/slot_attention_stacking_cpu.yaml
+  validate   score a checkpoint on the validation episodes (--config CFG --ckpt_path CKPT)
+  test       score a checkpoint on data.test_path (--config CFG --ckpt_path CKPT)
+  encode     write per-frame slot features of a trajectory file (--ckpt CKPT --data FILE.h5 --out FEATURES.h5)
+  show       record slot decompositions of episodes in Rerun (--ckpt CKPT --data FILE.h5 --out slots.rrd)
+
+`daft-perception SUBCOMMAND --help` lists a subcommand's options; perception/README.md explains them.
+"""
+
+
+def quiet_lightning() -> None:
+    """Drop Lightning's advertising tips and a deprecation warning it raises itself, which the user cannot act on."""
+    warnings.filterwarnings("ignore", message=r".*isinstance\(treespec, LeafSpec\)")
+    for name in ("lightning.pytorch.utilities.rank_zero", "lightning.fabric.utilities.rank_zero"):
+        logging.getLogger(name).addFilter(lambda record: "Tip:" not in record.getMessage())
 
 
 class LatestCheckpoint(ModelCheckpoint):
@@ -47,13 +66,73 @@ class LatestCheckpoint(ModelCheckpoint):
             self._save_last_checkpoint(trainer, self._monitor_candidates(trainer))
 
 
+class ValidationReport(Callback):
+    """One line per validation during ``fit``: the step and every ``val/`` metric (FG-ARI first)."""
+
+    def on_validation_end(self, trainer, pl_module) -> None:
+        if trainer.sanity_checking or trainer.state.fn != "fit" or not trainer.is_global_zero:
+            return
+        metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith("val/") and v.numel() == 1}
+        names = sorted(metrics, key=lambda k: (k != "val/fg_ari", k))
+        tqdm.write(f"step {trainer.global_step}: " + ", ".join(f"{k} {metrics[k]:.3f}" for k in names))
+
+
 class PerceptionCLI(LightningCLI):
-    """LightningCLI with a last checkpoint at every validation and a switchable Rerun callback."""
+    """LightningCLI with a last checkpoint at every validation, a switchable Rerun callback, a validation line,
+    ``--threads``, and bad input (files, settings) raised as :class:`UserError` before training starts."""
+
+    @staticmethod
+    def subcommands() -> dict[str, set[str]]:
+        # no predict: the data module has no predict loader, encode is the inference command
+        return {k: v for k, v in LightningCLI.subcommands().items() if k in LIGHTNING_COMMANDS}
 
     def add_arguments_to_parser(self, parser: LightningArgumentParser) -> None:
         parser.add_lightning_class_args(LatestCheckpoint, "checkpoint")
         parser.set_defaults({"checkpoint.save_last": True})
         parser.add_lightning_class_args(RerunCallback, "rerun")
+        parser.add_argument("--threads", type=int | None, default=None, help="torch CPU threads (default: torch's choice)")
+
+    def before_instantiate_classes(self) -> None:
+        threads = self._get(self.config, "threads")
+        if threads is not None:
+            if threads < 1:
+                raise UserError(f"--threads must be at least 1, got {threads}")
+            torch.set_num_threads(threads)
+
+    def _parse_ckpt_path(self) -> None:
+        # Lightning reads the checkpoint here, before any hook: check it first
+        subcommand = self.config.get("subcommand")
+        ckpt_path = self.config[subcommand].get("ckpt_path") if subcommand else None
+        if ckpt_path is not None and str(ckpt_path) not in LIGHTNING_CKPT_NAMES:
+            check_checkpoint(str(ckpt_path), self.config[subcommand].model.class_path)
+        super()._parse_ckpt_path()
+
+    def instantiate_classes(self) -> None:
+        try:
+            super().instantiate_classes()
+        except (ValueError, FileNotFoundError) as err:  # a constructor refused a setting or a file
+            cause = err.__cause__ or err.__context__
+            while "\n" in str(err) and isinstance(cause, (ValueError, FileNotFoundError)):  # jsonargparse's many-line wrap
+                err, cause = cause, cause.__cause__ or cause.__context__
+            raise UserError(str(err)) from None
+        self.trainer.callbacks.append(ValidationReport())
+
+
+def check_checkpoint(path: str, class_path: str) -> None:
+    """Raise UserError unless ``path`` is a readable perception checkpoint of the configured model class."""
+    try:
+        checkpoint = read_checkpoint(path)
+    except FileNotFoundError as err:
+        raise UserError(f"--ckpt_path: {err}; pass a checkpoint that `daft-perception fit` wrote (under "
+                        f"checkpoint.dirpath), or `last` to resume the latest") from None
+    except ValueError as err:
+        raise UserError(f"--ckpt_path: {err}; pass a complete checkpoint of `daft-perception fit`") from None
+    saved = checkpoint.get("hyper_parameters", {}).get("_class_path") or checkpoint.get("model_class")
+    if saved is None or "state_dict" not in checkpoint:
+        raise UserError(f"--ckpt_path: {path} is not a checkpoint of `daft-perception fit`")
+    if saved.rpartition(".")[2] != class_path.rpartition(".")[2]:
+        raise UserError(f"--ckpt_path: {path} holds a {saved.rpartition('.')[2]} but the config builds a "
+                        f"{class_path.rpartition('.')[2]}; pass the config it was trained with")
 
 
 def cli_main(args: Sequence[str] | None = None, run: bool = True) -> PerceptionCLI:
@@ -89,23 +168,44 @@ def tool_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="daft-perception", description="use a trained perception model")
     sub = parser.add_subparsers(dest="tool", required=True)
     for name, help_text in (("encode", "write per-frame slot features of a dataset"), ("show", "record slot decompositions in Rerun")):
-        p = sub.add_parser(name, help=help_text)
+        p = sub.add_parser(name, help=help_text, description=help_text)
         p.add_argument("--ckpt", required=True, help="checkpoint of a trained perception model")
         p.add_argument("--data", required=True, help="HDF5 trajectory file")
         p.add_argument("--out", required=True, help="output file (.h5 for encode, .rrd for show)")
-        p.add_argument("--resize", action="store_true", help="resize frames to the model's resolution, as in training")
+        p.add_argument("--resize", action=argparse.BooleanOptionalAction, default=True,
+                       help="resize frames of another size to the model's resolution, as in training (default: on)")
         p.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda")
+        p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
         if name == "show":
             p.add_argument("--episodes", type=parse_episodes, default=[0], help="episodes, e.g. 0:2 (default 0)")
     return parser
 
 
+def resize_mode(opts: argparse.Namespace, model: ObjectCentricModule, checkpoint: dict) -> str | None:
+    """The image interpolation to resize ``opts.data``'s frames with (None: same size), saying so when it resizes."""
+    data_size = tuple(TrajectoryDataset(opts.data, keys=IMAGE_KEYS).image_shape)
+    _, h, w = model.image_shape
+    if data_size == (h, w):
+        return None
+    if not opts.resize:
+        raise UserError(f"the model expects {h}x{w} images but {opts.data} holds {data_size[0]}x{data_size[1]}; "
+                        f"drop --no-resize to resize them")
+    interpolation = training_interpolation(checkpoint)
+    print(f"resizing {opts.data}'s {data_size[0]}x{data_size[1]} frames to the model's {h}x{w} ({interpolation}, as in "
+          f"training)")
+    return interpolation
+
+
 def run_tool(args: Sequence[str]) -> None:
     """``encode`` or ``show``: load a checkpoint (weights only) and apply it to a trajectory file."""
     opts = tool_parser().parse_args(args)
+    if opts.threads is not None:
+        if opts.threads < 1:
+            raise UserError(f"--threads must be at least 1, got {opts.threads}")
+        torch.set_num_threads(opts.threads)
     checkpoint = read_checkpoint(opts.ckpt, map_location=opts.device)
     model: ObjectCentricModule = model_from_checkpoint(checkpoint, opts.ckpt).to(torch.device(opts.device))
-    resize = training_interpolation(checkpoint) if opts.resize else None
+    resize = resize_mode(opts, model, checkpoint)
     if opts.tool == "encode":
         path = encode_file(model, opts.data, opts.out, checkpoint=opts.ckpt, resize=resize)
         print(f"wrote {path}")
@@ -116,15 +216,22 @@ def run_tool(args: Sequence[str]) -> None:
 
 
 def main(args: Sequence[str] | None = None) -> None:
-    """Console entry point: ``encode``/``show`` tools, else the LightningCLI subcommands."""
+    """Console entry point: the help, the ``encode``/``show`` tools, else the LightningCLI subcommands."""
     argv = list(sys.argv[1:] if args is None else args)
-    if argv and argv[0] in TOOLS:
-        try:
+    if not argv or argv[0] in ("-h", "--help"):
+        print(HELP, end="")
+        return
+    if argv[0] not in TOOLS + LIGHTNING_COMMANDS:
+        raise SystemExit(f"daft-perception: error: unknown subcommand {argv[0]!r}; choose one of "
+                         f"{', '.join(LIGHTNING_COMMANDS + TOOLS)} (see daft-perception --help)")
+    quiet_lightning()
+    try:
+        if argv[0] in TOOLS:
             run_tool(argv)
-        except (ValueError, FileNotFoundError) as err:
-            raise SystemExit(f"daft-perception {argv[0]}: error: {err}") from None
-    else:
-        cli_main(None if args is None else argv)  # None: LightningCLI reads sys.argv itself
+        else:
+            cli_main(None if args is None else argv)  # None: LightningCLI reads sys.argv itself
+    except (UserError, DatasetError) if argv[0] in LIGHTNING_COMMANDS else (ValueError, FileNotFoundError) as err:
+        raise SystemExit(f"daft-perception {argv[0]}: error: {err}") from None
 
 
 if __name__ == "__main__":

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import lightning.pytorch as pl
 import numpy as np
@@ -11,6 +12,7 @@ from torch.nn import functional as F
 from torch.utils.data import DataLoader, Dataset, Subset
 
 from data.datasets import TrajectoryDataset, holdout_episodes, open_checked
+from perception.errors import UserError
 
 #: File datasets perception reads; ground truth is optional for scoring.
 IMAGE_KEYS = ("images",)
@@ -95,6 +97,10 @@ class TrajectoryFramesDataModule(pl.LightningDataModule):
         if batch_size < 1 or sequence_length < 0 or sequences_per_episode < 1:
             raise ValueError(f"need batch_size >= 1, sequence_length >= 0, sequences_per_episode >= 1; got "
                              f"{batch_size}, {sequence_length}, {sequences_per_episode}")
+        for name, path in (("train_path", train_path), ("val_path", val_path), ("test_path", test_path)):
+            if path is not None and not Path(path).is_file():
+                raise UserError(f"data.{name}: no such trajectory file {path}; make it with `daft-data generate` "
+                                f"(perception/README.md gives the command for each config)")
         self.save_hyperparameters()
         self.train_path, self.val_path, self.test_path = train_path, val_path, test_path
         self.val_fraction, self.batch_size, self.num_workers = val_fraction, batch_size, num_workers
@@ -118,7 +124,10 @@ class TrajectoryFramesDataModule(pl.LightningDataModule):
     def _split(self) -> tuple[np.ndarray | None, np.ndarray | None]:
         if self.val_path is not None:
             return None, None
-        return holdout_episodes(self.info.num_episodes, self.val_fraction)
+        try:
+            return holdout_episodes(self.info.num_episodes, self.val_fraction)
+        except ValueError as err:
+            raise UserError(f"data.train_path {self.train_path}: {err}; generate more episodes or pass data.val_path") from None
 
     def _eval_sets(self, path: str, episodes) -> list[Dataset]:
         frames = self._dataset(path, episodes)
@@ -142,7 +151,7 @@ class TrajectoryFramesDataModule(pl.LightningDataModule):
             self.val_sets = self._eval_sets(self.val_path or self.train_path, val_episodes)
         if stage == "test":
             if self.test_path is None:
-                raise ValueError("`test` needs data.test_path (e.g. the test split file)")
+                raise UserError("`test` needs data.test_path (e.g. the test split file)")
             self.test_sets = self._eval_sets(self.test_path, None)
 
     def _loader(self, dataset: Dataset, shuffle: bool) -> DataLoader:

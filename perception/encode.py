@@ -31,6 +31,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from data import TrajectoryDataset
 from perception.datamodule import IMAGE_KEYS, TRUTH_KEYS, has_masks, resize_frames
@@ -51,7 +52,7 @@ def episode_frames(path: str | os.PathLike, model: ObjectCentricModule, resize: 
     c, h, w = model.image_shape
     if tuple(dataset.image_shape) != (h, w) and resize is None:
         raise ValueError(f"the model expects {h}x{w} images but {path} holds {dataset.image_shape[0]}x"
-                         f"{dataset.image_shape[1]} (pass --resize to resize them)")
+                         f"{dataset.image_shape[1]} (give resize, an image interpolation, to resize them)")
     episodes = list(range(dataset.num_episodes)) if episodes is None else list(episodes)
     missing = [e for e in episodes if not 0 <= e < dataset.num_episodes]
     if missing:
@@ -88,11 +89,14 @@ def encode_file(model: ObjectCentricModule, data_path: str | os.PathLike, out_pa
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
     tmp = out_path.with_name(out_path.name + ".tmp")
-    n = int(TrajectoryDataset(data_path, keys=IMAGE_KEYS).episode_ends[-1])
+    dataset = TrajectoryDataset(data_path, keys=IMAGE_KEYS)
+    n = int(dataset.episode_ends[-1])
     _, h, w = model.image_shape
     with h5py.File(tmp, "w") as f, h5py.File(data_path, "r") as src:
         created = False
-        for _, start, end, batch in episode_frames(data_path, model, resize):
+        episodes = tqdm(episode_frames(data_path, model, resize), total=dataset.num_episodes, desc="encode",
+                        unit="episode", disable=None)  # None: shown on a terminal only
+        for _, start, end, batch in episodes:
             out, matches = encode_episode(model, batch)
             k, d = out.slots.shape[-2:]
             if not created:

@@ -19,6 +19,7 @@ from einops import rearrange
 from torch import Tensor
 from torch.nn import functional as F
 
+from perception.errors import UserError
 from perception.metrics import fg_ari, match_slots, object_accuracy, slot_labels, tracking_consistency
 from perception.outputs import ObjectsOutput
 
@@ -48,13 +49,13 @@ class ObjectCentricModule(pl.LightningModule):
         datamodule = getattr(self.trainer, "datamodule", None) if self._trainer is not None else None
         resolution = getattr(datamodule, "resolution", None)
         if resolution is not None and tuple(resolution) != self.image_shape[1:]:
-            raise ValueError(f"the data is {resolution[0]}x{resolution[1]} but the model expects {self.image_shape[1]}x"
-                             f"{self.image_shape[2]}: set data.resolution or the model's resolution")
+            raise UserError(f"the data is {resolution[0]}x{resolution[1]} but the model expects {self.image_shape[1]}x"
+                            f"{self.image_shape[2]}: set data.resolution or the model's resolution")
         class_names = getattr(datamodule, "class_names", None)
         num_classes = self.hparams.get("num_classes")
         if class_names is not None and num_classes is not None and len(class_names) != num_classes:
-            raise ValueError(f"the data has {len(class_names)} classes {tuple(class_names)} but the model's num_classes is "
-                             f"{num_classes}")
+            raise UserError(f"the data has {len(class_names)} classes {tuple(class_names)} but the model's num_classes is "
+                            f"{num_classes}: set model.init_args.num_classes to {len(class_names)}")
 
     def on_save_checkpoint(self, checkpoint: dict) -> None:
         # lets `daft-perception encode/show` rebuild any model class from a bare checkpoint

@@ -17,6 +17,7 @@ import numpy as np
 import rerun as rr
 import torch
 from torch.nn import functional as F
+from tqdm import tqdm
 
 from data.recording import RecordingCallback
 from perception.encode import encode_episode, episode_frames
@@ -100,7 +101,8 @@ def show_episodes(model: ObjectCentricModule, data_path: str | os.PathLike, epis
     rec = rr.RecordingStream(APPLICATION_ID)
     rec.save(str(out_path))
     names = [*class_names, "empty"]
-    for e, _, _, batch in episode_frames(data_path, model, resize, episodes):
+    for e, _, _, batch in tqdm(episode_frames(data_path, model, resize, episodes), total=len(episodes), desc="show",
+                               unit="episode", disable=None):  # None: shown on a terminal only
         out, _ = encode_episode(model, batch)
         classes = out.class_logits.argmax(-1)  # (T, K)
         for t in range(out.slots.shape[0]):

@@ -110,24 +110,23 @@ def test_show_records_whole_episodes(run):
         main(["show", "--ckpt", str(root / "ckpt" / "last.ckpt"), "--data", data, "--episodes", "5:8", "--out", str(out)])
 
 
-def test_checkpoint_and_data_mismatch_are_clear_errors(run, tmp_path):
-    config, _, root = run
+def test_encode_resizes_to_the_model_unless_told_not_to(run, tmp_path, capsys):
+    _, _, root = run
     bigger = write_squares(tmp_path / "big.h5", episodes=3, size=20)
-    with pytest.raises(SystemExit, match="16x16 images but .* holds 20x20"):
-        main(["encode", "--ckpt", str(root / "ckpt" / "last.ckpt"), "--data", bigger, "--out", str(tmp_path / "f.h5")])
-    main(["encode", "--ckpt", str(root / "ckpt" / "last.ckpt"), "--data", bigger, "--out", str(tmp_path / "f.h5"), "--resize"])
+    ckpt = str(root / "ckpt" / "last.ckpt")
+    with pytest.raises(SystemExit, match="16x16 images but .* holds 20x20; drop --no-resize"):
+        main(["encode", "--ckpt", ckpt, "--data", bigger, "--out", str(tmp_path / "f.h5"), "--no-resize"])
+    main(["encode", "--ckpt", ckpt, "--data", bigger, "--out", str(tmp_path / "f.h5")])
+    assert "20x20 frames to the model's 16x16 (area, as in training)" in capsys.readouterr().out
     assert h5py.File(tmp_path / "f.h5", "r")["slot_masks"].shape[-2:] == (16, 16)
-    checkpoint = torch.load(root / "ckpt" / "last.ckpt", weights_only=True)
+    checkpoint = torch.load(ckpt, weights_only=True)
     assert checkpoint["datamodule_hyper_parameters"]["image_interpolation"] == "area"
     checkpoint["datamodule_hyper_parameters"]["image_interpolation"] = "nearest-exact"
     torch.save(checkpoint, tmp_path / "nearest.ckpt")
-    assert training_interpolation(read_checkpoint(tmp_path / "nearest.ckpt")) == "nearest-exact"  # --resize resizes as in training
-    with pytest.raises(ValueError, match="the data is 20x20 but the model expects 16x16"):
-        main(["fit", "--config", str(config), "--data.train_path", bigger, "--data.test_path", bigger,
-              "--checkpoint.dirpath", str(tmp_path / "c")])
+    assert training_interpolation(read_checkpoint(tmp_path / "nearest.ckpt")) == "nearest-exact"  # resized as in training
     with pytest.raises(SystemExit, match="no such checkpoint"):
         main(["encode", "--ckpt", str(tmp_path / "none.ckpt"), "--data", bigger, "--out", str(tmp_path / "g.h5")])
-    assert load_model(root / "ckpt" / "last.ckpt").image_shape == (3, 16, 16)
+    assert load_model(ckpt).image_shape == (3, 16, 16)
 
 
 def test_unknown_config_key_and_print_config(run, capsys):

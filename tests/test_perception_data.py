@@ -134,7 +134,7 @@ def test_bad_arguments(squares, tmp_path):
         TrajectoryFramesDataModule(squares, val_fraction=1.0)
     with pytest.raises(ValueError, match="unknown image interpolation 'bicubic'"):
         TrajectoryFramesDataModule(squares, image_interpolation="bicubic")
-    with pytest.raises(ValueError, match="no such dataset"):
+    with pytest.raises(ValueError, match="no such trajectory file"):
         TrajectoryFramesDataModule(str(tmp_path / "missing.h5"))
     dm = TrajectoryFramesDataModule(squares)
     with pytest.raises(ValueError, match="test_path"):
