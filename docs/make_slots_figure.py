@@ -15,6 +15,7 @@ To run: python docs/make_slots_figure.py --ckpt CKPT --data datasets/perception/
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -29,6 +30,13 @@ from perception.datamodule import resize_frames
 from perception.rerun_views import to_hwc
 
 
+def titled(figure: np.ndarray, title: str, height: int = 34) -> np.ndarray:
+    """``figure`` (H, W, 3) uint8 under a white band holding ``title``."""
+    band = np.full((height, figure.shape[1], 3), 255, np.uint8)
+    cv2.putText(band, title, (6, height - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.65, (0, 0, 0), 1, cv2.LINE_AA)
+    return np.concatenate([band, figure], axis=0)
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ckpt", required=True)
@@ -38,6 +46,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--val-fraction", type=float, help="default: the data.val_fraction the checkpoint was trained with")
     parser.add_argument("--interpolation", help="default: the data.image_interpolation the checkpoint was trained with")
     parser.add_argument("--scale", type=int, default=4)
+    parser.add_argument("--title", help="the figure's title (default: the model class, data file and checkpoint)")
     parser.add_argument("--out", required=True)
     args = parser.parse_args(argv)
     checkpoint = read_checkpoint(args.ckpt)
@@ -65,11 +74,12 @@ def main(argv: list[str] | None = None) -> None:
         tiles = [panel(to_hwc(item["image"][b]), f"frame {frames[b]}", args.scale),
                  panel(to_hwc(out.recon[b]), "reconstruction", args.scale),
                  panel(mask_colours(item["masks"][b].numpy().astype(np.uint8), int(item["masks"][b].max())), "true masks", args.scale),
-                 panel(mask_colours(on_objects, num_slots), "slot per object px", args.scale)]
+                 panel(mask_colours(on_objects, num_slots), "slot per object", args.scale)]
         tiles += [panel(to_hwc(out.masks[b, k] * out.slot_rgb[b, k]), f"{k}: {class_names[classes[b, k]]}", args.scale)
                   for k in range(num_slots)]
         rows.append(np.concatenate(tiles, axis=1))
-    figure = np.concatenate(rows, axis=0)
+    title = args.title or f"{type(model).__name__} slots on frames of {Path(args.data).name} ({Path(args.ckpt).name})"
+    figure = titled(np.concatenate(rows, axis=0), title)
     cv2.imwrite(args.out, cv2.cvtColor(figure, cv2.COLOR_RGB2BGR))
     print(f"wrote {args.out} ({figure.shape[1]}x{figure.shape[0]})")
 

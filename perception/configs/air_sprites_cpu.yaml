@@ -40,7 +40,7 @@ data:
 trainer:
   accelerator: cpu
   max_steps: 20000
-  max_time: "00:00:45:00"   # the CPU budget of the issue
+  max_time: "00:00:45:00"   # 45 minutes on two CPU cores
   val_check_interval: 250
   check_val_every_n_epoch: null
   default_root_dir: outputs/air_sprites_cpu

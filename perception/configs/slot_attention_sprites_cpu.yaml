@@ -9,11 +9,11 @@ model:
   class_path: perception.SlotAttentionAutoEncoder
   init_args:
     resolution: [32, 32]
-    num_slots: 12           # the agent and up to 7 sprites, + background, + 3 spare: 9 slots merge objects (perception/README.md)
+    num_slots: 12           # the agent and up to 7 sprites, + background, + 3 spare: 9 slots merge objects
     slot_dim: 32
     slot_mlp_dim: 64
     iters: 3
-    sequence_reorder: true  # tracking 0.850 -> 0.894 on three checkpoints (perception/README.md), masks unchanged
+    sequence_reorder: true  # tracking 0.850 -> 0.894 on three checkpoints (docs/experiments/2026-12-24-slot-attention-tracking.md), masks unchanged
     feature_dim: 32
     encoder_channels: [32, 32, 32]
     encoder_kernel: 5
@@ -26,7 +26,7 @@ model:
     classifier_hidden: 64
     # The classifier's loss reaches the slots from step 900, once the segmentation has formed (val FG-ARI 0.6 to
     # 0.8 there): otherwise the slots carry too little shape to tell circles from squares (accuracy 0.61 to 0.70).
-    # Joint from step 0 keeps the empty-frame plateau; weight 0.03 to 0.3 threw seeds back onto it (perception/README.md).
+    # Joint from step 0 keeps the empty-frame plateau; weight 0.03 to 0.3 threw seeds back onto it (docs/experiments/2026-12-24-slot-attention-sprites-cpu.md).
     classifier_joint: true
     classifier_joint_start: 900
     classifier_weight: 0.01
@@ -51,7 +51,7 @@ data:
 trainer:
   accelerator: cpu
   max_steps: 20000
-  max_time: "00:00:30:00"   # the CPU budget of the issue
+  max_time: "00:00:30:00"   # 30 minutes on two CPU cores
   val_check_interval: 300   # ~75 s of training between validations
   check_val_every_n_epoch: null
   default_root_dir: outputs/slot_attention_sprites_cpu

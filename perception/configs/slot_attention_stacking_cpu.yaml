@@ -1,10 +1,5 @@
 # Slot Attention on stacking, small enough to train on two CPU cores: the sprites CPU config's architecture and
-# schedule (perception/configs/slot_attention_sprites_cpu.yaml) on 32x32 frames of the stacking scene, where a
-# block is ~4 pixels across. 30 minutes: val FG-ARI 0.75 / 0.75 / 0.63 over 3 seeds, short of the 0.85 target;
-# 48x48 frames were slower to the same FG-ARI, and 12 or 7 slots, 5 iterations, lr 4e-4, batch 8, a 16x16
-# decoder grid, 3x3 kernels, a moving average of the weights, a smaller table or flat shading ended no higher;
-# decoder layers at full resolution won on one seed and lost on the other, and 46 minutes ended where 30 did
-# (perception/README.md).
+# schedule on 32x32 frames of the stacking scene (a block is ~4 pixels across). Results: perception/README.md.
 #   daft-perception fit --config perception/configs/slot_attention_stacking_cpu.yaml
 seed_everything: 0
 model:
@@ -47,7 +42,7 @@ data:
 trainer:
   accelerator: cpu
   max_steps: 20000
-  max_time: "00:00:30:00"   # the CPU budget of the issue
+  max_time: "00:00:30:00"   # 30 minutes on two CPU cores
   val_check_interval: 300
   check_val_every_n_epoch: null
   default_root_dir: outputs/slot_attention_stacking_cpu

@@ -50,14 +50,10 @@ class SlotAttentionAutoEncoder(ObjectCentricModule):
         slot_mlp_dim: hidden width of the residual slot MLP.
         iters: Slot Attention iterations.
         sequence_iters: iterations on every frame after the first in ``encode_sequence``, whose slots start
-            from the previous frame's (SAVi uses one). On held-out sprite windows, three checkpoints
-            (``benchmarks/perception_tracking.py``), one iteration keeps more objects in their slot than three
-            (tracking 0.927 against 0.862 on average) for slightly worse masks on those frames (FG-ARI 0.804
-            against 0.824; one checkpoint lost 0.08, two gained 0.01).
+            from the previous frame's (as in SAVi); fewer iterations exchange fewer slots between objects.
         sequence_reorder: in ``encode_sequence``, put each later frame's slots in the order of the previous
-            frame's (Hungarian on soft-mask overlap, ``perception.slot_attention.slot_order``), for models whose iterations
-            exchange slots between objects; SAVi has no such step. On the sprite CPU config's three seeds
-            it raises tracking from 0.850 to 0.894 on average (0.735 to 0.834 on the worst), masks unchanged.
+            frame's (Hungarian on soft-mask overlap, :func:`perception.slot_attention.order_like`), for models whose
+            iterations exchange slots between objects; the masks are unchanged, only their order.
         feature_dim: size of the encoder's output vectors.
         encoder_channels: channels of the encoder conv layers.
         encoder_kernel: encoder kernel size.
