@@ -57,6 +57,13 @@ def test_last_checkpoint_follows_training_when_a_best_one_is_monitored(tmp_path)
     assert (tmp_path / "ckpt" / "best-step=3.ckpt").is_file()
 
 
+def test_fit_prints_a_line_per_validation(tmp_path, capsys):
+    tiny_fit(tmp_path, MODEL, "--threads", "1")
+    lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("step ")]
+    assert [line.split(":")[0] for line in lines] == ["step 3", "step 6"]  # the sanity check prints none
+    assert lines[0].startswith("step 3: val/fg_ari ") and "val/mse" in lines[0]
+
+
 def test_validate_and_test_report_metrics(run, capsys):
     config, _, root = run
     main(["validate", "--config", str(config), "--ckpt_path", str(root / "ckpt" / "last.ckpt")])
