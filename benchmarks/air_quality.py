@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import time
 from collections import defaultdict
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -55,6 +54,19 @@ def evaluate(model: AIR, data: str, batch_size: int) -> dict[str, float]:
     return {name: float(np.mean(values)) for name, values in sorted(sums.items())}
 
 
+def with_labels(picture: np.ndarray, title: str, row_labels: list[str], top: int = 30, left: int = 130) -> np.ndarray:
+    """``picture`` (H, W, 3) uint8 with a title band above and one label per row (equal heights) on the left."""
+    h, w, _ = picture.shape
+    out = np.full((h + top, w + left, 3), 255, np.uint8)
+    out[top:, left:] = picture
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    cv2.putText(out, title, (8, top - 10), font, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    for r, label in enumerate(row_labels):
+        y = top + (2 * r + 1) * h // (2 * len(row_labels))
+        cv2.putText(out, label, (8, y), font, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    return out
+
+
 @torch.no_grad()
 def save_boxes_picture(model: AIR, data: str, path: str, frames: int = 6, zoom: int = 6) -> None:
     """A PNG of ``frames`` frames of ``data`` (top) and AIR's reconstructions (bottom), each present object's
@@ -76,22 +88,8 @@ def save_boxes_picture(model: AIR, data: str, path: str, frames: int = 6, zoom: 
                 cv2.rectangle(tile, (x, y), (x + w, y + h), colours[k % len(colours)], 1)
             tiles.append(np.pad(tile, ((2, 2), (2, 2), (0, 0)), constant_values=128))
         rows.append(np.concatenate(tiles, axis=1))
-    title = f"AIR on {Path(data).name}: one box per present object, coloured by inference step"
-    picture = with_labels(np.concatenate(rows, axis=0), title, ["frame", "reconstruction"])
-    cv2.imwrite(path, cv2.cvtColor(picture, cv2.COLOR_RGB2BGR))
-
-
-def with_labels(picture: np.ndarray, title: str, row_labels: list[str], top: int = 30, left: int = 130) -> np.ndarray:
-    """``picture`` (H, W, 3) uint8 with a title band above and one label per row (equal heights) on the left."""
-    h, w, _ = picture.shape
-    out = np.full((h + top, w + left, 3), 255, np.uint8)
-    out[top:, left:] = picture
-    font = cv2.FONT_HERSHEY_SIMPLEX
-    cv2.putText(out, title, (8, top - 10), font, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
-    for r, label in enumerate(row_labels):
-        y = top + (2 * r + 1) * h // (2 * len(row_labels))
-        cv2.putText(out, label, (8, y), font, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
-    return out
+    title = f"AIR on {str(data).rsplit('/', 1)[-1]}: one box per present object, coloured by inference step"
+    cv2.imwrite(path, cv2.cvtColor(with_labels(np.concatenate(rows, axis=0), title, ["frame", "reconstruction"]), cv2.COLOR_RGB2BGR))
 
 
 def main() -> None:
