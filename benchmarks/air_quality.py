@@ -23,9 +23,8 @@ import torch
 from torch.utils.data import DataLoader
 
 from data import TrajectoryDataset
-from perception.air import AIR
-from perception.air_metrics import count_accuracy, position_errors, true_counts
-from perception.air_transform import window_boxes
+from perception.air import AIR, count_accuracy, position_errors, true_counts
+from perception.air.transform import window_boxes
 from perception.checkpoint import load_model
 from perception.datamodule import IMAGE_KEYS, TRUTH_KEYS, Resized
 from perception.metrics import fg_ari, object_accuracy
@@ -54,6 +53,19 @@ def evaluate(model: AIR, data: str, batch_size: int) -> dict[str, float]:
     return {name: float(np.mean(values)) for name, values in sorted(sums.items())}
 
 
+def with_labels(picture: np.ndarray, title: str, row_labels: list[str], top: int = 30, left: int = 130) -> np.ndarray:
+    """``picture`` (H, W, 3) uint8 with a title band above and one label per row (equal heights) on the left."""
+    h, w, _ = picture.shape
+    out = np.full((h + top, w + left, 3), 255, np.uint8)
+    out[top:, left:] = picture
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    cv2.putText(out, title, (8, top - 10), font, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    for r, label in enumerate(row_labels):
+        y = top + (2 * r + 1) * h // (2 * len(row_labels))
+        cv2.putText(out, label, (8, y), font, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    return out
+
+
 @torch.no_grad()
 def save_boxes_picture(model: AIR, data: str, path: str, frames: int = 6, zoom: int = 6) -> None:
     """A PNG of ``frames`` frames of ``data`` (top) and AIR's reconstructions (bottom), each present object's
@@ -75,7 +87,8 @@ def save_boxes_picture(model: AIR, data: str, path: str, frames: int = 6, zoom: 
                 cv2.rectangle(tile, (x, y), (x + w, y + h), colours[k % len(colours)], 1)
             tiles.append(np.pad(tile, ((2, 2), (2, 2), (0, 0)), constant_values=128))
         rows.append(np.concatenate(tiles, axis=1))
-    cv2.imwrite(path, cv2.cvtColor(np.concatenate(rows, axis=0), cv2.COLOR_RGB2BGR))
+    title = f"AIR on {str(data).rsplit('/', 1)[-1]}: one box per present object, coloured by inference step"
+    cv2.imwrite(path, cv2.cvtColor(with_labels(np.concatenate(rows, axis=0), title, ["frame", "reconstruction"]), cv2.COLOR_RGB2BGR))
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

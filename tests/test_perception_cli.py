@@ -57,6 +57,13 @@ def test_last_checkpoint_follows_training_when_a_best_one_is_monitored(tmp_path)
     assert (tmp_path / "ckpt" / "best-step=3.ckpt").is_file()
 
 
+def test_fit_prints_a_line_per_validation(tmp_path, capsys):
+    tiny_fit(tmp_path, MODEL, "--threads", "1")
+    lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("step ")]
+    assert [line.split(":")[0] for line in lines] == ["step 3", "step 6"]  # the sanity check prints none
+    assert lines[0].startswith("step 3: val/fg_ari ") and "val/mse" in lines[0]
+
+
 def test_validate_and_test_report_metrics(run, capsys):
     config, _, root = run
     main(["validate", "--config", str(config), "--ckpt_path", str(root / "ckpt" / "last.ckpt")])
@@ -90,7 +97,7 @@ def test_encode_writes_the_promised_file(run):
         for key in src:  # the frames and every ground truth, as they were
             np.testing.assert_array_equal(f[key][()], src[key][()])
         assert f.attrs["format"] == FORMAT and json.loads(f.attrs["class_names"]) == ["red", "green", "blue"]
-        assert f.attrs["model_class"] == "perception.autoencoder.SlotAttentionAutoEncoder"
+        assert f.attrs["model_class"] == "perception.slot_attention.autoencoder.SlotAttentionAutoEncoder"
         assert f.attrs["schema_version"] == src.attrs["schema_version"]
         slot_classes = f["slot_classes"][()]
     pixels = SymbolicTrajectoryData(str(out), features_key="slots", attribute_dim=4, window=2)  # pixel mode reads it
@@ -110,24 +117,23 @@ def test_show_records_whole_episodes(run):
         main(["show", "--ckpt", str(root / "ckpt" / "last.ckpt"), "--data", data, "--episodes", "5:8", "--out", str(out)])
 
 
-def test_checkpoint_and_data_mismatch_are_clear_errors(run, tmp_path):
-    config, _, root = run
+def test_encode_resizes_to_the_model_unless_told_not_to(run, tmp_path, capsys):
+    _, _, root = run
     bigger = write_squares(tmp_path / "big.h5", episodes=3, size=20)
-    with pytest.raises(SystemExit, match="16x16 images but .* holds 20x20"):
-        main(["encode", "--ckpt", str(root / "ckpt" / "last.ckpt"), "--data", bigger, "--out", str(tmp_path / "f.h5")])
-    main(["encode", "--ckpt", str(root / "ckpt" / "last.ckpt"), "--data", bigger, "--out", str(tmp_path / "f.h5"), "--resize"])
+    ckpt = str(root / "ckpt" / "last.ckpt")
+    with pytest.raises(SystemExit, match="16x16 images but .* holds 20x20; drop --no-resize"):
+        main(["encode", "--ckpt", ckpt, "--data", bigger, "--out", str(tmp_path / "f.h5"), "--no-resize"])
+    main(["encode", "--ckpt", ckpt, "--data", bigger, "--out", str(tmp_path / "f.h5")])
+    assert "20x20 frames to the model's 16x16 (area, as in training)" in capsys.readouterr().out
     assert h5py.File(tmp_path / "f.h5", "r")["slot_masks"].shape[-2:] == (16, 16)
-    checkpoint = torch.load(root / "ckpt" / "last.ckpt", weights_only=True)
+    checkpoint = torch.load(ckpt, weights_only=True)
     assert checkpoint["datamodule_hyper_parameters"]["image_interpolation"] == "area"
     checkpoint["datamodule_hyper_parameters"]["image_interpolation"] = "nearest-exact"
     torch.save(checkpoint, tmp_path / "nearest.ckpt")
-    assert training_interpolation(read_checkpoint(tmp_path / "nearest.ckpt")) == "nearest-exact"  # --resize resizes as in training
-    with pytest.raises(ValueError, match="the data is 20x20 but the model expects 16x16"):
-        main(["fit", "--config", str(config), "--data.train_path", bigger, "--data.test_path", bigger,
-              "--checkpoint.dirpath", str(tmp_path / "c")])
+    assert training_interpolation(read_checkpoint(tmp_path / "nearest.ckpt")) == "nearest-exact"  # resized as in training
     with pytest.raises(SystemExit, match="no such checkpoint"):
         main(["encode", "--ckpt", str(tmp_path / "none.ckpt"), "--data", bigger, "--out", str(tmp_path / "g.h5")])
-    assert load_model(root / "ckpt" / "last.ckpt").image_shape == (3, 16, 16)
+    assert load_model(ckpt).image_shape == (3, 16, 16)
 
 
 def test_unknown_config_key_and_print_config(run, capsys):
