@@ -42,6 +42,9 @@ from worldmodel_comparison import ABLATIONS, attribute_errors, predicted_state
 from worldmodel_interactions import linear_reference, trajectory_features
 from worldmodel_recovery import add_class_learning_arguments, chain, class_learning_options, trained
 
+from data.datasets import open_checked
+from data.datasets.features import MATCHED_OBJECTS
+from data.datasets.schema import EPISODE_ENDS
 from worldmodel.api import DAFTWorldModel
 from worldmodel.baselines import BaselineLearning
 from worldmodel.datamodule import SymbolicTrajectoryData, read_arrays
@@ -65,7 +68,7 @@ def hidden_values(f: h5py.File, hidden: list[str], slots: bool) -> torch.Tensor:
     values = torch.from_numpy(f["objects"][()][..., [names.index(a) for a in hidden]])  # (N, O, h)
     if not slots:
         return values
-    matched = torch.from_numpy(f["matched_objects"][()])  # (N, K)
+    matched = torch.from_numpy(f[MATCHED_OBJECTS][()])  # (N, K)
     gathered = torch.gather(values, 1, matched.clamp_min(0)[..., None].expand(-1, -1, len(hidden)))
     return torch.where((matched >= 0)[..., None], gathered, torch.nan)
 
@@ -75,11 +78,11 @@ def episodes(path: str, data_options: dict, hidden: list[str]) -> list[dict[str,
     ``objects`` (T + 1, K, S), ``valid``, ``classes`` (T + 1, K), ``actions``, ``contacts`` (T + 1, K, K) and
     ``hidden`` (T + 1, K, h); the last frame's action and contacts belong to no transition."""
     features_key = data_options.get("features_key")
-    arrays, _, _ = read_arrays(path, data_options.get("attributes"), features_key, data_options.get("attribute_dim", 1),
+    arrays, _, _ = read_arrays(path, data_options.get("attributes"), features_key, data_options.get("attribute_dim"),
                                contacts=True)
-    with h5py.File(path, "r") as f:
+    with open_checked(path) as f:
         arrays["hidden"] = hidden_values(f, hidden, features_key is not None)
-        ends = f["episode_ends"][()]
+        ends = f[EPISODE_ENDS][()]
     return [{key: arrays[key][a:b] for key in EPISODE_KEYS} for a, b in zip(np.concatenate([[0], ends[:-1]]), ends)]
 
 
@@ -218,7 +221,8 @@ def main() -> None:
     mode = parser.add_mutually_exclusive_group(required=True)
     mode.add_argument("--attributes", nargs="+", help="symbolic mode: the attributes the model observes")
     mode.add_argument("--features", metavar="KEY", help="pixel mode: the per-slot features of `daft-perception encode` files")
-    parser.add_argument("--attribute-dim", type=int, default=4, help="numbers per attribute in pixel mode")
+    parser.add_argument("--attribute-dim", type=int, default=None,
+                        help="numbers per attribute in pixel mode (default: the one the encoded files record)")
     parser.add_argument("--hidden", nargs="+", required=True, help="attributes to compare theta with (not observed)")
     parser.add_argument("--models", nargs="*", choices=MODELS, default=list(MODELS), metavar="NAME",
                         help=f"models to train and score besides DAFT and step 2.1, of {MODELS}")
@@ -239,8 +243,8 @@ def main() -> None:
     if set(args.attributes or []) & set(args.hidden):
         parser.error(f"an attribute cannot be both observed and hidden: {sorted(set(args.attributes) & set(args.hidden))}")
     for path in args.test:  # before hours of training, not after
-        with h5py.File(path, "r") as f:
-            longest = int(np.diff(f["episode_ends"][()], prepend=0).max())
+        with open_checked(path) as f:
+            longest = int(np.diff(f[EPISODE_ENDS][()], prepend=0).max())
         if longest < args.context + args.horizon + 1:
             parser.error(f"{path}: its longest episode has {longest} frames, fewer than --context + --horizon + 1 = "
                          f"{args.context + args.horizon + 1}")

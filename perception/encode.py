@@ -1,25 +1,9 @@
 """``daft-perception encode``: per-frame object features of a trajectory file, for the world model.
 
-Output: one HDF5 file with the rows (frames) of the input, episode by episode, each episode encoded as one
-sequence (slot k follows one object through the episode):
-
-==================  ======================  =============================================================
-dataset             shape / dtype           meaning
-==================  ======================  =============================================================
-``slots``           (N, K, D) float32       object feature vector of slot k
-``slot_masks``      (N, K, H, W) uint8      mask of slot k, ``round(255 * alpha)``; sums to ~255 over K
-``slot_classes``    (N, K) int64            predicted class (index into ``class_names``), -1 empty
-``matched_objects`` (N, K) int64            ground-truth object matched to slot k (Hungarian on mask IoU),
-                                            -1 none (or no ground truth in the input)
-(the input's)       as in the input         every dataset of the input trajectory file, copied as it is
-==================  ======================  =============================================================
-
-So the output is itself a trajectory file (``data.datasets``) with the slots beside the frames, which the
-world model reads in pixel mode (``--data.features_key slots``).
-
-File attributes: the input's, and ``format`` ("daft-perception-features"), ``format_version``, ``checkpoint``
-(path), ``model_class``, ``source`` (input path), ``num_slots``, ``slot_dim``, ``resolution`` (H, W),
-``has_ground_truth``.
+Each episode is encoded as one sequence (slot k follows one object through the episode) and written through
+``data.datasets.features.FeatureWriter``: the output is the input trajectory file with the slot datasets beside
+its frames (format, dtypes and layout in ``data/datasets/features.py``), which the world model reads in pixel
+mode (``--data.features_key slots``).
 """
 
 from __future__ import annotations
@@ -28,17 +12,17 @@ import os
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
-import h5py
+import itertools
+
 import numpy as np
 import torch
 
 from data import TrajectoryDataset
+from data.datasets.features import FeatureLayout, FeatureWriter, default_attribute_dim
 from perception.base import ObjectCentricModule
 from perception.datamodule import IMAGE_KEYS, TRUTH_KEYS, has_masks, resize_frames
 from perception.metrics import match_slots
 from perception.outputs import ObjectsOutput
-
-FORMAT, FORMAT_VERSION = "daft-perception-features", 2
 
 
 def episode_frames(path: str | os.PathLike, model: ObjectCentricModule, resize: str | None = None,
@@ -82,45 +66,21 @@ def encode_episode(model: ObjectCentricModule, batch: dict[str, torch.Tensor]) -
 
 
 def encode_file(model: ObjectCentricModule, data_path: str | os.PathLike, out_path: str | os.PathLike,
-                checkpoint: str = "", resize: str | None = None) -> Path:
+                checkpoint: str = "", resize: str | None = None, attribute_dim: int | None = None) -> Path:
     """Write the features of every frame of ``data_path`` to ``out_path`` (atomically, creating its folder); returns
-    ``out_path``."""
-    out_path = Path(out_path)
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out_path.with_name(out_path.name + ".tmp")
-    n = int(TrajectoryDataset(data_path, keys=IMAGE_KEYS).episode_ends[-1])
+    ``out_path``. ``attribute_dim``: numbers per attribute of a slot, recorded for the world model (default
+    ``default_attribute_dim``)."""
     _, h, w = model.image_shape
-    with h5py.File(tmp, "w") as f, h5py.File(data_path, "r") as src:
-        created = False
-        for _, start, end, batch in episode_frames(data_path, model, resize):
-            out, matches = encode_episode(model, batch)
-            k, d = out.slots.shape[-2:]
-            if not created:
-                f.create_dataset("slots", (n, k, d), np.float32, chunks=(min(n, 64), k, d))
-                f.create_dataset("slot_masks", (n, k, h, w), np.uint8, chunks=(min(n, 16), k, h, w), compression="lzf")
-                f.create_dataset("slot_classes", (n, k), np.int64)
-                f.create_dataset("matched_objects", (n, k), np.int64)
-                created = True
+    encoded = ((start, *encode_episode(model, batch)) for _, start, _, batch in episode_frames(data_path, model, resize))
+    first = next(encoded)
+    k, d = first[1].slots.shape[-2:]
+    layout = FeatureLayout(k, d, attribute_dim or default_attribute_dim(d), (h, w), "sequence",
+                           f"{type(model).__module__}.{type(model).__qualname__}", str(checkpoint), str(data_path),
+                           has_masks(data_path))
+    with FeatureWriter(out_path, data_path, layout) as writer:
+        for start, out, matches in itertools.chain([first], encoded):
             empty = out.class_logits.shape[-1] - 1
             classes = out.class_logits.argmax(-1)
-            f["slots"][start:end] = out.slots.float().numpy()
-            f["slot_masks"][start:end] = (out.masks[:, :, 0].float() * 255).round().to(torch.uint8).numpy()
-            f["slot_classes"][start:end] = torch.where(classes == empty, -1, classes).numpy()
-            f["matched_objects"][start:end] = matches.numpy()
-        for key in src:
-            if key not in f:  # an encoded input's own slots are replaced
-                src.copy(src[key], f, name=key)  # chunks and compression as they are, without decoding in memory
-        f.attrs.update(src.attrs)
-        f.attrs.update({
-            "format": FORMAT,
-            "format_version": FORMAT_VERSION,
-            "checkpoint": str(checkpoint),
-            "model_class": f"{type(model).__module__}.{type(model).__qualname__}",
-            "source": str(data_path),
-            "num_slots": k,
-            "slot_dim": d,
-            "resolution": [h, w],
-            "has_ground_truth": "masks" in src,
-        })
-    os.replace(tmp, out_path)
-    return out_path
+            writer.write(start, out.slots.float().numpy(), out.masks[:, :, 0].float().numpy(),
+                         torch.where(classes == empty, -1, classes).numpy(), matches.numpy())
+    return Path(out_path)

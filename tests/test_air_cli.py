@@ -58,7 +58,7 @@ def test_encode_matches_the_slot_attention_format(run, tmp_path):
             assert f[key].dtype == g[key].dtype and f[key].shape[:2] == g[key].shape[:2], key
         n = f["slots"].shape[0]
         assert f["slots"].shape == (n, 4, 3 + 4)  # 3 steps + background; (scale, x, y) + z_what
-        assert np.all(np.abs(f["slot_masks"][()].astype(int).sum(1) - 255) <= 3)
+        assert np.all(np.abs(f["slot_masks"][()].astype(np.float32).sum(1) - 1) <= 3e-3)
         assert f.attrs["model_class"] == "perception.air.AIR" and f.attrs["num_slots"] == 4
         assert np.all(f["slots"][:, -1] == 0)  # the background slot
 

@@ -12,10 +12,10 @@ import yaml
 from rerun.chunk import RrdReader
 from test_perception_data import tiny_fit, write_squares
 
+from data.datasets.features import FEATURES_FORMAT as FORMAT
 from perception import load_model
 from perception.checkpoint import read_checkpoint, training_interpolation
 from perception.cli import main
-from perception.encode import FORMAT
 from worldmodel import SymbolicTrajectoryData
 
 MODEL = {
@@ -82,8 +82,8 @@ def test_encode_writes_the_promised_file(run):
     with h5py.File(out, "r") as f, h5py.File(data, "r") as src:
         n = src["images"].shape[0]
         assert f["slots"].shape == (n, 3, 16) and f["slots"].dtype == np.float32
-        assert f["slot_masks"].shape == (n, 3, 16, 16) and f["slot_masks"].dtype == np.uint8
-        assert np.all(np.abs(f["slot_masks"][()].astype(int).sum(1) - 255) <= 3)
+        assert f["slot_masks"].shape == (n, 3, 16, 16) and f["slot_masks"].dtype == np.float16
+        assert np.all(np.abs(f["slot_masks"][()].astype(np.float32).sum(1) - 1) <= 3e-3)
         assert f["slot_classes"].dtype == np.int64 and set(np.unique(f["slot_classes"])) <= {-1, 0, 1, 2}
         matched = f["matched_objects"][()]
         assert matched.shape == (n, 3) and matched.min() >= -1 and matched.max() <= 1

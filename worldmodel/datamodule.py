@@ -20,13 +20,11 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from data.datasets import TrajectoryDataset, holdout_episodes, open_checked, read_attrs
+from data.datasets.features import SLOT_KEYS, SLOTS, feature_layout
+from data.datasets.schema import CONTACTS_KEY, OBJECT_KEYS, TRANSITION_KEYS
 from worldmodel.graphs import DAFTGraphs
 from worldmodel.spec import DataSpec
 
-STEP_KEYS = ("actions", "rewards", "action_targets")
-CONTACTS_KEY = "contacts"  # per-step (K, K) ground-truth contacts, read only when asked for (step 2.2 metrics)
-FRAME_KEYS = ("objects", "valid", "classes")
-SLOT_KEYS = ("slot_classes", "matched_objects")  # a ``daft-perception encode`` file: objects are slots
 MIN_STD = 1e-2  # below this (attribute units) an attribute is treated as constant: centred, not scaled (a block's height with one block: 1e-3)
 
 
@@ -108,7 +106,7 @@ class WindowDataset(Dataset):
         s, T = int(self.starts[i]), self.window
         item = {key: self.arrays[key][s : s + T + 1] for key in ("objects", "valid")}
         item["classes"] = self.arrays["classes"][s]
-        item.update({key: self.arrays[key][s : s + T] for key in (*STEP_KEYS, CONTACTS_KEY) if key in self.arrays})
+        item.update({key: self.arrays[key][s : s + T] for key in (*TRANSITION_KEYS, CONTACTS_KEY) if key in self.arrays})
         if self.context is not None:
             item.update(self.context.draw(self.arrays, i))
         return item
@@ -125,16 +123,17 @@ def feature_names(count: int) -> tuple[str, ...]:
 
 
 def read_arrays(
-    path: str | Path, attributes: list[str] | None, features_key: str | None, attribute_dim: int, contacts: bool = False
+    path: str | Path, attributes: list[str] | None, features_key: str | None, attribute_dim: int | None, contacts: bool = False
 ) -> tuple[dict[str, torch.Tensor], tuple[str, ...], tuple[str, ...]]:
     """The per-row arrays of a file: ``(arrays, attribute names, class names)``; errors name the problem.
 
-    With ``contacts`` the ground-truth ``contacts`` (N, K, K) are read too."""
+    ``attribute_dim`` None: the one a ``daft-perception encode`` file records for its slots, else 1. With
+    ``contacts`` the ground-truth ``contacts`` (N, K, K) are read too."""
     with open_checked(path) as f:
-        meta = TrajectoryDataset(path, window=None, keys=FRAME_KEYS)
+        meta = TrajectoryDataset(path, window=None, keys=OBJECT_KEYS)
         names, class_names = meta.attribute_names, meta.class_names
         if features_key is None:
-            if attribute_dim != 1:
+            if attribute_dim not in (None, 1):
                 raise ValueError(f"symbolic attributes have one number each; attribute_dim must be 1, got {attribute_dim}")
             chosen = list(names) if attributes is None else list(attributes)
             unknown = [a for a in chosen if a not in names]
@@ -147,6 +146,8 @@ def read_arrays(
                 raise ValueError(f"{path}: no feature dataset {features_key!r}; it has {sorted(f)}")
             if attributes is not None:
                 raise ValueError("attributes selects symbolic columns; it cannot be combined with features_key")
+            layout = feature_layout(f) if features_key == SLOTS else None
+            attribute_dim = attribute_dim or (layout.attribute_dim if layout else 1)
             objects = f[features_key][()]
             if objects.ndim != 3 or objects.shape[-1] % attribute_dim:
                 raise ValueError(
@@ -154,7 +155,7 @@ def read_arrays(
                 )
             names = feature_names(objects.shape[-1] // attribute_dim)
         arrays = {"objects": torch.from_numpy(np.asarray(objects, np.float32))}
-        for key in ("valid", "classes", *STEP_KEYS, *([CONTACTS_KEY] if contacts else [])):
+        for key in ("valid", "classes", *TRANSITION_KEYS, *([CONTACTS_KEY] if contacts else [])):
             arrays[key] = torch.from_numpy(f[key][()])
         if features_key is not None and set(SLOT_KEYS) <= set(f):
             slot_classes, matched = (torch.from_numpy(f[key][()]) for key in SLOT_KEYS)
@@ -209,7 +210,8 @@ class SymbolicTrajectoryData(L.LightningDataModule):
         batch_size: windows per batch.
         attributes: symbolic columns to model (default: all ``attribute_names``).
         features_key: per-object feature dataset to model instead of the symbolic attributes.
-        attribute_dim: numbers per attribute (features mode), e.g. 4 to read a 64-d slot as 16 attributes.
+        attribute_dim: numbers per attribute (features mode), e.g. 4 to read a 64-d slot as 16 attributes
+            (default: the one a ``daft-perception encode`` file records, else 1).
         num_actions: size of a discrete action space (default: the largest action in the file + 1).
         standardize: scale every attribute and the reward to zero mean and unit variance (training statistics).
         val_fraction: share of training episodes held out for validation when no ``val_path`` is given.
@@ -231,7 +233,7 @@ class SymbolicTrajectoryData(L.LightningDataModule):
         batch_size: int = 64,
         attributes: list[str] | None = None,
         features_key: str | None = None,
-        attribute_dim: int = 1,
+        attribute_dim: int | None = None,
         num_actions: int | None = None,
         standardize: bool = True,
         val_fraction: float = 0.1,
@@ -251,7 +253,7 @@ class SymbolicTrajectoryData(L.LightningDataModule):
             "attributes": attributes, "features_key": features_key, "attribute_dim": attribute_dim, "contacts": contacts,
         }
         self.arrays, names, class_names = read_arrays(train_path, **self.options)
-        index = TrajectoryDataset(train_path, window=window, keys=FRAME_KEYS)
+        index = TrajectoryDataset(train_path, window=window, keys=OBJECT_KEYS)
         train_episodes, val_episodes = holdout_episodes(index.num_episodes, 0.0 if val_path else val_fraction)
         self.train_starts = self._starts(train_path, train_episodes, window, stride)
         attrs = read_attrs(train_path)
@@ -278,7 +280,7 @@ class SymbolicTrajectoryData(L.LightningDataModule):
         self.true_graphs = DAFTGraphs.from_dict(json.loads(attrs["true_graphs"])) if symbolic_all and "true_graphs" in attrs else None
 
     def _starts(self, path: str, episodes: np.ndarray | None, window: int, stride: int = 1) -> np.ndarray:
-        starts = TrajectoryDataset(path, window=window, keys=FRAME_KEYS, episodes=episodes, stride=stride).index
+        starts = TrajectoryDataset(path, window=window, keys=OBJECT_KEYS, episodes=episodes, stride=stride).index
         if len(starts) == 0:
             raise ValueError(f"{path}: no window of {window} steps in the chosen episodes")
         return starts
@@ -301,7 +303,7 @@ class SymbolicTrajectoryData(L.LightningDataModule):
         if not standardize:
             mean, std, reward_mean, reward_std = torch.zeros_like(mean), torch.ones_like(std), 0.0, 1.0
         return DataSpec(
-            names, class_names, self.options["attribute_dim"], kind, size, mean.tolist(), std.tolist(),
+            names, class_names, objects.shape[-1] // len(names), kind, size, mean.tolist(), std.tolist(),
             reward_mean, reward_std if reward_std > MIN_STD else 1.0,
         )
 

@@ -1,19 +1,25 @@
-"""Trajectory datasets: generation (resumable, parallel), checked reading, and summaries."""
+"""Trajectory datasets: generation (resumable, parallel), checked reading, summaries, and perception feature files."""
 
+from data.datasets.features import FeatureLayout, FeatureWriter, feature_layout, open_features, read_layout
 from data.datasets.generate import GenerationSettings, generate_dataset
 from data.datasets.schema import ROW_KEYS, SCHEMA_VERSION
 from data.datasets.store import DatasetError, open_checked, read_attrs, write_dataset
 
 __all__ = [
     "DatasetError",
+    "FeatureLayout",
+    "FeatureWriter",
     "GenerationSettings",
     "ROW_KEYS",
     "SCHEMA_VERSION",
     "TrajectoryDataset",
+    "feature_layout",
     "generate_dataset",
     "holdout_episodes",
     "open_checked",
+    "open_features",
     "read_attrs",
+    "read_layout",
     "write_dataset",
 ]
 

@@ -10,6 +10,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from data.datasets.schema import EPISODE_ENDS
 from data.datasets.store import DatasetError, open_checked
 
 #: Distinct segmentation colours (background black), so masks read clearly over the frames.
@@ -39,7 +40,7 @@ def log_dataset(path: str | os.PathLike, episodes: slice, out: str | os.PathLike
     """Write the episodes ``episodes`` of the file at ``path`` to the Rerun recording ``out`` on a ``step`` timeline."""
     out = Path(out)
     with open_checked(path) as f:
-        rows = _episode_rows(f["episode_ends"][()], episodes)
+        rows = _episode_rows(f[EPISODE_ENDS][()], episodes)
         attribute_names = json.loads(f.attrs["attribute_names"])
         class_names = json.loads(f.attrs["class_names"])
         colour_names = json.loads(f.attrs.get("colour_names", "[]"))
@@ -48,7 +49,7 @@ def log_dataset(path: str | os.PathLike, episodes: slice, out: str | os.PathLike
         out.parent.mkdir(parents=True, exist_ok=True)
         rec.save(out, default_blueprint=_blueprint([f"episode_{e}" for e, _, _ in rows], has_goal))
         for e, start, stop in rows:
-            episode = {k: f[k][start:stop] for k in f if k != "episode_ends"}
+            episode = {k: f[k][start:stop] for k in f if k != EPISODE_ENDS}
             labels = _object_labels(episode, attribute_names, class_names, colour_names)
             _log_episode(rec, f"episode_{e}", episode, attribute_names, labels)
         rec.flush()

@@ -7,7 +7,7 @@ row of every episode is its final frame and has no step (zero action, zero rewar
 ==================  ======================  =============================================================
 dataset             shape / dtype           meaning
 ==================  ======================  =============================================================
-``images``          (N, H, W, 3) uint8      rendered frames
+``images``          (N, H, W, 3) uint8      rendered frames (optional: a symbolic dataset may lack them)
 ``masks``           (N, H, W) uint8         0 background, ``k + 1`` object ``k`` (optional: a file may lack it)
 ``objects``         (N, K, A) float32       attributes (``attribute_names``), zero where not ``valid``
 ``valid``           (N, K) bool             object ``k`` exists in this frame
@@ -24,11 +24,17 @@ dataset             shape / dtype           meaning
 
 File attributes: ``schema_version``, ``env_id``, ``env_options`` (JSON), ``seed``, ``package_version``,
 ``attribute_names`` and ``class_names`` (JSON), ``generator`` (JSON: policy, steps, episodes).
+
+Every tuple of dataset names that code reads by is defined here, one name each; a ``daft-perception encode``
+file adds the slot datasets of ``features.py``.
 """
 
 SCHEMA_VERSION = 1
 
-#: Per-row datasets every file has, in the order they are written.
+EPISODE_ENDS = "episode_ends"
+CONTACTS_KEY = "contacts"
+
+#: Per-row datasets, in the order they are written.
 ROW_KEYS = (
     "images",
     "masks",
@@ -43,5 +49,16 @@ ROW_KEYS = (
     "action_targets",
 )
 
-#: Row datasets a valid file may lack (scenes without ground-truth segmentation).
-OPTIONAL_KEYS = ("masks",)
+#: Row datasets a valid file may lack: frames (a symbolic dataset) and ground-truth segmentation.
+OPTIONAL_KEYS = ("images", "masks")
+
+#: Datasets of a frame ``o_t`` (a window of T steps reads T + 1 rows of them).
+FRAME_KEYS = ("images", "masks", "objects", "valid", "classes", "goal_images")
+#: Datasets of a step ``a_t`` (a window of T steps reads T rows of them).
+STEP_KEYS = ("actions", "rewards", "terminated", "truncated", "contacts", "action_targets")
+#: RGB frames, (N, H, W, 3) uint8.
+RGB_KEYS = ("images", "goal_images")
+#: What a symbolic world model reads of a frame: the objects, their presence and class.
+OBJECT_KEYS = ("objects", "valid", "classes")
+#: What a world model reads of a step (``contacts`` only for the interaction metrics).
+TRANSITION_KEYS = ("actions", "rewards", "action_targets")

@@ -12,7 +12,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from data.datasets.schema import OPTIONAL_KEYS, ROW_KEYS, SCHEMA_VERSION
+from data.datasets.schema import EPISODE_ENDS, OPTIONAL_KEYS, ROW_KEYS, SCHEMA_VERSION
 
 
 class DatasetError(ValueError):
@@ -53,7 +53,7 @@ def write_dataset(path: str | os.PathLike, episodes: Sequence[Mapping[str, np.nd
         for start, stop, ep in zip(starts[:-1], starts[1:], episodes):
             for key, dset in dsets.items():
                 dset[start:stop] = ep[key]
-        f.create_dataset("episode_ends", data=starts[1:])
+        f.create_dataset(EPISODE_ENDS, data=starts[1:])
         f.attrs.update({"package_version": _package_version(), **attrs})
     os.replace(tmp, path)
 
@@ -87,12 +87,12 @@ def _validate(f: h5py.File) -> None:
         raise DatasetError("not a daft-rl trajectory file (no schema_version attribute)")
     if int(found) != SCHEMA_VERSION:
         raise DatasetError(f"schema version {int(found)}, this daft-rl reads version {SCHEMA_VERSION}")
-    missing = [k for k in (*ROW_KEYS, "episode_ends") if k not in f and k not in OPTIONAL_KEYS]
+    missing = [k for k in (*ROW_KEYS, EPISODE_ENDS) if k not in f and k not in OPTIONAL_KEYS]
     if missing:
         raise DatasetError(f"missing datasets {missing}")
     try:
-        ends = f["episode_ends"][()]
-        rows = {k: f[k].shape[0] for k in f if k != "episode_ends"}
+        ends = f[EPISODE_ENDS][()]
+        rows = {k: f[k].shape[0] for k in f if k != EPISODE_ENDS}
         json.loads(f.attrs["attribute_names"]), json.loads(f.attrs["class_names"]), json.loads(f.attrs["env_options"])
     except (OSError, KeyError, ValueError) as err:
         raise DatasetError(f"unreadable metadata (truncated or corrupt?): {err}") from None

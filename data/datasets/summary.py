@@ -7,13 +7,14 @@ import os
 
 import numpy as np
 
+from data.datasets.schema import EPISODE_ENDS
 from data.datasets.store import open_checked
 
 
 def summarise(path: str | os.PathLike) -> str:
     """Episodes, steps, shapes, scene, options and seed of the file at ``path``, as printable text."""
     with open_checked(path) as f:
-        ends = f["episode_ends"][()]
+        ends = f[EPISODE_ENDS][()]
         lengths = np.diff(np.concatenate([[0], ends])) - 1  # steps per episode (rows minus the final frame)
         attrs = dict(f.attrs)
         terminated = int(f["terminated"][()].sum())

@@ -13,10 +13,9 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from data.datasets.schema import EPISODE_ENDS, FRAME_KEYS, RGB_KEYS, STEP_KEYS
 from data.datasets.store import DatasetError, open_checked
 
-FRAME_KEYS = ("images", "masks", "objects", "valid", "classes", "goal_images")
-STEP_KEYS = ("actions", "rewards", "terminated", "truncated", "contacts", "action_targets")
 #: Item names of the file's datasets (the rest keep their file name).
 _ITEM_NAMES = {"images": "image", "goal_images": "goal_image"}
 
@@ -26,8 +25,8 @@ class TrajectoryDataset(Dataset):
 
     With ``window=None`` an item is one frame: ``image`` (3, H, W) float32 in [0, 1], ``masks`` (H, W) int64,
     ``objects`` (K, A) float32, ``valid`` (K,) bool, ``classes`` (K,) int64, and ``goal_image`` when the file has
-    goal images. With ``window=T`` an item is T steps inside one episode: the frame keys over T + 1 frames (a
-    leading time axis) and ``actions`` (T, ...), ``rewards``, ``terminated``, ``truncated`` (T,), ``contacts``
+    goal images; ``image`` and ``masks`` only where the file has them (a symbolic dataset has neither). With
+    ``window=T`` an item is T steps inside one episode: the frame keys over T + 1 frames (a leading time axis) and ``actions`` (T, ...), ``rewards``, ``terminated``, ``truncated`` (T,), ``contacts``
     (T, K, K), ``action_targets`` (T,).
 
     Args:
@@ -42,10 +41,11 @@ class TrajectoryDataset(Dataset):
     def __init__(self, path: str | os.PathLike, window: int | None = None, keys: Sequence[str] | None = None, episodes: Sequence[int] | None = None, stride: int = 1) -> None:
         self.path = Path(path)
         with open_checked(self.path) as f:
-            available = [k for k in (*FRAME_KEYS, *STEP_KEYS) if k in f] + [k for k in f if k not in (*FRAME_KEYS, *STEP_KEYS, "episode_ends")]
-            self.episode_ends = f["episode_ends"][()]
+            available = [k for k in (*FRAME_KEYS, *STEP_KEYS) if k in f] + [k for k in f if k not in (*FRAME_KEYS, *STEP_KEYS, EPISODE_ENDS)]
+            self.episode_ends = f[EPISODE_ENDS][()]
             self.attrs = dict(f.attrs)
-            self.image_shape = tuple(f["images"].shape[1:3])
+            #: (H, W) of the frames, None for a symbolic dataset (no ``images``).
+            self.image_shape = tuple(f["images"].shape[1:3]) if "images" in f else None
             self.max_objects = f["objects"].shape[1]
         unknown = sorted(set(keys or ()) - set(available))
         if unknown:
@@ -132,7 +132,7 @@ def holdout_episodes(num_episodes: int, val_fraction: float) -> tuple[np.ndarray
 
 
 def _to_tensor(key: str, value: np.ndarray) -> torch.Tensor:
-    if key in ("images", "goal_images"):
+    if key in RGB_KEYS:
         # (..., H, W, 3) uint8 -> (..., 3, H, W) float32 in [0, 1]
         return torch.from_numpy(np.ascontiguousarray(np.moveaxis(value, -1, -3))).float().div_(255)
     if value.dtype == np.uint8 or value.dtype.kind == "i":
