@@ -34,7 +34,7 @@ def encode(source, out, encoding="sequence", masks=None) -> tuple[FeatureLayout,
     rng = np.random.default_rng(1)
     written = {"slots": rng.normal(size=(rows, K, D)).astype(np.float32),
                "masks": near_uniform_masks(rows) if masks is None else masks,
-               "classes": rng.integers(-1, 2, size=(rows, K)), "matched": rng.integers(-1, 3, size=(rows, K))}
+               "classes": rng.integers(-1, 1, size=(rows, K)), "matched": rng.integers(-1, 3, size=(rows, K))}
     layout = FeatureLayout(K, D, 2, (16, 16), encoding, "tests.Encoder", "model.ckpt", str(source), True)
     with FeatureWriter(out, source, layout) as writer:
         for start in range(0, rows, 5):  # in runs of rows, as an encoder writes episodes
