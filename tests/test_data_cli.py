@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import h5py
+import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
 from data.cli import main
 from data.datasets import GenerationSettings, generate_dataset
+from data.datasets.rerun_view import node_positions, varying_attributes
 
 
 @pytest.fixture(scope="module")
@@ -35,13 +38,34 @@ def test_show_writes_frames_masks_attributes_and_contact_graphs(toy_file, tmp_pa
     assert f"rerun {out}" in capsys.readouterr().out
     rows = entity_rows(out)
     frames = rows["/episode_1/scene/frame"]
-    assert frames == rows["/episode_1/scene/masks"] >= 2
+    assert frames == rows["/episode_1/scene/masks"] == rows["/episode_1/scene/objects"] == rows["/episode_1/scene/contacts"] >= 2
     assert "/episode_0/scene/frame" not in rows and "/episode_2/scene/frame" in rows
-    assert rows["/episode_1/contacts"] == 2 * frames  # nodes and edges at every step
-    assert rows["/episode_2/objects/2/y"] == rows["/episode_2/scene/frame"]
+    assert rows["/episode_2/attributes/y/2"] == rows["/episode_2/scene/frame"] + 1  # the values and the series style
     assert rows["/episode_1/step/reward"] == frames - 1
-    assert rows["/episode_1/scene"] == 1  # the static annotation context naming each object
+    assert rows["/episode_1/scene"] == rows["/episode_1/objects"] == 1  # the static object names and table
     assert [entry.kind for entry in RrdReader(out).blueprints()] == ["blueprint"]
+
+
+def test_graph_nodes_sit_on_the_objects(toy_file):
+    with h5py.File(toy_file, "r") as f:
+        ep = {k: f[k][: f["episode_ends"][0]] for k in ("masks", "objects", "valid")}
+    places = node_positions(ep, ["x", "y"])  # (T, K, 2) pixels
+    side = 3  # the toy's squares: x, y is the top-left pixel
+    whole = np.stack([(ep["masks"] == k + 1).sum((1, 2)) == side**2 for k in range(3)], 1) & ep["valid"]  # unoccluded
+    assert whole.sum() > 10
+    np.testing.assert_allclose(places[whole], ep["objects"][whole] + side / 2)
+    symbolic = node_positions({"objects": ep["objects"], "valid": ep["valid"]}, ["x", "y"])
+    assert np.isfinite(symbolic[ep["valid"]]).all() and 0 <= symbolic[ep["valid"]].min() and symbolic[ep["valid"]].max() <= 64
+
+
+def test_only_changing_attributes_get_plots():
+    objects = np.zeros((4, 2, 3), np.float32)
+    objects[:, 0, 0] = np.arange(4)  # x of object 0 moves
+    objects[:, :, 2] = [5.0, 7.0]  # mass, constant per object
+    objects[3, 1, 1] = 9.0  # y of object 1 jumps, but object 1 is gone by then
+    valid = np.ones((4, 2), bool)
+    valid[3, 1] = False
+    assert varying_attributes({"objects": objects, "valid": valid}, ["x", "y", "mass"]) == ["x"]
 
 
 @pytest.mark.parametrize(

@@ -6,11 +6,13 @@ import h5py
 import numpy as np
 import pytest
 import torch
+from rerun.chunk import RrdReader
 
 from data.datasets import DatasetError, TrajectoryDataset, generate_dataset, write_dataset
 from data.datasets.features import (
     FEATURE_KEYS, FEATURES_VERSION, SLOT_MASKS, FeatureLayout, FeatureWriter, argmax_safe, open_features, read_layout, slot_ids,
 )
+from data.datasets.rerun_view import log_dataset
 from data.datasets.schema import SCHEMA_VERSION
 from perception.metrics import fg_ari
 from test_datasets import toy_settings
@@ -138,6 +140,10 @@ def test_a_symbolic_dataset_needs_no_images(tmp_path):
     assert windows[0]["objects"].shape == (4, 2, 3) and windows[0]["actions"].shape == (3,)
     with pytest.raises(DatasetError, match=r"no datasets \['images'\]"):
         TrajectoryDataset(path, keys=("images",))
+    recording = log_dataset(path, slice(0, 1), tmp_path / "symbolic.rrd")  # nodes placed from x, y alone
+    entities = {str(chunk.entity_path) for chunk in RrdReader(str(recording)).stream()}
+    assert "/episode_0/scene/objects" in entities and "/episode_0/scene/frame" not in entities
+    assert not any(e.startswith("/episode_0/attributes") for e in entities)  # every attribute is constant here
 
 
 def test_the_world_model_reads_the_recorded_attribute_split(source, tmp_path):

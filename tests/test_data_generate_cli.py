@@ -87,4 +87,4 @@ def test_stacking_with_mixed_block_counts_and_its_recording(tmp_path):
     recording = tmp_path / "stacking.rrd"
     assert main(["show", str(out), "--episodes", "0:2", "--out", str(recording)]) == 0
     entities = {chunk.entity_path for chunk in RrdReader(recording).stream()}
-    assert {"/episode_1/goal", "/episode_1/scene/frame", "/episode_1/scene/masks", "/episode_1/contacts", "/episode_1/objects/0/z"} <= entities
+    assert {"/episode_1/goal", "/episode_1/scene/frame", "/episode_1/scene/masks", "/episode_1/scene/contacts", "/episode_1/attributes/z/0"} <= entities
