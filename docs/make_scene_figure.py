@@ -1,4 +1,5 @@
-"""Write docs/{sprites,stacking}_scene.png: a scene (with its goal image, for stacking) and its ground-truth masks.
+"""Write docs/{sprites,stacking}_scene.png: a titled figure of a scene's first frame (with its goal image, for
+stacking) and its ground-truth masks, in the segmentation colours of ``daft-data show``.
 
 To run: python docs/make_scene_figure.py --scene stacking [--objects 6] [--seed 2] [--scale 4]
         python docs/make_scene_figure.py --scene sprites --objects 5 --seed 1
@@ -14,25 +15,31 @@ import gymnasium as gym
 import numpy as np
 
 import data  # noqa: F401  (registers the ids)
+from data.datasets.rerun_view import SEGMENTATION_PALETTE
 
 SCENES = {"sprites": ("daft/Sprites-v0", "num_objects"), "stacking": ("daft/Stacking-v0", "num_blocks")}
 LABEL_HEIGHT = 28  # px, caption strip above each panel
+TITLE_HEIGHT = 36  # px, title strip above the figure
 
 
-def mask_colours(masks: np.ndarray, num_blocks: int) -> np.ndarray:
-    """Masks (H, W) uint8 as an RGB image (H, W, 3): black background, one hue per block."""
-    hues = np.linspace(0, 180, num_blocks, endpoint=False).astype(np.uint8)
-    hsv = np.stack([hues, np.full(num_blocks, 200, np.uint8), np.full(num_blocks, 255, np.uint8)], axis=1)
-    palette = np.concatenate([np.zeros((1, 3), np.uint8), cv2.cvtColor(hsv[None], cv2.COLOR_HSV2RGB)[0]])
+def mask_colours(masks: np.ndarray) -> np.ndarray:
+    """Masks (H, W) uint8 (``k + 1`` is object k) as an RGB image (H, W, 3): black background, object k in palette colour k."""
+    palette = np.concatenate([np.zeros((1, 3), np.uint8), SEGMENTATION_PALETTE[np.arange(255) % len(SEGMENTATION_PALETTE)]])
     return palette[masks]
+
+
+def strip(text: str, width: int, height: int, size: float) -> np.ndarray:
+    """A white strip (height, width, 3) with ``text`` in black, smaller than ``size`` where it would not fit."""
+    out = np.full((height, width, 3), 255, np.uint8)
+    size = min(size, size * (width - 12) / cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, size, 1)[0][0])
+    cv2.putText(out, text, (6, height - 10), cv2.FONT_HERSHEY_SIMPLEX, size, (0, 0, 0), 1, cv2.LINE_AA)
+    return out
 
 
 def panel(image: np.ndarray, caption: str, scale: int) -> np.ndarray:
     """``image`` (H, W, 3) RGB upscaled by ``scale`` (nearest neighbour, pixels stay visible) under a caption."""
     big = cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
-    strip = np.full((LABEL_HEIGHT, big.shape[1], 3), 255, np.uint8)
-    cv2.putText(strip, caption, (6, LABEL_HEIGHT - 9), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 1, cv2.LINE_AA)
-    return np.concatenate([strip, big], axis=0)
+    return np.concatenate([strip(caption, big.shape[1], LABEL_HEIGHT, 0.55), big], axis=0)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -50,10 +57,12 @@ def main(argv: list[str] | None = None) -> None:
     panels = [panel(image, f"scene ({image.shape[0]}x{image.shape[1]}, {num_objects} objects)", args.scale)]
     if isinstance(obs, dict):
         panels.append(panel(obs["goal_image"], "goal image", args.scale))
-    panels.append(panel(mask_colours(info["masks"], num_objects), "info['masks']", args.scale))
+    panels.append(panel(mask_colours(info["masks"]), "ground-truth masks", args.scale))
     env.close()
     out = Path(__file__).with_name(f"{args.scene}_scene.png")
     figure = np.concatenate(panels, axis=1)
+    title = f"{args.scene.capitalize()}: first frame" + (", goal" if len(panels) == 3 else "") + f" and masks ({env_id}, seed {args.seed})"
+    figure = np.concatenate([strip(title, figure.shape[1], TITLE_HEIGHT, 0.7), figure], axis=0)
     cv2.imwrite(str(out), cv2.cvtColor(figure, cv2.COLOR_RGB2BGR))
     print(f"wrote {out} ({figure.shape[1]}x{figure.shape[0]})")
 

@@ -30,14 +30,13 @@ ACTIVE_GROUP = 0  # geom group drawn by the camera
 HIDDEN_GROUP = 3  # geom group of the switched-off shape of each block (not drawn by default)
 CAMERA_NAME = "front"
 # The camera frames every place a block can reach (table frame |x|, |y| <= 0.9, plus half a block) with a narrow
-# field of view, so that near and far blocks differ little in size: a block covers ~55 pixels of a 64x64 frame
-# (35 with the earlier (0, -0.32, 0.62), 50 degrees, where the table filled 55% of the frame width).
+# field of view, so that near and far blocks differ little in size: a block covers ~55 pixels of a 64x64 frame.
 CAMERA_POS = (0.0, -0.37, 0.75)  # m
 CAMERA_TARGET = (0.0, 0.0, 0.02)  # m, point the camera looks at
 CAMERA_FOVY = 34.0  # degrees
 # A black table and floor under a directional light: the background is one flat colour, as in the sprite scenes.
-# On the earlier beige table (and on a flat grey 0.3) Slot Attention painted the background with every slot and
-# never segmented a block in 1200 steps; on black it reaches val FG-ARI 0.63-0.75 in 30 minutes (perception/README.md).
+# Slot Attention segments blocks on it (perception/README.md); on a beige or mid-grey table it paints the background
+# with every slot and segments no block.
 TABLE_RGBA = (0.0, 0.0, 0.0, 1.0)
 FLOOR_RGBA = TABLE_RGBA
 
