@@ -8,11 +8,10 @@ mode (``--data.features_key slots``).
 
 from __future__ import annotations
 
+import itertools
 import os
 from collections.abc import Iterator, Sequence
 from pathlib import Path
-
-import itertools
 
 import numpy as np
 import torch
