@@ -8,7 +8,7 @@ parameter per object):
 - DAFT: steps 1, 2.1 and 2.2;
 - the step-2.2 ablations: ``dynamic_edges=False``, ``pattern_factorisation=False``, ``latent_parameters=False``;
 - no class templates: ``template_factorisation=False`` from step 1 on, then steps 2.1 and 2.2;
-- the GNN and MLP baselines (``worldmodel.baselines``), trained on step 2.2's file for as many optimiser steps as
+- the GNN and MLP baselines (``worldmodel.nn.baselines``), trained on step 2.2's file for as many optimiser steps as
   steps 2.1 and 2.2 together.
 
 Step 2.2 (every variant) follows ``worldmodel_interactions.py``: its own file of ``--episodes3`` episodes in scenes
@@ -37,23 +37,18 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from einops import reduce
-from worldmodel_interactions import (BATCH3, STEPS, WINDOW3, add_step1_arguments, add_step22_arguments, by_episode, class_learning,
-                                    make_world)
-from worldmodel_recovery import trained
 
 from worldmodel.api import DAFTWorldModel
-from worldmodel.baselines import BaselineLearning
-from worldmodel.datamodule import SymbolicTrajectoryData
-from worldmodel.interactions import transition_pairs
+from worldmodel.evaluation import ABLATIONS, STEPS, by_episode, final_error, make_world, predicted_state, scene_theta
 from worldmodel.metrics import interaction_f1
+from worldmodel.nn.interactions import transition_pairs
 from worldmodel.spec import DataSpec
 from worldmodel.synthetic import CONTACT_RADIUS
-from worldmodel.training import ActionBindingLearning
-from worldmodel.training_interactions import InteractionLearning
+from worldmodel.training.datamodule import SymbolicTrajectoryData
+from worldmodel.training.modules import BaselineLearning
+from worldmodel.training.pipeline import (StepRecipe, add_chain_arguments, add_step22_arguments, chain_recipes, read_chain,
+                                          steps_1_21, trained)
 
-ABLATIONS = {"DAFT": {}, "no dynamic graph": {"dynamic_edges": False},
-             "no pattern factorisation": {"pattern_factorisation": False}, "no latent parameters": {"latent_parameters": False}}
 MODELS = (*ABLATIONS, "no class templates", "GNN baseline", "MLP baseline")
 SPLITS = ("test", "test4", "test_theta")  # the held-out splits of one trajectory per scene (make_world)
 
@@ -64,38 +59,6 @@ def held_out(arrays: dict[str, np.ndarray], episodes: int, context: int, horizon
         raise ValueError(f"--context + --horizon must be at most {STEPS}, got {context + horizon}")
     keys = ("objects", "valid", "classes", "actions", "contacts")
     return {key: torch.from_numpy(v) for key, v in by_episode(arrays, episodes, keys).items()}
-
-
-def scene_theta(model: DAFTWorldModel, ep: dict[str, torch.Tensor], context: int) -> torch.Tensor | None:
-    """Each scene's theta (E, K, D) from its first ``context`` steps (``infer``), None without latent parameters."""
-    if not (model.has_interactions and model.core.latent_parameters):
-        return None
-    classes = ep["classes"][:, context]
-    return torch.stack([model.infer(ep["objects"][e, None, : context + 1], classes[e], ep["valid"][e, None, : context + 1]).theta
-                        for e in range(len(classes))])
-
-
-def attribute_errors(predicted: torch.Tensor, ep: dict[str, torch.Tensor], context: int, horizon: int, spec: DataSpec) -> torch.Tensor:
-    """(n,) per attribute: the squared error of the last predicted state (E, K, S), standardised with ``spec``,
-    over the attribute's numbers and the objects present at both ends of the open loop (slots can come and go in
-    pixel mode)."""
-    error = ((predicted - ep["objects"][:, context + horizon]) / torch.tensor(spec.state_std)) ** 2  # (E, K, S)
-    present = ep["valid"][:, context] & ep["valid"][:, context + horizon]  # (E, K)
-    return reduce(error[present], "o (n d) -> n", "mean", d=spec.attribute_dim)
-
-
-def final_error(predicted: torch.Tensor, ep: dict[str, torch.Tensor], context: int, horizon: int, spec: DataSpec) -> float:
-    """The mean of ``attribute_errors``, every number of the state weighed alike."""
-    return float(attribute_errors(predicted, ep, context, horizon, spec).mean())
-
-
-def predicted_state(model: DAFTWorldModel, ep: dict[str, torch.Tensor], context: int, horizon: int) -> torch.Tensor:
-    """(E, K, S) in data units: the state ``horizon`` steps after the first ``context`` steps of the episodes
-    ``ep`` (E, T + 1, ...), predicted open loop from the actions."""
-    classes, valid = ep["classes"][:, context], ep["valid"][:, context]  # (E, K)
-    predicted, _ = model.rollout(ep["objects"][:, context], classes, ep["actions"][:, context : context + horizon], valid,
-                                 theta=scene_theta(model, ep, context))
-    return predicted[:, -1]
 
 
 def prediction_error(model: DAFTWorldModel, ep: dict[str, torch.Tensor], context: int, horizon: int, spec: DataSpec) -> float:
@@ -132,19 +95,16 @@ def edge_diagnostics(model: DAFTWorldModel, ep: dict[str, torch.Tensor], context
 
 def train_daft(files: dict, out: Path, seed: int, args: argparse.Namespace, template_factorisation: bool) -> dict[str, Path]:
     """Step 1, 2.1 and every step-2.2 variant (only the full model without class templates); checkpoints by name."""
-    data1 = SymbolicTrajectoryData(files["single"], window=1, batch_size=256, val_fraction=0.0)
-    ckpt1 = trained(lambda: class_learning(data1.data_spec, args, template_factorisation=template_factorisation), data1,
-                    args.steps1, out / "step1", seed, args.resume)
-    data2 = SymbolicTrajectoryData(files["multi"], window=1, batch_size=256, val_fraction=0.0)
-    ckpt2 = trained(lambda: ActionBindingLearning(data2.data_spec, str(ckpt1)), data2, args.steps2, out / "step2", seed,
-                    args.resume)
-    data3 = SymbolicTrajectoryData(files["step22"], window=WINDOW3, batch_size=BATCH3, val_fraction=0.0,
-                                   theta_context=args.scene_episodes > 1)
+    step1, step21 = chain_recipes(args, *read_chain("synthetic_step1.yaml", "synthetic_step21.yaml"))
+    step1 = step1.replace(template_factorisation=template_factorisation)
+    _, ckpt2 = steps_1_21(files["single"], files["multi"], out, seed, step1, step21, resume=args.resume)
+    step22 = StepRecipe.read("synthetic_step22.yaml").replace(args.steps3, effect_masks=args.effect_masks)
+    data3 = step22.datamodule(files["step22"], theta_context=args.scene_episodes > 1)
     variants = {name: switches for name, switches in ABLATIONS.items() if name in args.models}
     if not template_factorisation:
         variants = {"no class templates": {}}
-    return {name: trained(lambda: InteractionLearning(data3.data_spec, str(ckpt2), effect_masks=args.effect_masks, **switches),
-                          data3, args.steps3, out / f"step22_{name.replace(' ', '_')}", seed, args.resume)
+    return {name: trained(lambda: step22.make(data3.data_spec, ckpt2, **switches),
+                          data3, step22.steps, out / f"step22_{name.replace(' ', '_')}", seed, args.resume)
             for name, switches in variants.items()}
 
 
@@ -177,7 +137,8 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("outputs/benchmarks/comparison"))
     parser.add_argument("--episodes", type=int, default=300, help="training episodes per file")
     parser.add_argument("--test-episodes", type=int, default=60)
-    add_step1_arguments(parser)
+    add_chain_arguments(parser)
+    parser.set_defaults(steps1=2000, steps2=500)  # the smaller worlds of worldmodel_interactions.py
     add_step22_arguments(parser)
     parser.add_argument("--context", type=int, default=10, help="observed steps before the open-loop prediction")
     parser.add_argument("--horizon", type=int, default=10)

@@ -39,28 +39,18 @@ from pathlib import Path
 import h5py
 import numpy as np
 import torch
-from einops import rearrange
-from worldmodel_recovery import trained
 
 from worldmodel.api import DAFTWorldModel
-from worldmodel.datamodule import SymbolicTrajectoryData
-from worldmodel.figure import save_edges_over_time
-from worldmodel.interactions import transition_pairs
+from worldmodel.evaluation import (ATTRIBUTES, BATCH3, CLASSES, FEW, STEPS, WINDOW3, by_episode, by_scene, episodes_per_scene,
+                                   linear_reference, make_world, trajectory_features)
 from worldmodel.metrics import graphs_recovery, interaction_f1, structural_hamming_distance, theta_correlation
-from worldmodel.synthetic import SyntheticWorld, write_hdf5
-from worldmodel.training import ActionBindingLearning, ClassLearning
-from worldmodel.training_interactions import EDGE_ESTIMATORS, EFFECT_MASKS, PRIOR_FITS, InteractionLearning, edge_scores
-
-CLASSES, ATTRIBUTES, STEPS = 2, 4, 20  # per world; steps per episode
-WINDOW3, BATCH3 = 8, 64  # step 2.2's training windows: steps per window, windows per batch
-UNSEEN_THETA = (1.0, 1.5)  # |theta| of the held-out split with unseen parameter values
-FEW = 3  # trajectories per scene of the held-out split that infer reads together
-
-
-def episodes_per_scene(split: str) -> int:
-    """Trajectories per scene of a file written by ``make_world``: ``FEW`` for ``test_few``, else one."""
-    return FEW if split == "test_few" else 1
-
+from worldmodel.nn.interactions import transition_pairs
+from worldmodel.synthetic import SyntheticWorld
+from worldmodel.training.datamodule import SymbolicTrajectoryData
+from worldmodel.training.interactions import EDGE_ESTIMATORS, PRIOR_FITS, InteractionLearning, edge_scores
+from worldmodel.training.pipeline import (StepRecipe, add_chain_arguments, add_step22_arguments, chain_recipes, read_chain, steps_1_21,
+                                          trained)
+from worldmodel.views.figure import save_edges_over_time
 
 def pattern_shd(model: DAFTWorldModel, world: SyntheticWorld) -> int:
     """Edges that differ between the learned and true interaction patterns, over every ordered class pair."""
@@ -77,17 +67,6 @@ def theta_mask_shd(model: DAFTWorldModel, world: SyntheticWorld) -> int:
     """Theta edges that differ between the learned and true class templates, over every class."""
     learned, true = model.graphs().class_templates, world.graphs().class_templates
     return sum(structural_hamming_distance(a.theta, b.theta) for a, b in zip(learned, true, strict=True))
-
-
-def by_episode(arrays: dict[str, np.ndarray], episodes: int, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
-    """The generator's flat per-frame ``arrays`` of ``keys``, split into ``episodes`` equal episodes (E, T + 1, ...)."""
-    return {key: rearrange(arrays[key], "(e t) ... -> e t ...", e=episodes) for key in keys}
-
-
-def by_scene(arrays: dict[str, np.ndarray], scenes: int, per_scene: int, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
-    """``by_episode`` grouped into scenes of ``per_scene`` consecutive episodes: (scenes, per_scene, T + 1, ...)."""
-    return {key: rearrange(value, "(e n) ... -> e n ...", n=per_scene)
-            for key, value in by_episode(arrays, scenes * per_scene, keys).items()}
 
 
 def scene_scores(model: DAFTWorldModel, arrays: dict[str, np.ndarray], scenes: int, per_scene: int = 1) -> dict[str, float]:
@@ -109,26 +88,6 @@ def scene_scores(model: DAFTWorldModel, arrays: dict[str, np.ndarray], scenes: i
     per_class = theta_correlation(torch.cat(thetas).numpy(), torch.cat(truths).numpy(), torch.cat(classes).numpy())
     return {"edge_f1": float(f1), "edge_f1_all_ones": float(interaction_f1(masks, contacts, masks)),
             "theta_corr": float(np.nanmean(list(per_class.values()))), "theta_corr_per_class": per_class}
-
-
-def trajectory_features(objects: np.ndarray) -> np.ndarray:
-    """Trajectories (..., T + 1, K, n) -> per-object features (..., K, F): the means over time of
-    ``[s, s' - s, tanh s]``, the standard deviations of ``[s, tanh s]``, and a bias."""
-    s, after = objects[..., :-1, :, :], objects[..., 1:, :, :]
-    bias = np.ones((*objects.shape[:-3], objects.shape[-2], 1))
-    return np.concatenate([np.concatenate([s, after - s, np.tanh(s)], -1).mean(-3),
-                           np.concatenate([s, np.tanh(s)], -1).std(-3), bias], -1)
-
-
-def linear_reference(train: tuple[np.ndarray, ...], test: tuple[np.ndarray, ...]) -> dict[int, float]:
-    """Per-class correlation (``theta_correlation``) on ``test`` of a least-squares read-out fitted on ``train``;
-    each is ``(features (n, F), true parameter (n,), class (n,))`` of the present objects."""
-    (x, y, c), (x_test, y_test, c_test) = train, test
-    predicted = np.zeros_like(y_test)
-    for k in np.unique(c_test):
-        weights = np.linalg.lstsq(x[c == k], y[c == k], rcond=None)[0]
-        predicted[c_test == k] = x_test[c_test == k] @ weights
-    return theta_correlation(predicted, y_test, c_test)
 
 
 def trajectory_statistics(
@@ -170,77 +129,19 @@ def prior_f1(ckpt: Path, test: str) -> float:
     return float(edge_scores(encoding, batch.contacts)["edge_f1_prior"])
 
 
-def make_world(
-    seed: int, out: Path, episodes: int, test_episodes: int, scene_episodes: int = 1, episodes3: int | None = None
-) -> tuple[SyntheticWorld, dict, dict]:
-    """The seed's world and its files (written once): ``(world, paths, held-out arrays)``; training files of 2 to 3
-    objects, held out ``test`` (2 to 3 objects, new scenes), ``test4`` (4 objects, a count never trained on),
-    ``test_theta`` (2 to 3 objects whose |theta| is in [1, 1.5], values never trained on: training draws [-1, 1])
-    and ``test_few`` (2 to 3 objects, ``FEW`` episodes per scene). ``paths["step22"]`` is step 2.2's training
-    file: ``multi`` itself, or with ``scene_episodes > 1`` or ``episodes3`` other than ``episodes`` a file of
-    ``episodes3`` episodes in scenes of ``scene_episodes``."""
-    out.mkdir(parents=True, exist_ok=True)
-    world = SyntheticWorld.sample(seed, num_classes=CLASSES, num_attributes=ATTRIBUTES, theta=True, interactions=True)
-    # name: (objects, data seed, theta range, episodes, episodes per scene)
-    specs = {"single": (1, 1000, None, episodes, 1), "multi": ((2, 3), 2000, None, episodes, 1),
-             "test": ((2, 3), 3000, None, test_episodes, 1), "test4": (4, 4000, None, test_episodes, 1),
-             "test_theta": ((2, 3), 5000, UNSEEN_THETA, test_episodes, 1),
-             "test_few": ((2, 3), 6000, None, test_episodes * FEW, FEW)}
-    episodes3 = episodes if episodes3 is None else episodes3
-    scenes = f"multi_{episodes3}_scenes{scene_episodes}"  # named by its size, so that --resume never reads another
-    if (episodes3, scene_episodes) != (episodes, 1):
-        specs[scenes] = ((2, 3), 2000, None, episodes3, scene_episodes)
-    files, test_arrays = {}, {}
-    for name, (objects, data_seed, theta_range, count, per_scene) in specs.items():
-        arrays = world.generate(count, STEPS, objects, data_seed + seed, max_objects=4 if name == "test4" else 3,
-                                theta_range=theta_range, episodes_per_scene=per_scene)
-        files[name] = str(out / f"{name}.h5")
-        if name.startswith("test"):
-            test_arrays[name] = arrays
-        if not Path(files[name]).exists():
-            write_hdf5(files[name], world, arrays, data_seed + seed)
-    files["step22"] = files.get(scenes, files["multi"])
-    return world, files, test_arrays
-
-
-def add_step1_arguments(parser: argparse.ArgumentParser) -> None:
-    """The step-1 and step-2.1 options, shared with ``worldmodel_comparison.py``."""
-    parser.add_argument("--steps1", type=int, default=2000, help="optimiser steps of step 1")
-    parser.add_argument("--steps2", type=int, default=500, help="optimiser steps of step 2.1")
-    parser.add_argument("--sparsity1", type=float, default=0.005, help="step-1 mask sparsity weight (as worldmodel_recovery.py)")
-    parser.add_argument("--warmup1", type=int, default=1500, help="step-1 sparsity warm-up steps (as worldmodel_recovery.py)")
-    parser.add_argument("--residual", action="store_true", help="predictors output each attribute's change (ClassLearning)")
-
-
-def add_step22_arguments(parser: argparse.ArgumentParser) -> None:
-    """Step 2.2's data, effect masks and length, shared with ``worldmodel_comparison.py``."""
-    parser.add_argument("--episodes3", type=int, default=600, help="training episodes of step 2.2 (in scenes of --scene-episodes)")
-    parser.add_argument("--scene-episodes", type=int, default=2,
-                        help="episodes per scene of step 2.2's file; above 1, theta from another episode of the scene (theta_context)")
-    parser.add_argument("--effect-masks", choices=EFFECT_MASKS, default="expected", help="masks the edge effects are scored under (InteractionLearning)")
-    parser.add_argument("--steps3", type=int, default=3000, help="optimiser steps of step 2.2")
-
-
-def class_learning(data_spec: dict, args: argparse.Namespace, **switches) -> ClassLearning:
-    """A step-1 module with the sparsity options of ``add_step1_arguments``."""
-    return ClassLearning(data_spec, sparsity_weight=args.sparsity1, sparsity_warmup=args.warmup1, residual=args.residual, **switches)
-
-
 def run_seed(seed: int, args: argparse.Namespace) -> dict:
     out = args.out / f"seed{seed}"
     world, files, test_arrays = make_world(seed, out, args.episodes, args.test_episodes, args.scene_episodes, args.episodes3)
-    data1 = SymbolicTrajectoryData(files["single"], window=1, batch_size=256, val_fraction=0.0)
-    ckpt1 = trained(lambda: class_learning(data1.data_spec, args), data1, args.steps1, out / "step1", seed, args.resume)
-    data2 = SymbolicTrajectoryData(files["multi"], window=1, batch_size=256, val_fraction=0.0)
-    ckpt2 = trained(lambda: ActionBindingLearning(data2.data_spec, str(ckpt1)), data2, args.steps2, out / "step2", seed, args.resume)
-    data3 = SymbolicTrajectoryData(files["step22"], window=args.window3, batch_size=args.batch3,
-                                   val_fraction=0.0, theta_context=args.scene_episodes > 1)
+    step1, step21 = chain_recipes(args, *read_chain("synthetic_step1.yaml", "synthetic_step21.yaml"))
+    _, ckpt2 = steps_1_21(files["single"], files["multi"], out, seed, step1, step21, resume=args.resume)
     options = {"edge_estimator": args.edge_estimator, "edge_weight": args.edge_weight, "mask_lr": args.mask_lr,
                "sparsity_weight": args.sparsity_weight, "theta_kl_weight": args.theta_kl_weight,
                "held_out_theta": not args.whole_window_theta, "prior_fit": args.prior_fit,
                "edge_warmup": args.edge_warmup, "effect_masks": args.effect_masks}
-    ckpt3 = trained(lambda: InteractionLearning(data3.data_spec, str(ckpt2), **options),
-                    data3, args.steps3, out / f"step22_{args.edge_estimator}", seed, args.resume)
+    step22 = StepRecipe.read("synthetic_step22.yaml").replace(args.steps3, **options)
+    data3 = step22.datamodule(files["step22"], window=args.window3, batch_size=args.batch3, theta_context=args.scene_episodes > 1)
+    ckpt3 = trained(lambda: step22.make(data3.data_spec, ckpt2), data3, step22.steps, out / f"step22_{args.edge_estimator}",
+                    seed, args.resume)
     model = DAFTWorldModel.load(ckpt3)
     model.graphs().save(out / "learned_graphs.json")
     edge_picture(model, test_arrays["test"], args.test_episodes, out / "edges_over_time.png")
@@ -263,7 +164,8 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("outputs/benchmarks/interactions"))
     parser.add_argument("--episodes", type=int, default=300, help="training episodes of steps 1 and 2.1 (one file each)")
     parser.add_argument("--test-episodes", type=int, default=60)
-    add_step1_arguments(parser)
+    add_chain_arguments(parser)
+    parser.set_defaults(steps1=2000, steps2=500)  # this benchmark's smaller worlds
     add_step22_arguments(parser)
     parser.add_argument("--window3", type=int, default=WINDOW3, help="steps per training window of step 2.2")
     parser.add_argument("--batch3", type=int, default=BATCH3, help="windows per batch of step 2.2")

@@ -38,17 +38,16 @@ from pathlib import Path
 import h5py
 import numpy as np
 import torch
-from worldmodel_comparison import ABLATIONS, attribute_errors, predicted_state
-from worldmodel_interactions import linear_reference, trajectory_features
-from worldmodel_recovery import add_class_learning_arguments, chain, class_learning_options, trained
 
 from worldmodel.api import DAFTWorldModel
-from worldmodel.baselines import BaselineLearning
-from worldmodel.datamodule import SymbolicTrajectoryData, read_arrays
-from worldmodel.interactions import transition_pairs
+from worldmodel.evaluation import ABLATIONS, attribute_errors, linear_reference, predicted_state, trajectory_features
 from worldmodel.metrics import interaction_f1, theta_correlation
+from worldmodel.nn.interactions import transition_pairs
 from worldmodel.spec import DataSpec
-from worldmodel.training_interactions import InteractionLearning
+from worldmodel.training.datamodule import SymbolicTrajectoryData, read_arrays
+from worldmodel.training.interactions import EFFECT_MASKS
+from worldmodel.training.modules import BaselineLearning
+from worldmodel.training.pipeline import StepRecipe, add_chain_arguments, chain, chain_recipes, read_chain, trained
 
 STEP21 = "step 2.1 (no interactions)"
 MODELS = (*(name for name in ABLATIONS if name != "DAFT"), "no class templates", "GNN baseline", "MLP baseline")  # besides DAFT and step 2.1
@@ -135,23 +134,24 @@ def train_models(
     """Checkpoints by model name (``DAFT`` and step 2.1 always), the step-2.1 model's binding accuracy and errors,
     and the multi-object data's spec (the one scale of every model's errors). ``max_objects``: the MLP baseline's
     fixed slot count, the most objects (pixel mode: slots) of any file."""
-    data3 = SymbolicTrajectoryData(args.multi, window=args.window, batch_size=64, val_fraction=0.0, **data_options)
+    recipe = StepRecipe.read("synthetic_step22.yaml").replace(args.steps3, theta_dim=args.theta_dim, effect_masks=args.effect_masks)
+    data3 = recipe.datamodule(args.multi, window=args.window, theta_context=False, **data_options)
+    step1, step21_recipe = chain_recipes(args, *read_chain(f"{args.configs}_step1.yaml", f"{args.configs}_step21.yaml"))
 
     def step22(step2: Path, directory: Path, switches: dict) -> Path:
-        return trained(lambda: InteractionLearning(data3.data_spec, str(step2), theta_dim=args.theta_dim, **switches),
-                       data3, args.steps3, directory, seed, args.resume)
+        return trained(lambda: recipe.make(data3.data_spec, step2, **switches), data3, recipe.steps, directory, seed, args.resume)
 
     def daft_chain(root: Path, options: dict) -> tuple[Path, dict]:
-        return chain(args.single, args.multi, args.test[0], root, seed, args.steps1, args.steps2, data_options, options,
+        return chain(args.single, args.multi, args.test[0], root, seed, step1.replace(**options), step21_recipe, data_options,
                      window=args.eval_window, resume=args.resume)
 
-    step2, step21 = daft_chain(out, class_learning_options(args))
+    step2, step21 = daft_chain(out, {})
     ckpts = {STEP21: step2}
     for name, switches in ABLATIONS.items():
         if name == "DAFT" or name in args.models:
             ckpts[name] = step22(step2, out / ("step22" if name == "DAFT" else f"step22_{name.replace(' ', '_')}"), switches)
     if "no class templates" in args.models:
-        flat, _ = daft_chain(out / "flat", class_learning_options(args) | {"template_factorisation": False})
+        flat, _ = daft_chain(out / "flat", {"template_factorisation": False})
         ckpts["no class templates"] = step22(flat, out / "flat" / "step22", {})
     data = SymbolicTrajectoryData(args.multi, window=1, batch_size=256, val_fraction=0.0, **data_options)
     for architecture in ("gnn", "mlp"):
@@ -224,10 +224,13 @@ def main() -> None:
                         help=f"models to train and score besides DAFT and step 2.1, of {MODELS}")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--out", type=Path, default=Path("outputs/benchmarks/scene_interactions"))
-    parser.add_argument("--steps1", type=int, default=1500)
-    parser.add_argument("--steps2", type=int, default=1500)
+    parser.add_argument("--configs", choices=("sprites", "stacking"), default="stacking",
+                        help="the step-1 and step-2.1 configs (worldmodel/configs/NAME_step1.yaml, NAME_step21.yaml)")
+    add_chain_arguments(parser)
+    parser.set_defaults(steps1=1500, steps2=1500)
     parser.add_argument("--steps3", type=int, default=1500)
-    add_class_learning_arguments(parser)
+    parser.add_argument("--effect-masks", choices=EFFECT_MASKS, default="expected",
+                        help="masks the step-2.2 edge effects are scored under (InteractionLearning)")
     parser.add_argument("--window", type=int, default=8, help="training window of step 2.2")
     parser.add_argument("--eval-window", type=int, default=10, help="open-loop steps of the step-2.1 evaluation")
     parser.add_argument("--context", type=int, default=10, help="observed steps before the open-loop prediction")

@@ -12,15 +12,13 @@ from pathlib import Path
 
 import torch
 
-from worldmodel.training import CORE_CLASS_KEY, CORE_KEY
+from worldmodel.checkpoint import CORE_CLASS_KEY, CORE_KEY, read_checkpoint
 
 
 def export(source: Path, target: Path) -> Path:
     if source.resolve() == target.resolve():
         raise ValueError(f"{target} is the source checkpoint; choose another target")
-    checkpoint = torch.load(source, map_location="cpu", weights_only=True)
-    if CORE_KEY not in checkpoint:
-        raise ValueError(f"{source} is not a world-model checkpoint (no {CORE_KEY!r} entry)")
+    checkpoint = read_checkpoint(source)
     kept = {key: checkpoint[key] for key in (CORE_KEY, CORE_CLASS_KEY, "state_dict") if key in checkpoint}
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")

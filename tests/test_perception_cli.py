@@ -16,7 +16,7 @@ from perception import load_model
 from perception.checkpoint import read_checkpoint, training_interpolation
 from perception.cli import main
 from perception.encode import FORMAT
-from worldmodel import SymbolicTrajectoryData
+from worldmodel.training import SymbolicTrajectoryData
 
 MODEL = {
     "class_path": "perception.SlotAttentionAutoEncoder",

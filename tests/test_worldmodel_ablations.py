@@ -2,11 +2,12 @@
 
 import torch
 
-from worldmodel import ActionBindingLearning, ClassLearning, DataSpec, InteractionLearning
-from worldmodel.interaction_model import InteractionWorldModel
-from worldmodel.interactions import transition_pairs
-from worldmodel.model import FactoredWorldModel
-from worldmodel.training import CORE_KEY
+from worldmodel import DataSpec
+from worldmodel.training import ActionBindingLearning, ClassLearning, InteractionLearning
+from worldmodel.nn.interaction_model import InteractionWorldModel
+from worldmodel.nn.interactions import transition_pairs
+from worldmodel.nn.model import FactoredWorldModel
+from worldmodel.checkpoint import CORE_KEY
 
 N_ATTR = 3
 SIZES = {"mlp_hidden": 8, "gru_hidden": 8, "encoder_hidden": 8, "encoder_gru_hidden": 8, "theta_hidden": 8}

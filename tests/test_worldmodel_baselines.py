@@ -4,8 +4,9 @@ import lightning as L
 import pytest
 import torch
 
-from worldmodel import DAFTWorldModel, DataSpec, SymbolicTrajectoryData, SyntheticWorld
-from worldmodel.baselines import BaselineLearning, GNNWorldModel, MLPWorldModel
+from worldmodel import DAFTWorldModel, DataSpec, SyntheticWorld
+from worldmodel.training import SymbolicTrajectoryData
+from worldmodel.nn.baselines import BaselineLearning, GNNWorldModel, MLPWorldModel
 from worldmodel.synthetic import write_hdf5
 
 N_ATTR = 3

@@ -45,7 +45,7 @@ def files(tmp_path_factory):
 
 def test_fit_resume_bind_load_and_test(tmp_path, files):
     single, multi = files
-    step1 = config(tmp_path, "step1", {"class_path": "worldmodel.training.ClassLearning", "init_args": {"mlp_hidden": 8, "gru_hidden": 8}},
+    step1 = config(tmp_path, "step1", {"class_path": "worldmodel.training.modules.ClassLearning", "init_args": {"mlp_hidden": 8, "gru_hidden": 8}},
                    {"train_path": str(single)}, max_steps=4)
     recording = tmp_path / "step1.rrd"
     main(["fit", "--config", step1, "--rerun.path", str(recording), "--rerun.every_n_steps", "1"])
@@ -60,7 +60,7 @@ def test_fit_resume_bind_load_and_test(tmp_path, files):
         assert "step" in logged.get(path, set()), sorted(logged)
     assert "step" in logged["/graphs/class0"]  # the class template graphs as they were at each validation
 
-    step2 = config(tmp_path, "step2", {"class_path": "worldmodel.training.ActionBindingLearning", "init_args": {"init_from": str(last)}},
+    step2 = config(tmp_path, "step2", {"class_path": "worldmodel.training.modules.ActionBindingLearning", "init_args": {"init_from": str(last)}},
                    {"train_path": str(multi), "test_path": str(multi)}, max_steps=4)
     main(["fit", "--config", step2])
     main(["test", "--config", step2, "--ckpt_path", str(tmp_path / "step2" / "last.ckpt")])
@@ -77,16 +77,16 @@ def test_step2_rejects_a_bad_start(tmp_path, files):
     single, multi = files
     bogus = tmp_path / "bogus.ckpt"
     torch.save({"state_dict": {}}, bogus)
-    step2 = config(tmp_path, "bad", {"class_path": "worldmodel.training.ActionBindingLearning", "init_args": {"init_from": str(bogus)}},
+    step2 = config(tmp_path, "bad", {"class_path": "worldmodel.training.modules.ActionBindingLearning", "init_args": {"init_from": str(bogus)}},
                    {"train_path": str(multi)}, max_steps=1)
-    with pytest.raises(ValueError, match="not a world-model checkpoint"):
+    with pytest.raises(SystemExit, match="not a world-model checkpoint.*make it first with the earlier step"):
         main(["fit", "--config", step2])
-    with pytest.raises(ValueError, match="cannot read world-model checkpoint"):
+    with pytest.raises(ValueError, match="no world-model checkpoint at .*train one with"):
         DAFTWorldModel.load(tmp_path / "missing.ckpt")
 
 
 def test_rerun_training_log_rejects_a_bad_interval():
-    from worldmodel.rerun_training import RerunTraining
+    from worldmodel.views.rerun_training import RerunTraining
 
     with pytest.raises(ValueError, match="every_n_steps"):
         RerunTraining("x.rrd", every_n_steps=0)

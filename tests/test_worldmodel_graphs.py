@@ -6,11 +6,10 @@ import numpy as np
 import pytest
 import torch
 
-from worldmodel import (
-    DAFTGraphs, SyntheticWorld, binding_accuracy, edge_f1, graphs_recovery, structural_hamming_distance, theta_correlation,
-)
+from worldmodel import DAFTGraphs, SyntheticWorld
+from worldmodel.metrics import binding_accuracy, edge_f1, graphs_recovery, structural_hamming_distance, theta_correlation
 from worldmodel.graphs import ClassTemplateGraph, DynamicInteractionGraph
-from worldmodel.masks import BernoulliMask, gumbel_sigmoid
+from worldmodel.nn.masks import BernoulliMask, gumbel_sigmoid
 
 
 def test_json_round_trip_keeps_every_graph(tmp_path):

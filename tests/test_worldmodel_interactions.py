@@ -9,15 +9,16 @@ import torch
 import yaml
 from einops import repeat
 
-from worldmodel import ActionBindingLearning, ClassLearning, DataSpec, SymbolicTrajectoryData, SyntheticWorld
+from worldmodel import DataSpec, SyntheticWorld
+from worldmodel.training import ActionBindingLearning, ClassLearning, SymbolicTrajectoryData
 from worldmodel.cli import main
-from worldmodel.figure import COLOURS, draw_edges_over_time, save_edges_over_time
-from worldmodel.interaction_model import InteractionWorldModel
-from worldmodel.interactions import DynamicGraphEncoder, bernoulli_kl, pair_mask, sample_edges, transition_pairs
+from worldmodel.views.figure import COLOURS, draw_edges_over_time, save_edges_over_time
+from worldmodel.nn.interaction_model import InteractionWorldModel
+from worldmodel.nn.interactions import DynamicGraphEncoder, bernoulli_kl, pair_mask, sample_edges, transition_pairs
 from worldmodel.synthetic import write_hdf5
-from worldmodel.training import CORE_KEY
+from worldmodel.checkpoint import CORE_KEY
 from worldmodel.metrics import interaction_f1, theta_correlation
-from worldmodel.training_interactions import EFFECT_MASKS, InteractionLearning
+from worldmodel.training.interactions import EFFECT_MASKS, InteractionLearning
 
 N_ATTR = 3
 
@@ -163,7 +164,7 @@ def test_interaction_f1():
 
 
 def test_init_from_must_be_a_step21_checkpoint(tmp_path):
-    with pytest.raises(ValueError, match="cannot read the step-2.1 checkpoint"):
+    with pytest.raises(ValueError, match=r"the step-2.1 checkpoint\): no world-model checkpoint"):
         InteractionLearning(make_spec(), str(tmp_path / "missing.ckpt"))
     step1 = ClassLearning(make_spec(), mlp_hidden=8, gru_hidden=8)
     path = tmp_path / "step1.ckpt"
@@ -342,7 +343,7 @@ def test_cli_fits_step22_from_a_step21_checkpoint_and_resumes(tmp_path, estimato
             }],
         },
         "model": {
-            "class_path": "worldmodel.training_interactions.InteractionLearning",
+            "class_path": "worldmodel.training.interactions.InteractionLearning",
             "init_args": {"init_from": str(path2), "encoder_hidden": 8, "encoder_gru_hidden": 8, "theta_hidden": 8,
                           "edge_estimator": estimator, "edge_warmup": 2},
         },

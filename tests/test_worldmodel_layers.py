@@ -3,7 +3,7 @@
 import torch
 from torch import nn
 
-from worldmodel.layers import FactoredPredictor, GroupedGRUCell
+from worldmodel.nn.layers import FactoredPredictor, GroupedGRUCell
 
 
 def test_grouped_gru_cell_matches_torch_gru_cell_per_group():

@@ -4,10 +4,11 @@ import lightning as L
 import pytest
 import torch
 
-from worldmodel import ActionBindingLearning, ClassLearning, SymbolicTrajectoryData, SyntheticWorld
+from worldmodel import SyntheticWorld
+from worldmodel.training import ActionBindingLearning, ClassLearning, SymbolicTrajectoryData
 from worldmodel.metrics import graphs_recovery
 from worldmodel.synthetic import write_hdf5
-from worldmodel.training import CORE_KEY
+from worldmodel.checkpoint import CORE_KEY
 
 
 def train(module, data, steps):

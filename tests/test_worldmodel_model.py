@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from worldmodel import DAFTWorldModel, DataSpec
-from worldmodel.model import FactoredWorldModel
+from worldmodel.nn.model import FactoredWorldModel
 
 N_ATTR, N_CLASS = 4, 2
 

@@ -7,11 +7,12 @@ import pytest
 import torch
 from rerun.chunk import RrdReader
 
-from worldmodel import ClassLearning, SymbolicTrajectoryData, SyntheticWorld
+from worldmodel import SyntheticWorld
+from worldmodel.training import ClassLearning, SymbolicTrajectoryData
 from worldmodel.cli import main
-from worldmodel.interaction_model import InteractionWorldModel
+from worldmodel.nn.interaction_model import InteractionWorldModel
 from worldmodel.synthetic import write_hdf5
-from worldmodel.training import CORE_CLASS_KEY, CORE_KEY
+from worldmodel.checkpoint import CORE_CLASS_KEY, CORE_KEY
 
 
 def test_show_writes_graphs_frames_and_binding(tmp_path):

@@ -8,16 +8,11 @@ from pathlib import Path
 import torch
 from einops import rearrange
 
-from worldmodel.baselines import GNNWorldModel, MLPWorldModel
+from worldmodel.checkpoint import load_core
 from worldmodel.graphs import DAFTGraphs
-from worldmodel.interaction_model import InteractionWorldModel
-from worldmodel.model import FactoredWorldModel, WorldModelCore
+from worldmodel.nn.interaction_model import InteractionWorldModel
+from worldmodel.nn.model import WorldModelCore
 from worldmodel.spec import DataSpec
-from worldmodel.training import CORE_CLASS_KEY, CORE_KEY, core_weights
-
-CORE_CLASSES = {
-    cls.__name__: cls for cls in (FactoredWorldModel, InteractionWorldModel, GNNWorldModel, MLPWorldModel)
-}
 
 
 @dataclass(frozen=True)
@@ -31,7 +26,7 @@ class SceneInference:
 
 class DAFTWorldModel:
     """A trained DAFT world model (any training step), evaluated without gradients; the baselines of
-    ``worldmodel.baselines`` load too, for rollouts (they have no graphs).
+    ``worldmodel.nn.baselines`` load too, for rollouts (they have no graphs).
 
     A step-2.2 model also infers latent parameters and interaction graphs (``infer``) and predicts the
     interactions from its prior during ``rollout``.
@@ -48,17 +43,9 @@ class DAFTWorldModel:
     def load(cls, ckpt: str | Path, map_location: str | torch.device = "cpu") -> DAFTWorldModel:
         """Load a checkpoint of ``daft-worldmodel fit`` (read with ``weights_only=True``)."""
         try:
-            checkpoint = torch.load(ckpt, map_location=map_location, weights_only=True)
-        except (FileNotFoundError, RuntimeError) as error:
-            raise ValueError(f"cannot read world-model checkpoint {ckpt}: {error}") from None
-        if CORE_KEY not in checkpoint:
-            raise ValueError(f"{ckpt} is not a world-model checkpoint (no {CORE_KEY!r} entry)")
-        kind = checkpoint.get(CORE_CLASS_KEY, "FactoredWorldModel")
-        if kind not in CORE_CLASSES:
-            raise ValueError(f"{ckpt}: unknown world-model class {kind!r} (known: {', '.join(CORE_CLASSES)})")
-        core = CORE_CLASSES[kind](**checkpoint[CORE_KEY])
-        core.load_state_dict(core_weights(checkpoint["state_dict"]))
-        return cls(core.to(map_location))
+            return cls(load_core(ckpt, map_location))
+        except ValueError as error:
+            raise ValueError(f"{error}; train one with `daft-worldmodel fit`") from None
 
     @property
     def spec(self) -> DataSpec:

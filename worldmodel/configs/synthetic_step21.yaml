@@ -2,18 +2,19 @@
 # Data: daft-worldmodel synthetic --out datasets/synthetic_multi.h5 --objects 2:4 --episodes 300 --seed 1
 seed_everything: 0
 trainer:
-  max_epochs: 90    # about 3000 optimiser steps: the binding keeps improving on near-ties
+  max_steps: 3000  # the binding keeps improving on near-ties (pick points between two objects)
   check_val_every_n_epoch: 10
   gradient_clip_val: 1.0
-  enable_progress_bar: false
+  enable_progress_bar: false  # ProgressLines prints a line per validation instead, readable in a log
   logger:
     class_path: lightning.pytorch.loggers.CSVLogger
-    init_args: {save_dir: outputs/worldmodel, name: synthetic_step2}
+    init_args: {save_dir: outputs/worldmodel, name: synthetic_step21}
   callbacks:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
-      init_args: {dirpath: outputs/worldmodel/synthetic_step2/checkpoints, save_last: true}
+      init_args: {dirpath: outputs/worldmodel/synthetic_step21/checkpoints, save_last: true}
+    - class_path: worldmodel.training.progress.ProgressLines
 model:
-  class_path: worldmodel.training.ActionBindingLearning
+  class_path: worldmodel.training.modules.ActionBindingLearning
   init_args:
     init_from: outputs/worldmodel/synthetic_step1/checkpoints/last.ckpt
 data:

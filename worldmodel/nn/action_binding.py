@@ -12,9 +12,7 @@ import torch
 from einops import rearrange
 from torch import nn
 
-
-def _mlp(in_features: int, hidden: int, out_features: int) -> nn.Sequential:
-    return nn.Sequential(nn.Linear(in_features, hidden), nn.ReLU(), nn.Linear(hidden, out_features))
+from worldmodel.nn.layers import mlp
 
 
 class ActionBinding(nn.Module):
@@ -29,9 +27,9 @@ class ActionBinding(nn.Module):
 
     def __init__(self, object_features: int, action_features: int, hidden: int = 128, key_dim: int = 32) -> None:
         super().__init__()
-        self.key = _mlp(object_features, hidden, key_dim)
-        self.query = _mlp(action_features, hidden, key_dim)
-        self.value = _mlp(action_features, hidden, action_features)
+        self.key = mlp(object_features, hidden, key_dim)
+        self.query = mlp(action_features, hidden, key_dim)
+        self.value = mlp(action_features, hidden, action_features)
         self.scale = 1 / math.sqrt(key_dim)
 
     def forward(self, objects: torch.Tensor, valid: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -8,14 +8,14 @@ from typing import Any
 import lightning as L
 import torch
 
-from worldmodel.datamodule import TrajectoryBatch
+from worldmodel.nn.baselines import ARCHITECTURES, GNNWorldModel, MLPWorldModel
+from worldmodel.checkpoint import CORE_CLASS_KEY, CORE_KEY, core_weights, read_core_checkpoint
+from worldmodel.training.datamodule import TrajectoryBatch
 from worldmodel.graphs import DAFTGraphs
 from worldmodel.metrics import binding_accuracy, graphs_recovery, open_loop_error
-from worldmodel.model import FactoredWorldModel, Unroll, WorldModelCore, object_transitions
+from worldmodel.nn.model import FactoredWorldModel, Unroll, WorldModelCore, object_transitions
 from worldmodel.spec import SPREAD_WARNING, DataSpec
 
-CORE_KEY = "daft_core"  # checkpoint entry holding the core's constructor arguments
-CORE_CLASS_KEY = "daft_core_class"  # checkpoint entry naming the core's class (absent: FactoredWorldModel)
 LIKELIHOODS = ("gaussian", "mse")
 LOG_VAR_MIN = -9.0  # floor of the learned log-variance, standardised units (an std of about 0.01)
 
@@ -24,27 +24,6 @@ def gaussian_nll(error2: torch.Tensor, log_var: torch.Tensor) -> torch.Tensor:
     """Gaussian negative log-likelihood (without the constant) of squared errors under a log-variance."""
     log_var = log_var.clamp_min(LOG_VAR_MIN)
     return 0.5 * (error2 * torch.exp(-log_var) + log_var)
-
-
-def core_weights(state_dict: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-    """The core's weights in a LightningModule state dict (keys without the ``core.`` prefix)."""
-    return {k.removeprefix("core."): v for k, v in state_dict.items() if k.startswith("core.")}
-
-
-def read_core_checkpoint(path: str, step: str) -> dict[str, Any]:
-    """The dict of a world-model checkpoint (weights only) that an ``init_from`` names; a clear ValueError otherwise."""
-    try:
-        checkpoint = torch.load(path, map_location="cpu", weights_only=True)
-    except (FileNotFoundError, RuntimeError) as error:
-        raise ValueError(f"init_from: cannot read the {step} checkpoint {path}: {error}") from None
-    if CORE_KEY not in checkpoint:
-        raise ValueError(f"init_from: {path} is not a world-model checkpoint (no {CORE_KEY!r} entry)")
-    kind = checkpoint.get(CORE_CLASS_KEY, "FactoredWorldModel")
-    if kind == "InteractionWorldModel":
-        raise ValueError(f"init_from: {path} is already a step-2.2 checkpoint; resume it with --ckpt_path instead")
-    if kind != "FactoredWorldModel":
-        raise ValueError(f"init_from: {path} holds a {kind}, not the {step} DAFT model this step starts from")
-    return checkpoint
 
 
 class WorldModelModule(L.LightningModule):
@@ -182,15 +161,17 @@ class ClassLearning(WorldModelModule):
         init_logit, tau, straight_through: mask options (``BernoulliMask``).
         recurrent: carry the GRU state across steps (``FactoredWorldModel``).
         template_factorisation: ``False`` for the ablation without class template graphs (masks fixed on).
-        residual: predict each attribute's change (``FactoredWorldModel``); later steps keep this choice.
-        self_edges: every attribute's self edge kept on (``FactoredWorldModel``); later steps keep this choice.
+        residual: predict each attribute's change (``FactoredWorldModel``): a constant attribute needs only a
+            zero. Later steps keep this choice.
+        self_edges: every attribute's self edge kept on (``FactoredWorldModel``): an attribute constant in
+            single-object data keeps its value once other objects move it. Later steps keep this choice.
     """
 
     def __init__(
         self,
         data_spec: dict,
         sparsity_weight: float = 0.005,
-        sparsity_warmup: int = 500,
+        sparsity_warmup: int = 1500,
         reward_weight: float = 1.0,
         likelihood: str = "gaussian",
         lr: float = 2e-3,
@@ -202,8 +183,8 @@ class ClassLearning(WorldModelModule):
         straight_through: bool = False,
         recurrent: bool = False,
         template_factorisation: bool = True,
-        residual: bool = False,
-        self_edges: bool = False,
+        residual: bool = True,
+        self_edges: bool = True,
     ) -> None:
         super().__init__(reward_weight, lr, likelihood)
         self.save_hyperparameters()
@@ -271,3 +252,36 @@ class ActionBindingLearning(WorldModelModule):
             raise ValueError(f"init_from: {init_from} does not match the model (missing {missing}, unexpected {unexpected})")
         self.core.masks.freeze()
         self.core.binding_enabled.fill_(True)
+
+
+class BaselineLearning(WorldModelModule):
+    """Train a baseline on multi-object data with the DAFT prediction losses (no sparsity or KL terms).
+
+    Args:
+        data_spec: ``DataSpec`` dict of the training data (linked by the CLI).
+        architecture: ``"gnn"`` (``GNNWorldModel``) or ``"mlp"`` (``MLPWorldModel``).
+        hidden: width of the networks (default: the architecture's, sized like the DAFT model).
+        max_objects: object slots of the MLP baseline.
+        reward_weight, likelihood, lr: as in the DAFT steps.
+    """
+
+    binds_actions = False  # every object gets the action: no binding accuracy to report
+
+    def __init__(
+        self,
+        data_spec: dict,
+        architecture: str = "gnn",
+        hidden: int | None = None,
+        max_objects: int = 4,
+        reward_weight: float = 1.0,
+        likelihood: str = "gaussian",
+        lr: float = 1e-3,
+    ) -> None:
+        super().__init__(reward_weight, lr, likelihood)
+        self.save_hyperparameters()
+        if architecture not in ARCHITECTURES:
+            raise ValueError(f"architecture must be one of {ARCHITECTURES}, got {architecture!r}")
+        self.core_config: dict[str, Any] = {"spec": data_spec, **({} if hidden is None else {"hidden": hidden})}
+        if architecture == "mlp":
+            self.core_config["max_objects"] = max_objects
+        self.core = (GNNWorldModel if architecture == "gnn" else MLPWorldModel)(**self.core_config)

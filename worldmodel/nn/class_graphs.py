@@ -8,7 +8,7 @@ import torch
 from torch import nn
 
 from worldmodel.graphs import ClassTemplateGraph, DAFTGraphs
-from worldmodel.masks import BernoulliMask
+from worldmodel.nn.masks import BernoulliMask
 
 THETA_OFF_LOGIT = -10.0  # theta edges stay off until latent parameters are learned (second training stage)
 

@@ -24,9 +24,9 @@ from einops import rearrange, repeat
 from torch import nn
 
 from worldmodel.graphs import DAFTGraphs, InteractionPatternGraph
-from worldmodel.interactions import DynamicGraphEncoder, EdgeEncoding, sample_edges, transition_pairs
-from worldmodel.masks import FIXED_LOGIT, BernoulliMask
-from worldmodel.model import FactoredWorldModel, Unroll, object_transitions
+from worldmodel.nn.interactions import DynamicGraphEncoder, EdgeEncoding, sample_edges, transition_pairs
+from worldmodel.nn.masks import FIXED_LOGIT, BernoulliMask
+from worldmodel.nn.model import FactoredWorldModel, Unroll, object_transitions
 
 
 @dataclass(frozen=True)

@@ -74,3 +74,13 @@ class FactoredPredictor(nn.Module):
             rearrange(y, "g n o -> n g o").reshape(*lead, *y.shape[::2]),
             rearrange(h, "g n h -> n g h").reshape(*lead, *h.shape[::2]),
         )
+
+
+def mlp(*sizes: int, activation: type[nn.Module] = nn.ReLU, last_activation: bool = False) -> nn.Sequential:
+    """Linear layers of ``sizes`` (in, hidden..., out) with ``activation`` between them (and after the last)."""
+    layers: list[nn.Module] = []
+    for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
+        layers.append(nn.Linear(a, b))
+        if last_activation or i < len(sizes) - 2:
+            layers.append(activation())
+    return nn.Sequential(*layers)

@@ -1,19 +1,20 @@
 # Step 2.1 (action binding) on stacking in symbolic mode, from the step-1 checkpoint.
-# Data: daft-data generate stacking ... --out datasets/stacking_train.h5
+# Data: the multi-object stacking file (daft-data generate stacking --image-size 32 ...; worldmodel/README.md gives the commands).
 seed_everything: 0
 trainer:
-  max_epochs: 40
+  max_steps: 1500
   check_val_every_n_epoch: 10
   gradient_clip_val: 1.0
-  enable_progress_bar: false
+  enable_progress_bar: false  # ProgressLines prints a line per validation instead, readable in a log
   logger:
     class_path: lightning.pytorch.loggers.CSVLogger
-    init_args: {save_dir: outputs/worldmodel, name: stacking_step2}
+    init_args: {save_dir: outputs/worldmodel, name: stacking_step21}
   callbacks:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
-      init_args: {dirpath: outputs/worldmodel/stacking_step2/checkpoints, save_last: true}
+      init_args: {dirpath: outputs/worldmodel/stacking_step21/checkpoints, save_last: true}
+    - class_path: worldmodel.training.progress.ProgressLines
 model:
-  class_path: worldmodel.training.ActionBindingLearning
+  class_path: worldmodel.training.modules.ActionBindingLearning
   init_args:
     init_from: outputs/worldmodel/stacking_step1/checkpoints/last.ckpt
 data:

@@ -1,7 +1,7 @@
 """Baselines with the DAFT data interface: a fully connected graph network and an MLP over all objects.
 
 Both read the same standardised states, classes and action features as the DAFT model, return the same
-``Unroll`` and train with the same losses (``BaselineLearning``), so that one table compares them. Neither has
+``Unroll`` and train with the same losses (``worldmodel.training.modules.BaselineLearning``), so that one table compares them. Neither has
 class templates, action binding, interaction graphs or latent parameters: every object receives the action,
 and the graph network lets every pair of objects interact at every step. Both predict the change of the state.
 """
@@ -9,23 +9,17 @@ and the graph network lets every pair of objects interact at every step. Both pr
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import Any
 
 import torch
 from einops import rearrange, repeat
 from torch import nn
 
 from worldmodel.graphs import DAFTGraphs
-from worldmodel.interactions import pair_mask
-from worldmodel.model import Unroll, WorldModelCore
-from worldmodel.training import WorldModelModule
+from worldmodel.nn.interactions import pair_mask
+from worldmodel.nn.layers import mlp
+from worldmodel.nn.model import Unroll, WorldModelCore
 
 ARCHITECTURES = ("gnn", "mlp")
-
-
-def _mlp(in_features: int, hidden: int, out_features: int) -> nn.Sequential:
-    return nn.Sequential(nn.Linear(in_features, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
-                         nn.Linear(hidden, out_features))
 
 
 class BaselineCore(WorldModelCore, ABC):
@@ -79,9 +73,9 @@ class GNNWorldModel(BaselineCore):
     def __init__(self, spec: dict, hidden: int = 256) -> None:
         super().__init__(spec)
         n, d, k, a = self.spec.num_attributes, self.spec.attribute_dim, self.spec.num_classes, self.spec.action_size
-        self.encode = _mlp(n * d + k + a, hidden, hidden)
-        self.message = _mlp(2 * hidden, hidden, hidden)
-        self.decode = _mlp(2 * hidden, hidden, n * d + 1)
+        self.encode = mlp(n * d + k + a, hidden, hidden, hidden)
+        self.message = mlp(2 * hidden, hidden, hidden, hidden)
+        self.decode = mlp(2 * hidden, hidden, hidden, n * d + 1)
 
     def step(
         self, states: torch.Tensor, onehot: torch.Tensor, valid: torch.Tensor, action: torch.Tensor
@@ -111,7 +105,7 @@ class MLPWorldModel(BaselineCore):
         super().__init__(spec)
         n, d, k, a = self.spec.num_attributes, self.spec.attribute_dim, self.spec.num_classes, self.spec.action_size
         self.max_objects = max_objects
-        self.net = _mlp(max_objects * (n * d + k + 1) + a, hidden, max_objects * n * d + 1)
+        self.net = mlp(max_objects * (n * d + k + 1) + a, hidden, hidden, max_objects * n * d + 1)
 
     def step(
         self, states: torch.Tensor, onehot: torch.Tensor, valid: torch.Tensor, action: torch.Tensor
@@ -125,36 +119,3 @@ class MLPWorldModel(BaselineCore):
         out = self.net(torch.cat([rearrange(slots, "b k f -> b (k f)"), action], -1))
         delta = rearrange(out[:, :-1], "b (k n d) -> b k n d", k=self.max_objects, n=n)[:, :K]
         return states + delta, out[:, -1]
-
-
-class BaselineLearning(WorldModelModule):
-    """Train a baseline on multi-object data with the DAFT prediction losses (no sparsity or KL terms).
-
-    Args:
-        data_spec: ``DataSpec`` dict of the training data (linked by the CLI).
-        architecture: ``"gnn"`` (``GNNWorldModel``) or ``"mlp"`` (``MLPWorldModel``).
-        hidden: width of the networks (default: the architecture's, sized like the DAFT model).
-        max_objects: object slots of the MLP baseline.
-        reward_weight, likelihood, lr: as in the DAFT steps.
-    """
-
-    binds_actions = False  # every object gets the action: no binding accuracy to report
-
-    def __init__(
-        self,
-        data_spec: dict,
-        architecture: str = "gnn",
-        hidden: int | None = None,
-        max_objects: int = 4,
-        reward_weight: float = 1.0,
-        likelihood: str = "gaussian",
-        lr: float = 1e-3,
-    ) -> None:
-        super().__init__(reward_weight, lr, likelihood)
-        self.save_hyperparameters()
-        if architecture not in ARCHITECTURES:
-            raise ValueError(f"architecture must be one of {ARCHITECTURES}, got {architecture!r}")
-        self.core_config: dict[str, Any] = {"spec": data_spec, **({} if hidden is None else {"hidden": hidden})}
-        if architecture == "mlp":
-            self.core_config["max_objects"] = max_objects
-        self.core = (GNNWorldModel if architecture == "gnn" else MLPWorldModel)(**self.core_config)

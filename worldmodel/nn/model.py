@@ -14,10 +14,10 @@ import torch
 from einops import rearrange, repeat
 from torch import nn
 
-from worldmodel.action_binding import ActionBinding
-from worldmodel.class_graphs import ClassTemplateMasks, TemplateSample
+from worldmodel.nn.action_binding import ActionBinding
+from worldmodel.nn.class_graphs import ClassTemplateMasks, TemplateSample
 from worldmodel.graphs import DAFTGraphs
-from worldmodel.layers import FactoredPredictor
+from worldmodel.nn.layers import FactoredPredictor
 from worldmodel.spec import DataSpec
 
 

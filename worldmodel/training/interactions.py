@@ -9,14 +9,15 @@ from typing import Any
 import torch
 from einops import rearrange, repeat
 
-from worldmodel.datamodule import TrajectoryBatch
-from worldmodel.interaction_model import InteractionUnroll, InteractionWorldModel
-from worldmodel.interactions import EdgeEncoding, bernoulli_kl
-from worldmodel.masks import expected_masks
+from worldmodel.training.datamodule import TrajectoryBatch
+from worldmodel.nn.interaction_model import InteractionUnroll, InteractionWorldModel
+from worldmodel.nn.interactions import EdgeEncoding, bernoulli_kl
+from worldmodel.nn.masks import expected_masks
 from worldmodel.metrics import interaction_f1
-from worldmodel.model import object_transitions
+from worldmodel.nn.model import object_transitions
 from worldmodel.spec import DataSpec
-from worldmodel.training import CORE_KEY, WorldModelModule, core_weights, read_core_checkpoint
+from worldmodel.checkpoint import CORE_KEY, core_weights, read_core_checkpoint
+from worldmodel.training.modules import WorldModelModule
 
 FIRST_DYNAMICS_LAYER = "dynamics.encode.0.weight"  # (n, inputs, hidden): grows by the context inputs
 NEW_MODULES = ("patterns.", "edge_encoder.", "theta_encoder.")
@@ -130,7 +131,7 @@ class InteractionLearning(WorldModelModule):
         edge_tau: float = 0.1,
         prior_fit: str = "posterior",
         edge_warmup: int = 300,
-        effect_masks: str = "hard",
+        effect_masks: str = "expected",
         kl_weight: float = 0.9,
         kl_warmup: int = 500,
         theta_kl_weight: float = 0.0,

@@ -14,7 +14,8 @@ import rerun.blueprint as rrb
 
 from data.datasets import open_checked
 from worldmodel.api import DAFTWorldModel
-from worldmodel.datamodule import feature_names, read_arrays
+from worldmodel.training.datamodule import feature_names, read_arrays
+from worldmodel.ranges import parse_range
 from worldmodel.graphs import ClassTemplateGraph, DAFTGraphs, InteractionPatternGraph
 
 APP_ID = "daft-worldmodel"
@@ -88,13 +89,10 @@ def log_interactions(
 def parse_episodes(text: str, num_episodes: int) -> list[int]:
     """``"a:b"`` (half-open) or ``"i"`` -> episode indices, checked against the file."""
     try:
-        if ":" in text:
-            start, stop = (int(x) if x else None for x in text.split(":"))
-            chosen = list(range(num_episodes))[slice(start, stop)]
-        else:
-            chosen = [int(text)]
-    except ValueError:
-        raise ValueError(f"--episodes must look like 0:2 or 3, got {text!r}") from None
+        parsed = parse_range(text)
+    except ValueError as error:
+        raise ValueError(f"--episodes: {error}") from None
+    chosen = [parsed] if isinstance(parsed, int) else list(range(num_episodes))[slice(*parsed)]
     if not chosen or min(chosen) < 0 or max(chosen) >= num_episodes:
         raise ValueError(f"--episodes {text} selects no episode of the {num_episodes} in the file")
     return chosen

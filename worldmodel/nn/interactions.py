@@ -23,16 +23,13 @@ import torch.nn.functional as F
 from einops import rearrange, repeat
 from torch import nn
 
-from worldmodel.masks import gumbel_sigmoid
+from worldmodel.nn.layers import mlp
+from worldmodel.nn.masks import gumbel_sigmoid
 
 EDGE_TAU = 0.5  # Gumbel-sigmoid temperature of the interaction edges (dNRI)
 # edges start on, as the step-1 masks do: the predictors first learn to use the messages, then the posterior
 # learns to switch off the edges whose message does not help (started off, no message ever got a gradient)
 EDGE_INIT_LOGIT = 1.0  # not higher: the relaxed sample saturates at logit / EDGE_TAU and its gradient vanishes
-
-
-def _mlp(in_features: int, hidden: int, out_features: int) -> nn.Sequential:
-    return nn.Sequential(nn.Linear(in_features, hidden), nn.ELU(), nn.Linear(hidden, out_features), nn.ELU())
 
 
 def pair_mask(valid: torch.Tensor) -> torch.Tensor:
@@ -85,10 +82,10 @@ class PairEmbedding(nn.Module):
 
     def __init__(self, object_features: int, hidden: int) -> None:
         super().__init__()
-        self.node = _mlp(object_features, hidden, hidden)
-        self.edge = _mlp(2 * hidden + 2 * object_features, hidden, hidden)
-        self.aggregate = _mlp(hidden, hidden, hidden)
-        self.edge_out = _mlp(3 * hidden, hidden, hidden)
+        self.node = mlp(object_features, hidden, hidden, activation=nn.ELU, last_activation=True)
+        self.edge = mlp(2 * hidden + 2 * object_features, hidden, hidden, activation=nn.ELU, last_activation=True)
+        self.aggregate = mlp(hidden, hidden, hidden, activation=nn.ELU, last_activation=True)
+        self.edge_out = mlp(3 * hidden, hidden, hidden, activation=nn.ELU, last_activation=True)
 
     def pairs(self, nodes: torch.Tensor) -> torch.Tensor:
         """(..., K, H) -> (..., K, K, 2H): ``[h_sender, h_receiver]`` for every ordered pair."""

@@ -1,0 +1,1 @@
+"""Views of trained world models: Rerun recordings (``show``, the training log) and PNG figures."""
