@@ -13,7 +13,6 @@ parameter per object):
 
 Step 2.2 (every variant) follows ``worldmodel_interactions.py``: its own file of ``--episodes3`` episodes in scenes
 of ``--scene-episodes``, theta from another episode of the window's scene, edge effects under ``--effect-masks``.
-The earlier recipe: ``--episodes3 300 --scene-episodes 1 --effect-masks hard --steps3 1500``.
 
 Each held-out episode is a new scene. A model sees its first ``--context`` steps (a step-2.2 model infers the
 objects' theta from them, ``DAFTWorldModel.infer``), then predicts the next ``--horizon`` states open loop from

@@ -23,9 +23,8 @@ split of 2 to 3 objects, from the ``FEW`` trajectories of each scene together (s
 
 Step 2.2 trains on its own file of ``--episodes3`` episodes (600) in scenes of ``--scene-episodes`` (2), each
 window's theta inferred from another episode of its scene (``SymbolicTrajectoryData(theta_context=True)``), its
-edge effects scored under the masks' probabilities (``--effect-masks expected``). The earlier defaults, step 2.2
-on the step-2.1 file with hard masks for 2000 steps: ``--episodes3 300 --scene-episodes 1 --effect-masks hard
---steps3 2000``.
+edge effects scored under the masks' probabilities (``--effect-masks expected``); steps 1 and 2.1 follow the
+synthetic configs (``worldmodel.training.pipeline``) with this benchmark's step counts, 2000 and 500.
 
 Prints a markdown table and writes ``results_<seeds>.json``.
 """

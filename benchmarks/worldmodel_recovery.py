@@ -82,7 +82,9 @@ def synthetic(seed: int, args: argparse.Namespace) -> dict:
     model.graphs().save(out / "learned_graphs.json")
     save_figure(model.graphs(), out / "learned_graphs.png", world.graphs())
     recovery = graphs_recovery(model.graphs(), world.graphs())
-    return {"seed": seed, **scores, "shd": {c: r["shd"] for c, r in recovery.items()},
+    # a kept self edge (self_edges) that the world lacks is always an extra edge: counted apart, it is no error of learning
+    kept = {g.class_name: int((~np.diag(g.state)).sum()) * bool(recipes[0].option("self_edges")) for g in world.graphs().class_templates}
+    return {"seed": seed, **scores, "shd": {c: r["shd"] for c, r in recovery.items()}, "kept_self_edges": kept,
             "f1": {c: round(r["f1"], 3) for c, r in recovery.items()}}
 
 
@@ -110,15 +112,15 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     results: dict[str, list] = {"synthetic": []}
     if not args.skip_synthetic:
-        print("| seed | SHD per class | edge F1 per class | binding acc (held out) | 1-step MSE | 10-step MSE |")
-        print("|---|---|---|---|---|---|")
+        print("| seed | SHD per class | of which kept self edges | edge F1 per class | binding acc (held out) | 1-step MSE | 10-step MSE |")
+        print("|---|---|---|---|---|---|---|")
         for seed in args.seeds:
             r = synthetic(seed, args)
             results["synthetic"].append(r)
-            print(f"| {seed} | {list(r['shd'].values())} | {list(r['f1'].values())} | {r['binding_acc']:.3f} | "
+            print(f"| {seed} | {list(r['shd'].values())} | {list(r['kept_self_edges'].values())} | {list(r['f1'].values())} | {r['binding_acc']:.3f} | "
                   f"{r['mse_1']:.4f} | {r['mse_open_loop']:.4f} |", flush=True)
-        exact = sum(all(v == 0 for v in r["shd"].values()) for r in results["synthetic"])
-        print(f"\nexact recovery (SHD 0 in every class): {exact} of {len(args.seeds)} seeds")
+        exact = sum(all(v == r["kept_self_edges"][c] for c, v in r["shd"].items()) for r in results["synthetic"])
+        print(f"\nexact recovery (SHD 0 in every class, kept self edges apart): {exact} of {len(args.seeds)} seeds")
     for scene in ("sprites", "stacking"):
         files = [getattr(args, f"{scene}_{part}") for part in ("single", "multi", "test")]
         if not all(files):

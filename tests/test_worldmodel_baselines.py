@@ -6,7 +6,8 @@ import torch
 
 from worldmodel import DAFTWorldModel, DataSpec, SyntheticWorld
 from worldmodel.training import SymbolicTrajectoryData
-from worldmodel.nn.baselines import BaselineLearning, GNNWorldModel, MLPWorldModel
+from worldmodel.nn.baselines import GNNWorldModel, MLPWorldModel
+from worldmodel.training.modules import BaselineLearning
 from worldmodel.synthetic import write_hdf5
 
 N_ATTR = 3

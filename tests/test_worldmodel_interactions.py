@@ -221,7 +221,9 @@ def test_training_theta_comes_from_the_context_episode_alone(tmp_path, estimator
 
 def test_edge_effects_equal_switching_each_edge_by_hand(tmp_path):
     data, path2, batch = first_batch(tmp_path)
-    module = InteractionLearning(data.data_spec, str(path2), encoder_hidden=8, encoder_gru_hidden=8, theta_hidden=8)
+    # under the hard masks the unroll below uses (the default scores under their probabilities)
+    module = InteractionLearning(data.data_spec, str(path2), encoder_hidden=8, encoder_gru_hidden=8, theta_hidden=8,
+                                 effect_masks="hard")
     torch.manual_seed(0)
     mask = transition_pairs(batch.valid)
     edges = ((torch.rand(mask.shape) < 0.5) & mask).float()

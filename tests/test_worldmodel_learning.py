@@ -33,7 +33,9 @@ def test_tiny_class_template_graph_is_recovered(world_files):
     world, single, _ = world_files
     torch.manual_seed(0)
     data = SymbolicTrajectoryData(str(single), window=1, batch_size=256, val_fraction=0.0)
-    step1 = ClassLearning(data.data_spec, mlp_hidden=32, gru_hidden=32, sparsity_warmup=200, lr=5e-3)
+    # every edge learned, self edges too (the paper's setting): kept self edges would score as extra where the truth has none
+    step1 = ClassLearning(data.data_spec, mlp_hidden=32, gru_hidden=32, sparsity_warmup=200, lr=5e-3, residual=False,
+                          self_edges=False)
     start = graphs_recovery(step1.graphs(), world.graphs())["class0"]["shd"]
     train(step1, data, steps=400)
     learned = graphs_recovery(step1.graphs(), world.graphs())["class0"]

@@ -44,8 +44,8 @@ def theta_correlation(theta: np.ndarray, truth: np.ndarray, classes: np.ndarray)
     the figure is biased upward by about D / n.
 
     Pooling the classes would be wrong: each class's theta mask and predictors fix the sign and scale of its
-    own theta, so a sign that differs between classes would cancel in one pooled correlation (seed 0 of the
-    step-2.2 benchmark: 0.05 pooled, 0.26 and 0.42 per class). A class whose values are constant gets NaN.
+    own theta, so a sign that differs between classes would cancel in one pooled correlation. A class whose
+    values are constant gets NaN.
     """
     theta, truth, classes = np.asarray(theta, float), np.asarray(truth, float), np.asarray(classes)
     theta = theta[:, None] if theta.ndim == 1 else theta

@@ -52,10 +52,7 @@ class ThetaEncoder(nn.Module):
     With ``held_out`` there is one estimate per transition ``t``, averaged over the other transitions but the
     two that hold ``o^{t+1}`` (``t`` and ``t + 1``), for training: an estimate that saw ``o^{t+1}`` can carry
     the window's interaction kicks, which then need no edges. (Held out for the Markov predictors, the default:
-    with ``recurrent`` ones the memory carries earlier steps' theta, which saw ``o^{t+1}``.) On seed 0 of the step-2.2 benchmark, with the
-    whole window, class0's theta took the attribute that the interactions drive instead of its own, three of
-    the four interaction patterns closed and edge F1 was 0.55; held out, the theta masks were exact, one
-    pattern edge was missing and F1 was 0.80."""
+    with ``recurrent`` ones the memory carries earlier steps' theta, which saw ``o^{t+1}``.)"""
 
     def __init__(self, object_features: int, class_features: int, theta_dim: int, hidden: int = 64) -> None:
         super().__init__()

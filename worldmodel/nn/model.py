@@ -112,17 +112,13 @@ class FactoredWorldModel(WorldModelCore):
         template_factorisation: learn the class template masks; ``False`` is the ablation that fixes them all
             on (every attribute predicted from all attributes, the action and the reward from everything).
         residual: predict the change of each attribute, added to its current value through the attribute's
-            self edge (so a pruned self edge still removes the attribute's own value). With the next value itself
-            as the output, a constant has to be rebuilt through the MLP at every step and the errors add up in
-            open loop: the sprites' constant colour reached an error of 0.2 to 0.4 standard deviations after 10
-            steps in 2 of 3 seeds, and under 0.001 with this (worldmodel README). Off by default: on the synthetic
-            step-2.2 benchmark its edge F1 was 0.89 against 0.83 in seed 0 but 0.82 against 0.92 in seed 1, and
-            stacking is not measured.
+            self edge (so a pruned self edge still removes the attribute's own value). With the next value as the
+            output, a constant has to be rebuilt through the MLP at every step and the errors add up in open loop.
+            ``ClassLearning`` turns it on; off here so that checkpoints written without the entry load as trained.
         self_edges: keep every attribute's own value among its parents, for good (``BernoulliMask.keep_on``;
             outside the sparsity penalty). Single-object data cannot show the self edge of an attribute that is
-            constant in it, and without that edge no later step can hold the attribute's value: every single
-            stacking block rests on the table, so step 1 prunes the height's self edge, and a stacked or fallen
-            block's height is then lost (worldmodel README). Off by default, as the paper learns every edge.
+            constant in it (a lone stacking block's height), and without that edge no later step can hold the
+            attribute's value. ``ClassLearning`` turns it on; off here as for ``residual``.
     """
 
     def __init__(

@@ -60,11 +60,9 @@ class InteractionLearning(WorldModelModule):
       state), and the prior learns that optimum's edge probability by cross-entropy (``prior_fit``): the prior
       that maximises the ELBO given the posterior, so it learns the edges that pay on average from the past.
     - ``"relaxed"``: dNRI's Gumbel-sigmoid edges with the ELBO's ``kl_weight`` KL(posterior || prior) and a
-      price of ``edge_weight`` per expected edge. On our benchmark worlds (contacts in 5-11% of the pairs)
-      its edges all switched off within 50 steps (edge F1 0.0 on seed 0, and in 2 of 3 seeds with the earlier
-      bounded logits): a relaxed sample's gradient tells an edge only the local slope of the loss, and the
-      fresh interaction inputs first add noise. On a one-class world with contacts in 20% of the pairs it works
-      (F1 0.90 in the slow test).
+      price of ``edge_weight`` per expected edge. With sparse contacts its edges switch off early: a relaxed
+      sample's gradient tells an edge only the local slope of the loss, and the fresh interaction inputs first
+      add noise (docs/experiments/2026-12-24-worldmodel-step22-edges.md).
 
     Every term is per valid object-step (the edge fits per valid pair), so the KL weight keeps the paper's
     balance with the prediction loss, while the sparsity weight, a per-edge price, is in the units of the
@@ -78,48 +76,40 @@ class InteractionLearning(WorldModelModule):
             active edge, ramped up with the KL). Our addition to the paper's loss: with a learned prior the KL
             puts no price on edges, and a decoder that reads the sender's position through the pattern masks
             can tell contacts apart by itself, so with every edge on it predicts as well and the edges mean
-            nothing (F1 of the all-ones graph in every synthetic run without it).
+            nothing.
         edge_tau: nats per unit of prior logit (``"counterfactual"`` with ``prior_fit="regression"``); smaller
             makes the prior's edges surer.
         prior_fit: how the counterfactual prior learns: ``"posterior"`` (default), by the cross-entropy to the
-            posterior goal's edge probability; ``"regression"`` (the earlier estimator), by regression onto
+            posterior goal's edge probability; ``"regression"``, by regression onto
             ``-(effect + edge_weight) / edge_tau``. An edge that changes nothing (its pattern closed, say) has
             the goal ``-edge_weight / edge_tau`` there (-0.3 at the defaults), a logit that the shared encoder's
             errors cross often; by cross-entropy it is driven down for good (without bound: should such an
-            edge start to pay later, its prior recovers slowly). On seeds 1 and 3 of the step-2.2 benchmark
-            (same step-1 and 2.1 checkpoints) that took edge F1 from 0.50 / 0.38 to 0.92 / 0.94 and the
-            pattern SHD from 4 / 3 to 0 / 0; before, 91% and 99% of the false edges were between classes whose
-            pattern had closed.
-        effect_masks: the pattern and theta masks under which ``edge_effects`` scores the edges: ``"hard"`` (the
-            evaluation masks) or ``"expected"``, their probabilities. Under hard masks an edge changes nothing
-            once its pattern entry's logit dips below zero, so its edges switch off and the entry, which then
-            gets no gradient but the sparsity's, closes for good.
+            edge start to pay later, its prior recovers slowly).
+        effect_masks: the pattern and theta masks under which ``edge_effects`` scores the edges: ``"expected"``
+            (default), their probabilities, or ``"hard"``, the evaluation masks. Under hard masks an edge changes
+            nothing once its pattern entry's logit dips below zero, so its edges switch off and the entry, which
+            then gets no gradient but the sparsity's, closes for good.
         edge_warmup: optimiser steps of uniform random edges (``"counterfactual"``), so that the predictors learn
             to read the interaction inputs before any edge is judged by them.
         kl_weight: weight of the edge KL (paper: 0.9; ``"relaxed"`` only, the counterfactual fits log it).
         kl_warmup: optimiser steps over which the KL weights ramp up from 0. At full weight an informative
             posterior costs about the entropy of the contact rate in KL until the prior has learned to predict
             the contacts, more than the prediction gain of a weak interaction, so the edges would never start.
-        theta_kl_weight: weight of the latent parameter KL. Off by default: at 1 the amortised theta collapsed
-            towards its prior mean before the predictors learned to read it (seed 0 of the step-2.2 benchmark:
-            the inferred theta's standard deviation 0.04 to 0.06, its prior's 1). Without the KL theta still
-            cannot code for the state it predicts when it is held out (``held_out_theta``).
+        theta_kl_weight: weight of the latent parameter KL. Off by default: at 1 the amortised theta collapses
+            towards its prior mean before the predictors learn to read it. Without the KL theta still cannot
+            code for the state it predicts when it is held out (``held_out_theta``).
         sparsity_weight: per-edge weight of the pattern and theta mask L1 (the paper's 0.2 is for a loss summed over
             a batch; per object-step it would price every interaction edge out of the model).
         sparsity_warmup: optimiser steps over which the sparsity weight ramps up from 0.
         reward_weight, likelihood, lr: as in the earlier steps.
         mask_lr: Adam learning rate of the pattern and theta mask logits; lower than in step 1, since the predictors
-            must first learn to read the new inputs (at 2e-2 every pattern closed within 200 steps).
+            must first learn to read the new inputs (at step 1's rate the patterns close before they do).
         theta_dim: size of each object's latent parameters.
         encoder_hidden, encoder_gru_hidden, theta_hidden: encoder widths.
         dynamic_edges, pattern_factorisation, latent_parameters: ``False`` for the ablations of
             ``InteractionWorldModel`` (every pair interacts; patterns fixed on; no theta).
-        held_out_theta: theta of each step from the window's other transitions (``ThetaEncoder``). On four
-            of the step-2.2 benchmark's worlds (no KL, same earlier checkpoints) it lifted each seed's weaker class
-            from a theta correlation of 0.22 / 0.77 / 0.24 / 0.10 to 0.86 / 0.75 / 0.76 / 0.71 (three of the eight
-            classes fell, by 0.02 to 0.07), and edge F1 in two of them. On the slow test's one-class
-            world these defaults reach theta 0.82 but edge F1 0.60, against 0.81 and 0.79 with the earlier
-            estimator (``False`` with ``theta_kl_weight=1``), which that test keeps.
+        held_out_theta: theta of each step from the window's other transitions (``ThetaEncoder``), so that theta
+            cannot carry the window's interaction kicks; ``False`` pools every transition.
     """
 
     def __init__(
@@ -285,8 +275,8 @@ class InteractionLearning(WorldModelModule):
         self, optimizer: torch.optim.Optimizer, gradient_clip_val: float | None = None, gradient_clip_algorithm: str | None = None
     ) -> None:
         """With counterfactual edges, clip the edge encoder's gradient norm apart from the rest's: the edge fits
-        alone train the encoder, and their gradient, in logit units, took over the one clipped norm and starved
-        the pattern masks (pattern SHD 57 / 60 / 60 of 64 on the benchmark worlds, 2 / 5 / 0 clipped apart)."""
+        alone train the encoder, and their gradient, in logit units, would take over one shared clipped norm
+        and starve the pattern masks."""
         if not self.counterfactual or not gradient_clip_val or gradient_clip_algorithm not in (None, "norm"):
             return super().configure_gradient_clipping(optimizer, gradient_clip_val, gradient_clip_algorithm)
         encoder = {id(p) for p in self.core.edge_encoder.parameters()}

@@ -45,17 +45,29 @@ def draw_template(graph: ClassTemplateGraph, truth: ClassTemplateGraph | None = 
     return image
 
 
-def save_figure(learned: DAFTGraphs, path: str | Path, truth: DAFTGraphs | None = None) -> None:
-    """Write all class panels in one row as a PNG (legend: green = recovered, red = extra, grey = missed)."""
+def framed(image: np.ndarray, title: str, legend: tuple[tuple[str, tuple[int, int, int]], ...], gap: int = 230) -> np.ndarray:
+    """``image`` (H, W, 3) with a title band above and a legend band of coloured labels below."""
+    top = np.full((30, image.shape[1], 3), 255, np.uint8)
+    cv2.putText(top, title, (8, 21), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
+    bottom = np.full((28, image.shape[1], 3), 255, np.uint8)
+    for i, (label, colour) in enumerate(legend):
+        cv2.putText(bottom, label, (10 + gap * i, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, colour, 2, cv2.LINE_AA)
+    return np.concatenate([top, image, bottom], axis=0)
+
+
+def write_png(image: np.ndarray, path: str | Path) -> None:
+    if not cv2.imwrite(str(path), image):
+        raise ValueError(f"cannot write the figure to {path}")
+
+
+def save_figure(learned: DAFTGraphs, path: str | Path, truth: DAFTGraphs | None = None,
+                title: str = "learned class template graphs: parents at t (left) -> attributes at t+1 (right)") -> None:
+    """Write all class panels in one row as a PNG under ``title`` (legend: green = recovered, red = extra, grey =
+    missed)."""
     truths = truth.class_templates if truth is not None else (None,) * len(learned.class_templates)
     panels = [draw_template(g, t) for g, t in zip(learned.class_templates, truths)]
-    strip = np.concatenate(panels, axis=1)
-    legend = np.full((28, strip.shape[1], 3), 255, np.uint8)
-    for i, (kind, colour) in enumerate(COLOURS.items()):
-        cv2.putText(legend, {"hit": "recovered", "extra": "extra", "missed": "missed"}[kind], (10 + 130 * i, 20),
-                    cv2.FONT_HERSHEY_SIMPLEX, 0.5, colour, 2, cv2.LINE_AA)
-    if not cv2.imwrite(str(path), np.concatenate([strip, legend], axis=0)):
-        raise ValueError(f"cannot write the figure to {path}")
+    names = {"hit": "recovered", "extra": "extra", "missed": "missed"}
+    write_png(framed(np.concatenate(panels, axis=1), title, tuple((names[k], c) for k, c in COLOURS.items()), gap=130), path)
 
 
 def draw_edges_over_time(
@@ -90,18 +102,14 @@ def draw_edges_over_time(
 
 def save_edges_over_time(
     positions: np.ndarray, inferred: np.ndarray, contacts: np.ndarray, valid: np.ndarray, path: str | Path,
-    per_row: int = 10,
+    per_row: int = 10, title: str = "inferred interaction edges over an episode against the true contacts",
 ) -> None:
-    """Write ``draw_edges_over_time`` as a PNG, ``per_row`` steps to a row, with a legend."""
+    """Write ``draw_edges_over_time`` as a PNG, ``per_row`` steps to a row, under ``title``, with a legend."""
     rows = []
     for start in range(0, len(valid), per_row):
         stop = start + per_row
         row = draw_edges_over_time(positions[start:stop], inferred[start:stop], contacts[start:stop], valid[start:stop],
                                    first_step=start)
         rows.append(np.pad(row, ((0, 0), (0, per_row * row.shape[0] - row.shape[1]), (0, 0)), constant_values=255))
-    image = np.concatenate(rows, axis=0)
-    legend = np.full((28, image.shape[1], 3), 255, np.uint8)
-    for i, (kind, label) in enumerate((("hit", "inferred, in contact"), ("extra", "inferred, no contact"), ("missed", "missed contact"))):
-        cv2.putText(legend, label, (10 + 230 * i, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, COLOURS[kind], 2, cv2.LINE_AA)
-    if not cv2.imwrite(str(path), np.concatenate([image, legend], axis=0)):
-        raise ValueError(f"cannot write the figure to {path}")
+    labels = (("hit", "inferred, in contact"), ("extra", "inferred, no contact"), ("missed", "missed contact"))
+    write_png(framed(np.concatenate(rows, axis=0), title, tuple((label, COLOURS[kind]) for kind, label in labels)), path)
