@@ -66,6 +66,16 @@ def test_chain_resumes_and_refuses_other_settings(tmp_path, files, capsys):
         main([*args, "--resume", "--no-residual"])
 
 
+def test_chain_names_a_missing_file(tmp_path, files, capsys):
+    missing = tmp_path / "nowhere.h5"
+    with pytest.raises(SystemExit):
+        main(["chain", "--single", str(missing), "--multi", str(files["multi"]), "--test", str(files["test"]),
+              "--out", str(tmp_path / "chain")])
+    error = capsys.readouterr().err.strip().splitlines()[-1]
+    assert str(missing) in error and "daft-worldmodel synthetic" in error
+    assert not (tmp_path / "chain").exists()
+
+
 def test_fit_names_a_missing_data_file_and_the_command_that_makes_it(tmp_path):
     missing = tmp_path / "nowhere.h5"
     with pytest.raises(SystemExit) as error:

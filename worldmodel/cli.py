@@ -168,8 +168,11 @@ def chain_main(argv: list[str]) -> None:
         parser.error("--attributes selects symbolic columns; it cannot be combined with --features-key")
     data_options = ({"attributes": args.attributes} if args.features_key is None
                     else {"features_key": args.features_key, "attribute_dim": args.attribute_dim})
-    ckpt, scores = chain(args.single, args.multi, args.test, args.out, args.seed, *chain_recipes(args, *recipes),
-                         data_options, args.eval_window, args.resume)
+    try:
+        ckpt, scores = chain(args.single, args.multi, args.test, args.out, args.seed, *chain_recipes(args, *recipes),
+                             data_options, args.eval_window, args.resume)
+    except ValueError as error:  # a missing or wrong file, an attribute the file lacks
+        parser.error(f"{error}; make the files with `daft-worldmodel synthetic` or `daft-data generate`")
     print(json.dumps({"checkpoint": str(ckpt), **scores}, indent=1, default=float))
 
 
