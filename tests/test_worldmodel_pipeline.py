@@ -2,6 +2,8 @@
 help of ``daft-worldmodel``."""
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -116,3 +118,9 @@ def test_bad_thread_count_and_objects_range_are_one_line_errors(tmp_path):
     with pytest.raises(SystemExit):
         main(["synthetic", "--out", str(tmp_path / "x.h5"), "--objects", "2:"])
     assert not (tmp_path / "x.h5").exists()
+
+
+def test_the_inference_facade_loads_without_lightning():
+    code = ("import sys; from worldmodel import DAFTWorldModel; from worldmodel.checkpoint import load_core; "
+            "sys.exit(any(name.split('.')[0] in ('lightning', 'pytorch_lightning') for name in sys.modules))")
+    assert subprocess.run([sys.executable, "-c", code], cwd=Path(__file__).parents[1]).returncode == 0

@@ -92,6 +92,7 @@ def cli_main(args: list[str]) -> WorldModelCLI:
         warnings.filterwarnings("ignore", message="LightningCLI's args parameter")
         # Lightning's own calls into jsonargparse's deprecated API: nothing a user of this CLI can change
         warnings.filterwarnings("ignore", category=JsonargparseDeprecationWarning)
+        warnings.filterwarnings("ignore", message=r"`isinstance\(treespec, LeafSpec\)` is deprecated")  # Lightning's, with this torch
         return WorldModelCLI(
             WorldModelModule, SymbolicTrajectoryData, subclass_mode_model=True,
             save_config_kwargs={"overwrite": True}, args=args,

@@ -1,5 +1,5 @@
 # Step 1 (class learning) on sprites in symbolic mode (ground-truth attributes); the model's defaults.
-# Data: the fewest-object sprites file (daft-data generate sprites --task free --image-size 32 --steps 30 ...; worldmodel/README.md gives the commands).
+# Data: daft-data generate sprites --task free --image-size 32 --steps 30 --num-objects 1 --episodes 300 --seed 0 --out datasets/sprites_step1.h5
 seed_everything: 0
 trainer:
   max_steps: 1500
@@ -10,9 +10,9 @@ trainer:
     class_path: lightning.pytorch.loggers.CSVLogger
     init_args: {save_dir: outputs/worldmodel, name: sprites_step1}
   callbacks:
+    - class_path: worldmodel.training.progress.ProgressLines  # first: --trainer.callbacks.init_args.X sets the last one
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
       init_args: {dirpath: outputs/worldmodel/sprites_step1/checkpoints, save_last: true}
-    - class_path: worldmodel.training.progress.ProgressLines
 model:
   class_path: worldmodel.training.modules.ClassLearning
 data:

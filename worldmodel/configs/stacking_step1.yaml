@@ -1,5 +1,5 @@
 # Step 1 (class learning) on stacking in symbolic mode (ground-truth attributes); the model's defaults.
-# Data: the fewest-object stacking file (daft-data generate stacking --image-size 32 ...; worldmodel/README.md gives the commands).
+# Data: daft-data generate stacking --image-size 32 --num-blocks 1 --episodes 200 --steps 10 --seed 10 --out datasets/stacking_step1.h5
 seed_everything: 0
 trainer:
   max_steps: 1500
@@ -10,9 +10,9 @@ trainer:
     class_path: lightning.pytorch.loggers.CSVLogger
     init_args: {save_dir: outputs/worldmodel, name: stacking_step1}
   callbacks:
+    - class_path: worldmodel.training.progress.ProgressLines  # first: --trainer.callbacks.init_args.X sets the last one
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
       init_args: {dirpath: outputs/worldmodel/stacking_step1/checkpoints, save_last: true}
-    - class_path: worldmodel.training.progress.ProgressLines
 model:
   class_path: worldmodel.training.modules.ClassLearning
 data:

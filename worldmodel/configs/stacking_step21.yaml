@@ -1,5 +1,5 @@
 # Step 2.1 (action binding) on stacking in symbolic mode, from the step-1 checkpoint.
-# Data: the multi-object stacking file (daft-data generate stacking --image-size 32 ...; worldmodel/README.md gives the commands).
+# Data: daft-data generate stacking --image-size 32 --num-blocks 2-4 --episodes 1000 --steps 10 --seed 11 --out datasets/stacking_train.h5
 seed_everything: 0
 trainer:
   max_steps: 1500
@@ -10,9 +10,9 @@ trainer:
     class_path: lightning.pytorch.loggers.CSVLogger
     init_args: {save_dir: outputs/worldmodel, name: stacking_step21}
   callbacks:
+    - class_path: worldmodel.training.progress.ProgressLines  # first: --trainer.callbacks.init_args.X sets the last one
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
       init_args: {dirpath: outputs/worldmodel/stacking_step21/checkpoints, save_last: true}
-    - class_path: worldmodel.training.progress.ProgressLines
 model:
   class_path: worldmodel.training.modules.ActionBindingLearning
   init_args:

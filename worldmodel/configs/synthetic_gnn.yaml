@@ -11,9 +11,9 @@ trainer:
     class_path: lightning.pytorch.loggers.CSVLogger
     init_args: {save_dir: outputs/worldmodel, name: synthetic_gnn}
   callbacks:
+    - class_path: worldmodel.training.progress.ProgressLines  # first: --trainer.callbacks.init_args.X sets the last one
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
       init_args: {dirpath: outputs/worldmodel/synthetic_gnn/checkpoints, save_last: true}
-    - class_path: worldmodel.training.progress.ProgressLines
 model:
   class_path: worldmodel.training.modules.BaselineLearning
   init_args:
