@@ -45,8 +45,15 @@ from worldmodel.spec import DataSpec
 from worldmodel.synthetic import CONTACT_RADIUS
 from worldmodel.training.datamodule import SymbolicTrajectoryData
 from worldmodel.training.modules import BaselineLearning
-from worldmodel.training.pipeline import (StepRecipe, add_chain_arguments, add_step22_arguments, chain_recipes, read_chain,
-                                          steps_1_21, trained)
+from worldmodel.training.pipeline import (
+    StepRecipe,
+    add_chain_arguments,
+    add_step22_arguments,
+    chain_recipes,
+    read_chain,
+    steps_1_21,
+    trained,
+)
 
 MODELS = (*ABLATIONS, "no class templates", "GNN baseline", "MLP baseline")
 SPLITS = ("test", "test4", "test_theta")  # the held-out splits of one trajectory per scene (make_world)

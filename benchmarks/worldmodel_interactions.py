@@ -40,16 +40,36 @@ import numpy as np
 import torch
 
 from worldmodel.api import DAFTWorldModel
-from worldmodel.evaluation import (ATTRIBUTES, BATCH3, CLASSES, FEW, STEPS, WINDOW3, by_episode, by_scene, episodes_per_scene,
-                                   linear_reference, make_world, trajectory_features)
+from worldmodel.evaluation import (
+    ATTRIBUTES,
+    BATCH3,
+    CLASSES,
+    FEW,
+    STEPS,
+    WINDOW3,
+    by_episode,
+    by_scene,
+    episodes_per_scene,
+    linear_reference,
+    make_world,
+    trajectory_features,
+)
 from worldmodel.metrics import graphs_recovery, interaction_f1, structural_hamming_distance, theta_correlation
 from worldmodel.nn.interactions import transition_pairs
 from worldmodel.synthetic import SyntheticWorld
 from worldmodel.training.datamodule import SymbolicTrajectoryData
 from worldmodel.training.interactions import EDGE_ESTIMATORS, PRIOR_FITS, InteractionLearning, edge_scores
-from worldmodel.training.pipeline import (StepRecipe, add_chain_arguments, add_step22_arguments, chain_recipes, read_chain, steps_1_21,
-                                          trained)
+from worldmodel.training.pipeline import (
+    StepRecipe,
+    add_chain_arguments,
+    add_step22_arguments,
+    chain_recipes,
+    read_chain,
+    steps_1_21,
+    trained,
+)
 from worldmodel.views.figure import save_edges_over_time
+
 
 def pattern_shd(model: DAFTWorldModel, world: SyntheticWorld) -> int:
     """Edges that differ between the learned and true interaction patterns, over every ordered class pair."""

@@ -18,11 +18,11 @@ import lightning as L
 import torch
 
 from worldmodel.api import DAFTWorldModel
-from worldmodel.training.datamodule import SymbolicTrajectoryData
-from worldmodel.synthetic import SyntheticWorld, write_hdf5
 from worldmodel.checkpoint import CORE_KEY
-from worldmodel.training.modules import ActionBindingLearning, ClassLearning
+from worldmodel.synthetic import SyntheticWorld, write_hdf5
+from worldmodel.training.datamodule import SymbolicTrajectoryData
 from worldmodel.training.interactions import InteractionLearning
+from worldmodel.training.modules import ActionBindingLearning, ClassLearning
 
 OBJECTS = (2, 4, 8, 16)
 BATCHES = (1, 256, 4096)

@@ -16,9 +16,9 @@ from control.actions import BoxPickPlace
 from control.cli import DEMO_MODEL, main
 from control.evaluate import episode_seed
 from control.models import WorldModelPlanner
+from worldmodel.checkpoint import CORE_CLASS_KEY, CORE_KEY
 from worldmodel.nn.baselines import MLPWorldModel
 from worldmodel.nn.model import FactoredWorldModel
-from worldmodel.checkpoint import CORE_CLASS_KEY, CORE_KEY
 
 TIMING = ("seconds_per_action",)
 

@@ -3,11 +3,11 @@
 import torch
 
 from worldmodel import DataSpec
-from worldmodel.training import ActionBindingLearning, ClassLearning, InteractionLearning
+from worldmodel.checkpoint import CORE_KEY
 from worldmodel.nn.interaction_model import InteractionWorldModel
 from worldmodel.nn.interactions import transition_pairs
 from worldmodel.nn.model import FactoredWorldModel
-from worldmodel.checkpoint import CORE_KEY
+from worldmodel.training import ActionBindingLearning, ClassLearning, InteractionLearning
 
 N_ATTR = 3
 SIZES = {"mlp_hidden": 8, "gru_hidden": 8, "encoder_hidden": 8, "encoder_gru_hidden": 8, "theta_hidden": 8}

@@ -4,9 +4,9 @@ import pytest
 import torch
 
 from worldmodel import DAFTWorldModel, DataSpec, SceneInference
+from worldmodel.checkpoint import CORE_CLASS_KEY, CORE_KEY
 from worldmodel.nn.interaction_model import InteractionWorldModel
 from worldmodel.nn.model import FactoredWorldModel
-from worldmodel.checkpoint import CORE_CLASS_KEY, CORE_KEY
 
 N_ATTR = 3
 

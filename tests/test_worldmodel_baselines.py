@@ -5,10 +5,10 @@ import pytest
 import torch
 
 from worldmodel import DAFTWorldModel, DataSpec, SyntheticWorld
-from worldmodel.training import SymbolicTrajectoryData
 from worldmodel.nn.baselines import GNNWorldModel, MLPWorldModel
-from worldmodel.training.modules import BaselineLearning
 from worldmodel.synthetic import write_hdf5
+from worldmodel.training import SymbolicTrajectoryData
+from worldmodel.training.modules import BaselineLearning
 
 N_ATTR = 3
 

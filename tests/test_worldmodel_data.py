@@ -11,10 +11,10 @@ import torch
 from data import TrajectoryDataset
 from data.datasets import DatasetError
 from worldmodel import SyntheticWorld
+from worldmodel.checkpoint import CORE_KEY
+from worldmodel.synthetic import write_hdf5
 from worldmodel.training import ActionBindingLearning, ClassLearning, SymbolicTrajectoryData
 from worldmodel.training.datamodule import slot_space
-from worldmodel.synthetic import write_hdf5
-from worldmodel.checkpoint import CORE_KEY
 
 
 def write_file(path, objects=(2, 3), episodes=6, steps=12, seed=0, world_seed=0):

@@ -1,6 +1,7 @@
 """Step 2.2: the dNRI edge encoder, interaction messages, latent parameters and their training module."""
 
 import dataclasses
+
 import cv2
 import lightning as L
 import numpy as np
@@ -10,15 +11,15 @@ import yaml
 from einops import repeat
 
 from worldmodel import DataSpec, SyntheticWorld
-from worldmodel.training import ActionBindingLearning, ClassLearning, SymbolicTrajectoryData
+from worldmodel.checkpoint import CORE_KEY
 from worldmodel.cli import main
-from worldmodel.views.figure import COLOURS, draw_edges_over_time, save_edges_over_time
+from worldmodel.metrics import interaction_f1, theta_correlation
 from worldmodel.nn.interaction_model import InteractionWorldModel
 from worldmodel.nn.interactions import DynamicGraphEncoder, bernoulli_kl, pair_mask, sample_edges, transition_pairs
 from worldmodel.synthetic import write_hdf5
-from worldmodel.checkpoint import CORE_KEY
-from worldmodel.metrics import interaction_f1, theta_correlation
+from worldmodel.training import ActionBindingLearning, ClassLearning, SymbolicTrajectoryData
 from worldmodel.training.interactions import EFFECT_MASKS, InteractionLearning
+from worldmodel.views.figure import COLOURS, draw_edges_over_time, save_edges_over_time
 
 N_ATTR = 3
 

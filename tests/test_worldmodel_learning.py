@@ -5,10 +5,10 @@ import pytest
 import torch
 
 from worldmodel import SyntheticWorld
-from worldmodel.training import ActionBindingLearning, ClassLearning, SymbolicTrajectoryData
+from worldmodel.checkpoint import CORE_KEY
 from worldmodel.metrics import graphs_recovery
 from worldmodel.synthetic import write_hdf5
-from worldmodel.checkpoint import CORE_KEY
+from worldmodel.training import ActionBindingLearning, ClassLearning, SymbolicTrajectoryData
 
 
 def train(module, data, steps):

@@ -8,11 +8,11 @@ import torch
 from rerun.chunk import RrdReader
 
 from worldmodel import SyntheticWorld
-from worldmodel.training import ClassLearning, SymbolicTrajectoryData
+from worldmodel.checkpoint import CORE_CLASS_KEY, CORE_KEY
 from worldmodel.cli import main
 from worldmodel.nn.interaction_model import InteractionWorldModel
 from worldmodel.synthetic import write_hdf5
-from worldmodel.checkpoint import CORE_CLASS_KEY, CORE_KEY
+from worldmodel.training import ClassLearning, SymbolicTrajectoryData
 
 
 def test_show_writes_graphs_frames_and_binding(tmp_path):

@@ -31,7 +31,6 @@ from pathlib import Path
 import numpy as np
 
 from data.datasets import SCHEMA_VERSION, write_dataset
-
 from worldmodel.graphs import ClassTemplateGraph, DAFTGraphs, InteractionPatternGraph
 
 BOX = 2.5  # half-width of the rendered area, attribute units

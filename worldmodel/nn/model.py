@@ -14,9 +14,9 @@ import torch
 from einops import rearrange, repeat
 from torch import nn
 
+from worldmodel.graphs import DAFTGraphs
 from worldmodel.nn.action_binding import ActionBinding
 from worldmodel.nn.class_graphs import ClassTemplateMasks, TemplateSample
-from worldmodel.graphs import DAFTGraphs
 from worldmodel.nn.layers import FactoredPredictor
 from worldmodel.spec import DataSpec
 

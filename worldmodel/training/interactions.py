@@ -9,14 +9,14 @@ from typing import Any
 import torch
 from einops import rearrange, repeat
 
-from worldmodel.training.datamodule import TrajectoryBatch
+from worldmodel.checkpoint import CORE_KEY, core_weights, read_core_checkpoint
+from worldmodel.metrics import interaction_f1
 from worldmodel.nn.interaction_model import InteractionUnroll, InteractionWorldModel
 from worldmodel.nn.interactions import EdgeEncoding, bernoulli_kl
 from worldmodel.nn.masks import expected_masks
-from worldmodel.metrics import interaction_f1
 from worldmodel.nn.model import object_transitions
 from worldmodel.spec import DataSpec
-from worldmodel.checkpoint import CORE_KEY, core_weights, read_core_checkpoint
+from worldmodel.training.datamodule import TrajectoryBatch
 from worldmodel.training.modules import WorldModelModule
 
 FIRST_DYNAMICS_LAYER = "dynamics.encode.0.weight"  # (n, inputs, hidden): grows by the context inputs

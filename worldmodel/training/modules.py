@@ -8,13 +8,13 @@ from typing import Any
 import lightning as L
 import torch
 
-from worldmodel.nn.baselines import ARCHITECTURES, GNNWorldModel, MLPWorldModel
 from worldmodel.checkpoint import CORE_CLASS_KEY, CORE_KEY, core_weights, read_core_checkpoint
-from worldmodel.training.datamodule import TrajectoryBatch
 from worldmodel.graphs import DAFTGraphs
 from worldmodel.metrics import binding_accuracy, graphs_recovery, open_loop_error
+from worldmodel.nn.baselines import ARCHITECTURES, GNNWorldModel, MLPWorldModel
 from worldmodel.nn.model import FactoredWorldModel, Unroll, WorldModelCore, object_transitions
 from worldmodel.spec import SPREAD_WARNING, DataSpec
+from worldmodel.training.datamodule import TrajectoryBatch
 
 LIKELIHOODS = ("gaussian", "mse")
 LOG_VAR_MIN = -9.0  # floor of the learned log-variance, standardised units (an std of about 0.01)

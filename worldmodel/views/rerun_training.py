@@ -8,8 +8,8 @@ from __future__ import annotations
 import lightning.pytorch as pl
 
 from data.recording import RecordingCallback
-from worldmodel.views.show import APP_ID, log_class_graphs
 from worldmodel.training.modules import WorldModelModule
+from worldmodel.views.show import APP_ID, log_class_graphs
 
 
 class RerunTraining(RecordingCallback):

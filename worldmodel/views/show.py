@@ -14,9 +14,9 @@ import rerun.blueprint as rrb
 
 from data.datasets import open_checked
 from worldmodel.api import DAFTWorldModel
-from worldmodel.training.datamodule import feature_names, read_arrays
-from worldmodel.ranges import parse_range
 from worldmodel.graphs import ClassTemplateGraph, DAFTGraphs, InteractionPatternGraph
+from worldmodel.ranges import parse_range
+from worldmodel.training.datamodule import feature_names, read_arrays
 
 APP_ID = "daft-worldmodel"
 COLUMN_GAP = 300.0  # horizontal distance between the t and t+1 node columns, graph view units
