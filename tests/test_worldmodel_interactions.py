@@ -425,4 +425,4 @@ def test_edges_over_time_picture_marks_hits_extras_and_misses(tmp_path):
         found = {c for c in colours if (panel == np.array(c, np.uint8)).all(-1).any()}
         assert found == {tuple(COLOURS[kind])}, (t, found)
     save_edges_over_time(positions, inferred, contacts, valid, tmp_path / "edges.png", per_row=5)
-    assert cv2.imread(str(tmp_path / "edges.png")).shape == (3 * 160 + 28, 5 * 160, 3)
+    assert cv2.imread(str(tmp_path / "edges.png")).shape == (30 + 3 * 160 + 28, 5 * 160, 3)  # title, 3 rows, legend
