@@ -4,9 +4,11 @@ import lightning as L
 import pytest
 import torch
 
-from worldmodel import DAFTWorldModel, DataSpec, SymbolicTrajectoryData, SyntheticWorld
-from worldmodel.baselines import BaselineLearning, GNNWorldModel, MLPWorldModel
+from worldmodel import DAFTWorldModel, DataSpec, SyntheticWorld
+from worldmodel.nn.baselines import GNNWorldModel, MLPWorldModel
 from worldmodel.synthetic import write_hdf5
+from worldmodel.training import SymbolicTrajectoryData
+from worldmodel.training.modules import BaselineLearning
 
 N_ATTR = 3
 

@@ -1,6 +1,7 @@
 """Step 2.2: the dNRI edge encoder, interaction messages, latent parameters and their training module."""
 
 import dataclasses
+
 import cv2
 import lightning as L
 import numpy as np
@@ -9,15 +10,16 @@ import torch
 import yaml
 from einops import repeat
 
-from worldmodel import ActionBindingLearning, ClassLearning, DataSpec, SymbolicTrajectoryData, SyntheticWorld
+from worldmodel import DataSpec, SyntheticWorld
+from worldmodel.checkpoint import CORE_KEY
 from worldmodel.cli import main
-from worldmodel.figure import COLOURS, draw_edges_over_time, save_edges_over_time
-from worldmodel.interaction_model import InteractionWorldModel
-from worldmodel.interactions import DynamicGraphEncoder, bernoulli_kl, pair_mask, sample_edges, transition_pairs
-from worldmodel.synthetic import write_hdf5
-from worldmodel.training import CORE_KEY
 from worldmodel.metrics import interaction_f1, theta_correlation
-from worldmodel.training_interactions import EFFECT_MASKS, InteractionLearning
+from worldmodel.nn.interaction_model import InteractionWorldModel
+from worldmodel.nn.interactions import DynamicGraphEncoder, bernoulli_kl, pair_mask, sample_edges, transition_pairs
+from worldmodel.synthetic import write_hdf5
+from worldmodel.training import ActionBindingLearning, ClassLearning, SymbolicTrajectoryData
+from worldmodel.training.interactions import EFFECT_MASKS, InteractionLearning
+from worldmodel.views.figure import COLOURS, draw_edges_over_time, save_edges_over_time
 
 N_ATTR = 3
 
@@ -163,7 +165,7 @@ def test_interaction_f1():
 
 
 def test_init_from_must_be_a_step21_checkpoint(tmp_path):
-    with pytest.raises(ValueError, match="cannot read the step-2.1 checkpoint"):
+    with pytest.raises(ValueError, match=r"the step-2.1 checkpoint\): no world-model checkpoint"):
         InteractionLearning(make_spec(), str(tmp_path / "missing.ckpt"))
     step1 = ClassLearning(make_spec(), mlp_hidden=8, gru_hidden=8)
     path = tmp_path / "step1.ckpt"
@@ -220,7 +222,9 @@ def test_training_theta_comes_from_the_context_episode_alone(tmp_path, estimator
 
 def test_edge_effects_equal_switching_each_edge_by_hand(tmp_path):
     data, path2, batch = first_batch(tmp_path)
-    module = InteractionLearning(data.data_spec, str(path2), encoder_hidden=8, encoder_gru_hidden=8, theta_hidden=8)
+    # under the hard masks the unroll below uses (the default scores under their probabilities)
+    module = InteractionLearning(data.data_spec, str(path2), encoder_hidden=8, encoder_gru_hidden=8, theta_hidden=8,
+                                 effect_masks="hard")
     torch.manual_seed(0)
     mask = transition_pairs(batch.valid)
     edges = ((torch.rand(mask.shape) < 0.5) & mask).float()
@@ -342,7 +346,7 @@ def test_cli_fits_step22_from_a_step21_checkpoint_and_resumes(tmp_path, estimato
             }],
         },
         "model": {
-            "class_path": "worldmodel.training_interactions.InteractionLearning",
+            "class_path": "worldmodel.training.interactions.InteractionLearning",
             "init_args": {"init_from": str(path2), "encoder_hidden": 8, "encoder_gru_hidden": 8, "theta_hidden": 8,
                           "edge_estimator": estimator, "edge_warmup": 2},
         },
@@ -421,4 +425,4 @@ def test_edges_over_time_picture_marks_hits_extras_and_misses(tmp_path):
         found = {c for c in colours if (panel == np.array(c, np.uint8)).all(-1).any()}
         assert found == {tuple(COLOURS[kind])}, (t, found)
     save_edges_over_time(positions, inferred, contacts, valid, tmp_path / "edges.png", per_row=5)
-    assert cv2.imread(str(tmp_path / "edges.png")).shape == (3 * 160 + 28, 5 * 160, 3)
+    assert cv2.imread(str(tmp_path / "edges.png")).shape == (30 + 3 * 160 + 28, 5 * 160, 3)  # title, 3 rows, legend

@@ -1,0 +1,24 @@
+# Step 2.1 (action binding) on sprites in symbolic mode, from the step-1 checkpoint.
+# Data: daft-data generate sprites --task free --image-size 32 --steps 30 --num-objects 1-3 --episodes 300 --seed 1 --out datasets/sprites_train.h5
+seed_everything: 0
+trainer:
+  max_steps: 800
+  check_val_every_n_epoch: 10
+  gradient_clip_val: 1.0
+  enable_progress_bar: false  # ProgressLines prints a line per validation instead, readable in a log
+  logger:
+    class_path: lightning.pytorch.loggers.CSVLogger
+    init_args: {save_dir: outputs/worldmodel, name: sprites_step21}
+  callbacks:
+    - class_path: worldmodel.training.progress.ProgressLines  # first: --trainer.callbacks.init_args.X sets the last one
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args: {dirpath: outputs/worldmodel/sprites_step21/checkpoints, save_last: true}
+model:
+  class_path: worldmodel.training.modules.ActionBindingLearning
+  init_args:
+    init_from: outputs/worldmodel/sprites_step1/checkpoints/last.ckpt
+data:
+  train_path: datasets/sprites_train.h5
+  window: 1         # the model is Markov: one-step windows train fastest
+  eval_window: 10   # validation open-loop error over 10 steps
+  batch_size: 256
