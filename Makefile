@@ -1,5 +1,5 @@
 # The two set-up commands a newcomer needs: `make demo` (the main job: the stacking benchmark's quick preset)
-# and `make test`.
+# and `make test` (the linter, then the suite).
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
@@ -31,4 +31,5 @@ demo-models: $(STAMP)
 	$(BIN)/python -m control.export outputs/wm_control/seed0/step22/last.ckpt control/checkpoints/stacking_daft.ckpt
 
 test: $(STAMP)
+	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q

@@ -110,7 +110,7 @@ def _table(paths: list[str]) -> None:
             record = json.loads(Path(path).read_text())
             rows = record["rows"]
         except (OSError, ValueError, KeyError, TypeError) as error:
-            raise BenchmarkError(f"{path}: not a daft-bench results file ({error}); make one with daft-bench GROUP NAME")
+            raise BenchmarkError(f"{path}: not a daft-bench results file ({error}); make one with daft-bench GROUP NAME") from None
         print(f"{record.get('benchmark', path)} ({path})\n\n{markdown_table(rows)}\n")
 
 

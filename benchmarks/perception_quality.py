@@ -21,7 +21,6 @@ from pathlib import Path
 
 import lightning.pytorch as pl
 import numpy as np
-import torch
 
 from perception.cli import cli_main
 

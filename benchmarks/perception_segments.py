@@ -22,9 +22,9 @@ import torch
 from torch import Tensor
 from torch.nn import functional as F
 
+from benchmarks.perception_classes import frame_splits
 from perception.checkpoint import load_model
 from perception.metrics import fg_ari, overlap_counts
-from benchmarks.perception_classes import frame_splits
 
 SPLIT = 0.25  # an object is split when a second slot holds at least this share of its pixels
 

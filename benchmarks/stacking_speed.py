@@ -19,7 +19,8 @@ import numpy as np
 import data  # noqa: F401  (registers the ids)
 from data.envs.stacking_scene import build_model
 
-import mujoco  # noqa: I001  (after the scene module, which sets the headless MUJOCO_GL default)
+# isort: split
+import mujoco  # after the scene module, which sets the headless MUJOCO_GL default
 
 BASELINE_FRAMES = 40  # frames drawn by the default renderer (it is slow)
 
@@ -75,7 +76,7 @@ def bench_stacking(num_blocks: Sequence[int] = (2, 4, 8), steps: int = 40, frame
         render_time = 0.0
         render_views = env.render_views
 
-        def timed_views():
+        def timed_views(render_views=render_views):
             nonlocal render_time
             t = time.perf_counter()
             out = render_views()

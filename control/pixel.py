@@ -28,18 +28,18 @@ from control.observers import Observation
 from data.envs.stacking import ATTRIBUTE_NAMES
 from data.envs.stacking_goals import goal_errors
 from perception.checkpoint import model_from_checkpoint, read_checkpoint, training_interpolation
+from perception.datamodule import resize_frames
+from perception.encode import encode_episode, episode_frames
 from perception.object_centric import ObjectCentricModule
+
+RIDGE = 1e-3  # relative to the mean squared slot feature: keeps the fit well posed when features are collinear
+HELD_OUT = 0.2  # share of the read-out file's episodes (the last ones) scored and not fitted
 
 
 def load_perception(path: str | Path) -> tuple[ObjectCentricModule, str]:
     """A perception checkpoint's model (eval mode) and the interpolation its training frames were resized with."""
     checkpoint = read_checkpoint(path)
     return model_from_checkpoint(checkpoint, path), training_interpolation(checkpoint)
-from perception.datamodule import resize_frames
-from perception.encode import encode_episode, episode_frames
-
-RIDGE = 1e-3  # relative to the mean squared slot feature: keeps the fit well posed when features are collinear
-HELD_OUT = 0.2  # share of the read-out file's episodes (the last ones) scored and not fitted
 READOUT_EPISODES = 60  # episodes of the read-out file encoded (the first ones): thousands of slots already
 
 

@@ -7,15 +7,23 @@ import numpy as np
 import pytest
 import torch
 from rerun.chunk import RrdReader
+from test_datasets import toy_settings
 
 from data.datasets import DatasetError, TrajectoryDataset, generate_dataset, write_dataset
 from data.datasets.features import (
-    FEATURE_KEYS, FEATURES_VERSION, SLOT_MASKS, FeatureLayout, FeatureWriter, argmax_safe, open_features, read_layout, slot_ids,
+    FEATURE_KEYS,
+    FEATURES_VERSION,
+    SLOT_MASKS,
+    FeatureLayout,
+    FeatureWriter,
+    argmax_safe,
+    open_features,
+    read_layout,
+    slot_ids,
 )
 from data.datasets.rerun_view import log_dataset
 from data.datasets.schema import SCHEMA_VERSION
 from perception.metrics import fg_ari
-from test_datasets import toy_settings
 
 K, D = 4, 8
 

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
+import gymnasium as gym
 import h5py
 import numpy as np
 import pytest
 import torch
-
-import gymnasium as gym
 
 import data.datasets.generate as generate_module
 from data.datasets import DatasetError, GenerationSettings, TrajectoryDataset, generate_dataset, read_attrs

@@ -118,7 +118,7 @@ def test_comparison_targets_are_unique() -> None:
             others = [look for i, look in enumerate(looks) if i != target]
             if task == "object_comparison":
                 assert len(set(others)) == 1 and looks[target] != others[0]
-            unique = [any(sum(l[p] == look[p] for l in looks) == 1 for p in (0, 1)) for look in looks]
+            unique = [any(sum(other[p] == look[p] for other in looks) == 1 for p in (0, 1)) for look in looks]
             assert unique[target] and sum(unique) == 1
 
 

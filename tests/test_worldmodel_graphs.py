@@ -8,7 +8,13 @@ import torch
 
 from worldmodel import DAFTGraphs, SyntheticWorld
 from worldmodel.graphs import ClassTemplateGraph, DynamicInteractionGraph
-from worldmodel.metrics import binding_accuracy, edge_f1, graphs_recovery, structural_hamming_distance, theta_correlation
+from worldmodel.metrics import (
+    binding_accuracy,
+    edge_f1,
+    graphs_recovery,
+    structural_hamming_distance,
+    theta_correlation,
+)
 from worldmodel.nn.masks import BernoulliMask, gumbel_sigmoid
 
 

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from data.envs import stacking_gl  # noqa: I001  (must precede mujoco: picks the headless GL backend)
-
 from collections.abc import Sequence
 from typing import Any
 
+from data.envs import stacking_gl  # (must precede mujoco: picks the headless GL backend)
+
+# isort: split
 import gymnasium as gym
 import mujoco
 import numpy as np
@@ -14,8 +15,15 @@ import numpy as np
 from data.envs.base import ObjectSceneEnv
 from data.envs.stacking_goals import BW, MIN_BLOCK_GAP, goal_errors, sample_goal, sample_spots
 from data.envs.stacking_gripper import ContactRecorder, Gripper, bind_block
-from data.envs.stacking_scene import (CLASS_NAMES, COLOUR_NAMES, build_model, configure_blocks, from_table_frame,
-                                      scene_ids, to_table_frame)
+from data.envs.stacking_scene import (
+    CLASS_NAMES,
+    COLOUR_NAMES,
+    build_model,
+    configure_blocks,
+    from_table_frame,
+    scene_ids,
+    to_table_frame,
+)
 
 MAX_BLOCKS = 8
 TRAIN_MASSES = (1.0, 1.5, 2.0, 2.5)  # kg, the paper's training set

@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import math
 
-import data.envs.stacking_gl  # noqa: F401, I001  (must precede mujoco: picks the headless GL backend)
+import data.envs.stacking_gl  # noqa: F401  (must precede mujoco: picks the headless GL backend)
+
+# isort: split
 import mujoco
 import numpy as np
 
