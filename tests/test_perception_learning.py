@@ -52,7 +52,9 @@ def test_loss_falls_and_objects_separate_within_a_few_steps(scenes):
     # untrained models of this size score 0.05-0.06 on these scenes (seeds 0-2); seeded at 0, 150 steps reach 0.35
     # (seeds 1 and 2 are slower: 0.11-0.12)
     assert held_out["val/fg_ari"] >= 0.2, held_out
-    assert 0.0 <= held_out["val/tracking"] <= 1.0
+    # an object keeps its slot from frame to frame more often than chance (a slot drawn at random: 1/3); seeded at
+    # 0, 150 steps reach 0.62
+    assert held_out["val/tracking"] > 0.5, held_out
 
 
 @pytest.mark.slow
