@@ -12,6 +12,7 @@ Metrics that need ground-truth masks are skipped, with one warning per stage, wh
 from __future__ import annotations
 
 import warnings
+from typing import ClassVar
 
 import lightning.pytorch as pl
 import torch
@@ -60,6 +61,9 @@ class ObjectCentricModule(pl.LightningModule):
     def on_save_checkpoint(self, checkpoint: dict) -> None:
         # lets `daft-perception encode/show` rebuild any model class from a bare checkpoint
         checkpoint["model_class"] = f"{type(self).__module__}.{type(self).__qualname__}"
+
+    #: per-slot Rerun entities that ``log_extra_views`` adds (``slot_<k>/<name>`` -> the name of their tab)
+    slot_views: ClassVar[dict[str, str]] = {}
 
     def log_extra_views(self, rec, prefix: str, image: Tensor, out: ObjectsOutput) -> None:
         """Model-specific Rerun views of one unbatched frame, called after the common ones; none by default."""
@@ -156,9 +160,10 @@ class ObjectCentricModule(pl.LightningModule):
         else:
             metrics = self.evaluate_sequences(batch, stage)
         for name, value in metrics.items():
-            if value.isnan():  # e.g. no object matched in this batch: nothing to average
-                continue
-            self.log(f"{stage}/{name}", value, batch_size=batch["image"].shape[0], add_dataloader_idx=False)
+            # a NaN (e.g. no object matched in this batch) weighs nothing; every rank logs the same names, as the
+            # cross-rank mean (sync_dist) needs, and a name whose every batch was NaN reads NaN
+            weight = 0 if value.isnan() else batch["image"].shape[0]
+            self.log(f"{stage}/{name}", value.nan_to_num(), batch_size=weight, add_dataloader_idx=False, sync_dist=True)
 
     def validation_step(self, batch: dict[str, Tensor], batch_idx: int, dataloader_idx: int = 0) -> None:
         self._evaluate(batch, "val", dataloader_idx)

@@ -76,10 +76,12 @@ def test_validate_and_test_report_metrics(run, capsys):
 def test_rerun_callback_logs_views_and_curves(run):
     _, _, root = run
     counts = entities(root / "train.rrd")
-    for path in ("/val/image_0/image", "/val/image_0/recon", "/val/image_0/slots", "/val/image_0/slot_2/recon",
-                 "/val/image_0/slot_2/attention", "/metrics/val/fg_ari", "/val"):
+    for path in ("/val/image_0/image", "/val/image_0/recon", "/val/image_0/slots", "/val/image_0/objects",
+                 "/val/image_0/labels", "/val/image_0/slot_2/recon", "/val/image_0/slot_2/region",
+                 "/val/image_0/slot_2/attention", "/metrics/val/fg_ari", "/val/image_0"):
         assert path in counts, path
     assert counts["/val/image_0/recon"] == 2  # validations at steps 3 and 6 (the sanity check is not logged)
+    assert [entry.kind for entry in RrdReader(str(root / "train.rrd")).blueprints()] == ["blueprint"]
 
 
 def test_encode_writes_the_promised_file(run):
@@ -112,7 +114,8 @@ def test_show_records_whole_episodes(run):
     counts = entities(out)
     assert counts["/episode_0/image"] == 9 and counts["/episode_1/slots"] == 9  # every frame of both episodes
     assert "/episode_2/image" not in counts
-    assert counts["/episode_0"] == 9  # the per-frame class labels
+    assert counts["/episode_0"] == 9 and counts["/episode_0/labels"] == 9  # the per-frame class labels
+    assert [entry.kind for entry in RrdReader(str(out)).blueprints()] == ["blueprint"]
     with pytest.raises(SystemExit, match="no episode"):
         main(["show", "--ckpt", str(root / "ckpt" / "last.ckpt"), "--data", data, "--episodes", "5:8", "--out", str(out)])
 

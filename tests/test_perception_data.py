@@ -76,8 +76,10 @@ def write_squares(path, episodes: int = 6, steps: int = 8, size: int = 16, side:
 def squares(tmp_path_factory) -> str:
     return write_squares(tmp_path_factory.mktemp("squares") / "squares.h5")
 
-def tiny_fit(root, model: dict, *extra_args: str):
-    """A 6-step ``daft-perception fit`` of ``model`` on squares in ``root``; returns (config path, data path, root)."""
+
+def tiny_config(root, model: dict):
+    """Squares in ``root`` and the config of a 6-step ``daft-perception fit`` of ``model`` on them (validations at
+    steps 3 and 6, checkpoints in ``root/ckpt``); returns (config path, data path)."""
     data = write_squares(root / "squares.h5", episodes=6)
     config = {
         "model": model,
@@ -88,9 +90,14 @@ def tiny_fit(root, model: dict, *extra_args: str):
     }
     path = root / "config.yaml"
     path.write_text(yaml.safe_dump(config))
+    return path, data
+
+
+def tiny_fit(root, model: dict, *extra_args: str):
+    """A 6-step ``daft-perception fit`` of ``model`` on squares in ``root``; returns (config path, data path, root)."""
+    path, data = tiny_config(root, model)
     cli_main(["fit", "--config", str(path), *extra_args])
     return path, data, root
-
 
 
 def test_split_by_episode_and_shapes(squares):

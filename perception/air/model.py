@@ -13,6 +13,7 @@ Output convention (:class:`ObjectsOutput`, K = N + 1 slots): slots 0..N-1 are th
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import ClassVar
 
 import rerun as rr
 import torch
@@ -82,6 +83,8 @@ class AIR(ObjectCentricModule):
             objects) is clipped on its own.
         track_miss_cost: cost of starting or ending a track in ``encode_sequence`` (normalised image units).
     """
+
+    slot_views: ClassVar[dict[str, str]] = {"glimpse": "glimpses", "glimpse_recon": "glimpse reconstructions"}
 
     def __init__(
         self,
@@ -216,6 +219,9 @@ class AIR(ObjectCentricModule):
         image = batch["image"]
         if self.global_step == 0 and self.hparams.background_init == "median":  # a fresh run (resumed ones are past 0)
             self.inference.start_background(image)
+            if self._trainer is not None:  # DDP keeps the ranks' parameters equal only if they start equal: take rank 0's
+                background = self.inference.background_logits.data
+                background.copy_(self.trainer.strategy.broadcast(background))
         terms, s = self.elbo(image, self.global_step)
         loss = terms.loss
         if self.has_masks(batch, "train"):
