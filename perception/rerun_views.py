@@ -85,8 +85,8 @@ def log_decomposition(rec: rr.RecordingStream, prefix: str, image: torch.Tensor,
         # the pixels slot k wins, tinted in its colour: a slot of the (dark) background is otherwise a black square
         rec.log(f"{prefix}/slot_{k}/region", rr.SegmentationImage(np.where(ids == k, k, num_slots).astype(np.uint16),
                                                                   opacity=0.35))
-        if class_names:  # the class in the corner, "empty" included: each slot view says what the classifier makes of it
-            rec.log(f"{prefix}/slot_{k}/label", rr.Points2D([[0.5, 0.5]], labels=[names[k] or "empty"], colors=WHITE,
+        if class_names:  # the class at the top, "empty" included: each slot view says what the classifier makes of it
+            rec.log(f"{prefix}/slot_{k}/label", rr.Points2D([[w / 2, 1]], labels=[names[k] or "empty"], colors=WHITE,
                                                             radii=0.01, show_labels=True))
         if out.attn is not None:
             attn = out.attn[k][None, None].float()
@@ -95,14 +95,20 @@ def log_decomposition(rec: rr.RecordingStream, prefix: str, image: torch.Tensor,
     model.log_extra_views(rec, prefix, image, out)
 
 
-def frame_views(prefix: str, num_slots: int, slot_views: dict[str, str], name: str) -> rrb.Container:
+def frame_views(prefix: str, num_slots: int, slot_views: dict[str, str], name: str,
+                size: tuple[int, int]) -> rrb.Container:
     """The layout of one frame's entities: frame, reconstruction, slot map and objects on top; below, a tab per
-    kind of per-slot image (``slot_views``: entity name -> tab name), each a grid with a view per slot."""
-    def view(title: str, *entities: str) -> rrb.Spatial2DView:
-        return rrb.Spatial2DView(origin=prefix, contents=[f"{prefix}/{e}" for e in entities], name=title)
+    kind of per-slot image (``slot_views``: entity name -> tab name), each a grid with a view per slot. Views of
+    frame-sized images (``size``, H x W) show exactly the image, whatever labels stick out of it."""
+    bounds = rrb.VisualBounds2D(x_range=[0, size[1]], y_range=[0, size[0]])
 
-    def slot(k: int, entity: str) -> rrb.Spatial2DView:  # region and label only over images of the frame's size
-        return view(f"slot {k}", f"slot_{k}/{entity}", *([f"slot_{k}/region", f"slot_{k}/label"] if entity == "recon" else []))
+    def view(title: str, *entities: str, framed: bool = True) -> rrb.Spatial2DView:
+        return rrb.Spatial2DView(origin=prefix, contents=[f"{prefix}/{e}" for e in entities], name=title,
+                                 visual_bounds=bounds if framed else None)
+
+    def slot(k: int, entity: str) -> rrb.Spatial2DView:  # the slot's region and class over its own image
+        extra = [f"slot_{k}/region", f"slot_{k}/label"] if entity == "recon" else []
+        return view(f"slot {k}", f"slot_{k}/{entity}", *extra, framed=entity in ("recon", "attention"))
 
     top = rrb.Horizontal(view("frame", "image"), view("reconstruction", "recon"),
                          view("slot map (slot k = colour k)", "slots"),
@@ -151,7 +157,8 @@ class RerunCallback(RecordingCallback):
         self.rec.set_time("step", sequence=trainer.global_step)
         out = pl_module(self.images.to(pl_module.device))
         if not self.laid_out:
-            frames = [frame_views(f"val/image_{i}", out.slots.shape[1], slot_views(pl_module, out), f"image {i}")
+            size = tuple(self.images.shape[-2:])
+            frames = [frame_views(f"val/image_{i}", out.slots.shape[1], slot_views(pl_module, out), f"image {i}", size)
                       for i in range(out.slots.shape[0])]
             scores = [f"metrics/val/{name}" for name in SCORES]
             rest = ["metrics/**", *(f"- {s}" for s in scores)]
@@ -178,7 +185,8 @@ def show_episodes(model: ObjectCentricModule, data_path: str | os.PathLike, epis
     rec = rr.RecordingStream(APPLICATION_ID)
     with torch.no_grad():
         probe = model(torch.zeros(1, *model.image_shape, device=next(model.parameters()).device))
-    views = [frame_views(f"episode_{e}", probe.slots.shape[1], slot_views(model, probe), f"episode {e}") for e in episodes]
+    size = model.image_shape[1:]
+    views = [frame_views(f"episode_{e}", probe.slots.shape[1], slot_views(model, probe), f"episode {e}", size) for e in episodes]
     rec.save(str(out_path), default_blueprint=layout("frame", *views))
     for e, _, _, batch in tqdm(episode_frames(data_path, model, resize, episodes), total=len(episodes), desc="show",
                                unit="episode", disable=None):  # None: shown on a terminal only
