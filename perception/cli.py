@@ -91,6 +91,8 @@ class PerceptionCLI(LightningCLI):
         parser.set_defaults({"checkpoint.save_last": True})
         parser.add_lightning_class_args(RerunCallback, "rerun")
         parser.add_argument("--threads", type=int | None, default=None, help="torch CPU threads (default: torch's choice)")
+        # the frames are resized to the model's input size, so the two cannot disagree
+        parser.link_arguments("model.init_args.resolution", "data.resolution", apply_on="parse")
 
     def before_instantiate_classes(self) -> None:
         threads = self._get(self.config, "threads")
@@ -225,12 +227,14 @@ def main(args: Sequence[str] | None = None) -> None:
         raise SystemExit(f"daft-perception: error: unknown subcommand {argv[0]!r}; choose one of "
                          f"{', '.join(LIGHTNING_COMMANDS + TOOLS)} (see daft-perception --help)")
     quiet_lightning()
+    # training: only our own checked errors are one line (others keep their traceback); tools: any bad input
+    expected = (UserError, DatasetError) if argv[0] in LIGHTNING_COMMANDS else (ValueError, FileNotFoundError)
     try:
         if argv[0] in TOOLS:
             run_tool(argv)
         else:
             cli_main(None if args is None else argv)  # None: LightningCLI reads sys.argv itself
-    except (UserError, DatasetError) if argv[0] in LIGHTNING_COMMANDS else (ValueError, FileNotFoundError) as err:
+    except expected as err:
         raise SystemExit(f"daft-perception {argv[0]}: error: {err}") from None
 
 

@@ -51,7 +51,7 @@ class ObjectCentricModule(pl.LightningModule):
         resolution = getattr(datamodule, "resolution", None)
         if resolution is not None and tuple(resolution) != self.image_shape[1:]:
             raise UserError(f"the data is {resolution[0]}x{resolution[1]} but the model expects {self.image_shape[1]}x"
-                            f"{self.image_shape[2]}: set data.resolution or the model's resolution")
+                            f"{self.image_shape[2]}: resize the data to the model's resolution")
         class_names = getattr(datamodule, "class_names", None)
         num_classes = self.hparams.get("num_classes")
         if class_names is not None and num_classes is not None and len(class_names) != num_classes:

@@ -8,7 +8,7 @@ import yaml
 from test_perception_cli import MODEL
 from test_perception_data import write_squares
 
-from perception.cli import main
+from perception.cli import cli_main, main
 
 
 @pytest.fixture(scope="module")
@@ -48,11 +48,18 @@ def test_missing_or_wrong_data_files(files, tmp_path):
     assert str(text) in refused("fit", "--config", config, "--data.train_path", str(text))
 
 
-def test_data_that_does_not_fit_the_model(files, tmp_path):
+def test_frames_follow_the_models_resolution(files, tmp_path):
     config, _, _ = files
     bigger = write_squares(tmp_path / "big.h5", episodes=3, size=20)
-    message = refused("fit", "--config", config, "--data.train_path", bigger)
-    assert "the data is 20x20 but the model expects 16x16" in message and "data.resolution" in message
+    cli = cli_main(["--config", config, "--data.train_path", bigger], run=False)
+    assert cli.datamodule.resolution == (16, 16) == cli.model.image_shape[1:]
+    with pytest.raises(SystemExit) as stop:  # a linked value is not the user's to set
+        main(["fit", "--config", config, "--data.resolution", "[20, 20]", "--print_config"])
+    assert stop.value.code == 2
+
+
+def test_data_that_does_not_fit_the_model(files, tmp_path):
+    config, _, _ = files
     single = write_squares(tmp_path / "one.h5", episodes=1)
     message = refused("fit", "--config", config, "--data.train_path", single)
     assert single in message and "too few" in message and "data.val_path" in message

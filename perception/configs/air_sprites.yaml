@@ -30,7 +30,6 @@ model:
 data:
   train_path: datasets/air_sprites.h5
   test_path: datasets/air_sprites_test.h5
-  resolution: [64, 64]
   val_fraction: 0.1
   batch_size: 64
   sequence_length: 5

@@ -31,7 +31,6 @@ model:
 data:
   train_path: datasets/air_sprites.h5
   test_path: datasets/air_sprites_test.h5
-  resolution: [32, 32]
   val_fraction: 0.1
   batch_size: 32
   sequence_length: 5

@@ -29,7 +29,6 @@ data:
   train_path: datasets/stacking128_train.h5
   test_path: datasets/stacking128_test.h5
   val_fraction: 0.1
-  resolution: [128, 128]
   batch_size: 64
   sequence_length: 5
   num_workers: 4

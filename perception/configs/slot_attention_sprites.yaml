@@ -28,7 +28,6 @@ data:
   train_path: datasets/perception/sprites_train.h5
   test_path: datasets/perception/sprites_test.h5
   val_fraction: 0.1
-  resolution: [64, 64]
   batch_size: 64
   sequence_length: 5
   num_workers: 4

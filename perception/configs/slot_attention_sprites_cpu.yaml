@@ -38,7 +38,6 @@ model:
 data:
   train_path: datasets/perception/sprites_train.h5
   test_path: datasets/perception/sprites_test.h5
-  resolution: [32, 32]
   # Nearest keeps each pixel one object's colour, as the masks are resized. Area blends the borders (65% of a
   # 5-pixel sprite) with the black background, and one background slot takes them. 15-min probes, bf16, seeds
   # 0 / 2, final val FG-ARI 0.84 / 0.79 against 0.72 / 0.68 for area at the same step (5700).

@@ -32,7 +32,6 @@ model:
 data:
   train_path: datasets/perception/stacking_train.h5
   test_path: datasets/perception/stacking_test.h5
-  resolution: [32, 32]
   image_interpolation: nearest-exact
   val_fraction: 0.1
   batch_size: 16
