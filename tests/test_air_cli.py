@@ -8,23 +8,18 @@ import pytest
 import rerun as rr
 import torch
 from rerun.chunk import RrdReader
-from test_perception_data import tiny_fit
 
 from perception import SlotAttentionAutoEncoder, load_model
 from perception.cli import main
 from perception.encode import encode_file
 
-MODEL = {
-    "class_path": "perception.AIR",
-    "init_args": {"resolution": [16, 16], "max_objects": 3, "glimpse_size": 6, "z_what_dim": 4, "encoder_channels": [8, 16],
-                  "code_dim": 32, "hidden_dim": 32, "baseline_width": 16, "classifier_hidden": 16, "scale_prior_mean": 0.4},
-}
+from helpers import AIR_MODEL, tiny_fit
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     """A 6-step fit; returns (config path, data path, work dir)."""
-    return tiny_fit(tmp_path_factory.mktemp("air_cli"), MODEL)
+    return tiny_fit(tmp_path_factory.mktemp("air_cli"), AIR_MODEL)
 
 
 def entities(path) -> dict[str, int]:

@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 import torch
 from rerun.chunk import RrdReader
-from test_datasets import toy_settings
 
 from data.datasets import DatasetError, TrajectoryDataset, generate_dataset, write_dataset
 from data.datasets.features import (
@@ -24,6 +23,8 @@ from data.datasets.features import (
 from data.datasets.rerun_view import log_dataset
 from data.datasets.schema import SCHEMA_VERSION
 from perception.metrics import fg_ari
+
+from helpers import toy_settings
 
 K, D = 4, 8
 
@@ -155,7 +156,7 @@ def test_a_symbolic_dataset_needs_no_images(tmp_path):
 
 
 def test_the_world_model_reads_the_recorded_attribute_split(source, tmp_path):
-    from worldmodel import SymbolicTrajectoryData
+    from worldmodel.training import SymbolicTrajectoryData
 
     out = tmp_path / "f.h5"
     encode(source, out)

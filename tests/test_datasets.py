@@ -9,15 +9,10 @@ import pytest
 import torch
 
 import data.datasets.generate as generate_module
-from data.datasets import DatasetError, GenerationSettings, TrajectoryDataset, generate_dataset, read_attrs
+from data.datasets import DatasetError, TrajectoryDataset, generate_dataset, read_attrs
 from data.datasets.episode import collect_episode, episode_seeds
 
-TOY = "toy_scene:Toy-v0"
-
-
-def toy_settings(**overrides) -> GenerationSettings:
-    kwargs = dict(env_id=TOY, options={"max_steps": 12}, episodes=6, steps=10, seed=3, option_choices={"num_objects": [2, 3]})
-    return GenerationSettings(**{**kwargs, **overrides})
+from helpers import TOY, toy_settings
 
 
 def read_all(path) -> dict[str, np.ndarray]:

@@ -11,11 +11,12 @@ import lightning.pytorch as pl
 import pytest
 import torch
 from rerun.chunk import RrdReader
-from test_air_cli import MODEL as AIR
-from test_perception_cli import MODEL as SLOT_ATTENTION
-from test_perception_data import tiny_config
 
 from perception import TrajectoryFramesDataModule, load_model
+
+from helpers import AIR_MODEL as AIR
+from helpers import SLOT_ATTENTION_MODEL as SLOT_ATTENTION
+from helpers import tiny_config
 
 ROOT = Path(__file__).resolve().parents[1]
 DDP = ("--trainer.strategy", "ddp", "--trainer.accelerator", "cpu", "--trainer.devices", "2")

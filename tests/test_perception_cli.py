@@ -10,7 +10,6 @@ import pytest
 import torch
 import yaml
 from rerun.chunk import RrdReader
-from test_perception_data import tiny_fit, write_squares
 
 from data.datasets.features import FEATURES_FORMAT as FORMAT
 from perception import load_model
@@ -18,19 +17,14 @@ from perception.checkpoint import read_checkpoint, training_interpolation
 from perception.cli import main
 from worldmodel.training import SymbolicTrajectoryData
 
-MODEL = {
-    "class_path": "perception.SlotAttentionAutoEncoder",
-    "init_args": {"resolution": [16, 16], "num_slots": 3, "slot_dim": 16, "slot_mlp_dim": 32, "feature_dim": 16,
-                  "encoder_channels": [16, 16], "encoder_kernel": 3, "decoder_channels": [16], "decoder_kernel": 3,
-                  "warmup_steps": 5, "classifier_hidden": 16},
-}
+from helpers import SLOT_ATTENTION_MODEL, tiny_fit, write_squares
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     """A 6-step fit with Rerun views on; returns (config path, data path, work dir)."""
     root = tmp_path_factory.mktemp("cli")
-    return tiny_fit(root, MODEL, "--rerun.path", str(root / "train.rrd"))
+    return tiny_fit(root, SLOT_ATTENTION_MODEL, "--rerun.path", str(root / "train.rrd"))
 
 
 def entities(path) -> dict[str, int]:
@@ -51,14 +45,14 @@ def test_fit_keeps_last_and_resumes(run):
 
 def test_last_checkpoint_follows_training_when_a_best_one_is_monitored(tmp_path):
     # "max" MSE: the first validation stays the best, so stock Lightning would leave last.ckpt at step 3
-    tiny_fit(tmp_path, MODEL, "--checkpoint.monitor", "val/mse", "--checkpoint.mode", "max",
+    tiny_fit(tmp_path, SLOT_ATTENTION_MODEL, "--checkpoint.monitor", "val/mse", "--checkpoint.mode", "max",
              "--checkpoint.filename", "best-{step}")
     assert torch.load(tmp_path / "ckpt" / "last.ckpt", weights_only=True)["global_step"] == 6
     assert (tmp_path / "ckpt" / "best-step=3.ckpt").is_file()
 
 
 def test_fit_prints_a_line_per_validation(tmp_path, capsys):
-    tiny_fit(tmp_path, MODEL, "--threads", "1")
+    tiny_fit(tmp_path, SLOT_ATTENTION_MODEL, "--threads", "1")
     lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("step ")]
     assert [line.split(":")[0] for line in lines] == ["step 3", "step 6"]  # the sanity check prints none
     assert lines[0].startswith("step 3: val/fg_ari ") and "val/mse" in lines[0]

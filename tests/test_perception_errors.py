@@ -5,10 +5,11 @@ from __future__ import annotations
 import pytest
 import torch
 import yaml
-from test_perception_cli import MODEL
-from test_perception_data import write_squares
 
 from perception.cli import cli_main, main
+
+from helpers import SLOT_ATTENTION_MODEL as MODEL
+from helpers import write_squares
 
 
 @pytest.fixture(scope="module")

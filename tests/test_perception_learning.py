@@ -5,10 +5,11 @@ from __future__ import annotations
 import lightning.pytorch as pl
 import pytest
 import torch
-from test_perception_data import write_squares
 
 from perception import SlotAttentionAutoEncoder
 from perception.datamodule import TrajectoryFramesDataModule
+
+from helpers import write_squares
 
 TINY = dict(resolution=(16, 16), num_slots=3, slot_dim=8, slot_mlp_dim=64, feature_dim=32, encoder_channels=(32, 32, 32),
             encoder_kernel=5, decoder_channels=(16, 16), decoder_kernel=3, classifier_hidden=32, warmup_steps=20, lr=1e-3)
