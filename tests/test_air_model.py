@@ -130,9 +130,8 @@ def test_encode_sequence_reorders_every_field_consistently():
 
 
 def test_tiny_air_learns_to_count():
-    """1-2 white squares at 24x24: counting accuracy on held-out images beats 0.9 within 1400 steps. (1000 steps
-    sufficed on earlier machines; on an AMD EPYC (AVX2) one, seed 0 reached 0.85 at 1000 steps, 0.905 at 1200 and
-    0.95 at 1400, with a position error of 1.03 pixels.)"""
+    """1-2 white squares at 24x24: counting accuracy on held-out images beats 0.9 within 1400 steps (seed 0 reaches
+    0.85 at 1000 steps, 0.905 at 1200 and 0.95 at 1400 on an AVX2 CPU; floating-point order differs across CPUs)."""
     torch.manual_seed(0)
     model = AIR(**{**TINY, "pres_prior_steps": 500})
     optimiser = model.configure_optimizers()
