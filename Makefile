@@ -24,9 +24,9 @@ demo-models: $(STAMP)
 	$(BIN)/daft-data generate stacking --image-size 32 --workers 2 --num-blocks 2-4 --episodes 1000 --steps 10 --seed 11 --out $(WM)/stacking_multi10.h5
 	$(BIN)/daft-data generate stacking --image-size 32 --workers 2 --num-blocks 2-4 --episodes 100 --steps 20 --seed 12 --out $(WM)/stacking_test20.h5
 	# the shipped control checkpoint's recipe: plain outputs, learned self edges, edge effects under hard masks
-	$(BIN)/python benchmarks/worldmodel_scene_interactions.py --single $(WM)/stacking_single.h5 \
+	$(BIN)/daft-bench worldmodel scenes --single $(WM)/stacking_single.h5 \
 		--multi $(WM)/stacking_multi10.h5 --test $(WM)/stacking_test20.h5 --attributes x y z colour \
-		--hidden mass --context 10 --horizon 10 --seeds 0 --out outputs/wm_control --threads 1 --resume \
+		--hidden mass --context 10 --horizon 10 --seeds 0 --out outputs/wm_control --threads 1 --resume --overwrite \
 		--no-residual --no-self-edges --effect-masks hard --models "GNN baseline" "MLP baseline"
 	$(BIN)/python -m control.export outputs/wm_control/seed0/step22/last.ckpt control/checkpoints/stacking_daft.ckpt
 

@@ -1,8 +1,8 @@
 """DAFT against its ablations and two baselines: open-loop prediction error on held-out scenes (paper Fig. 3D).
 
-    python benchmarks/worldmodel_comparison.py --seeds 0 1 2 [--out outputs/benchmarks/comparison]
+    daft-bench worldmodel comparison --seeds 0 1 2 [--out outputs/bench/worldmodel_comparison]
 
-Per seed, on the synthetic worlds of ``worldmodel_interactions.py`` (contact-triggered interactions, one latent
+Per seed, on the synthetic worlds of ``daft-bench worldmodel interactions`` (contact-triggered interactions, one latent
 parameter per object):
 
 - DAFT: steps 1, 2.1 and 2.2;
@@ -11,7 +11,7 @@ parameter per object):
 - the GNN and MLP baselines (``worldmodel.nn.baselines``), trained on step 2.2's file for as many optimiser steps as
   steps 2.1 and 2.2 together.
 
-Step 2.2 (every variant) follows ``worldmodel_interactions.py``: its own file of ``--episodes3`` episodes in scenes
+Step 2.2 (every variant) follows ``daft-bench worldmodel interactions``: its own file of ``--episodes3`` episodes in scenes
 of ``--scene-episodes``, theta from another episode of the window's scene, edge effects under ``--effect-masks``.
 
 Each held-out episode is a new scene. A model sees its first ``--context`` steps (a step-2.2 model infers the
@@ -19,7 +19,7 @@ objects' theta from them, ``DAFTWorldModel.infer``), then predicts the next ``--
 the actions; the error is the squared error of the last predicted state in units of the multi-object training
 data's standard deviations (one scale for every model), averaged over objects and attributes. Held out: scenes
 of 2 to 3 objects (the training counts), of 4, and of 2 to 3 with |theta| in [1, 1.5] (training draws it on
-[-1, 1]). Prints a markdown table and writes ``comparison_<seeds>.json``.
+[-1, 1]). One row per seed and model, a column per held-out split.
 
 For DAFT it also scores the open loop with other edges than its prior's: the true contacts (an oracle) and
 none, and gives the F1 of the prior's open-loop edges against the true contacts and against the contacts of
@@ -31,14 +31,22 @@ comes from its edges.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from benchmarks.cli import BenchmarkError
 from worldmodel.api import DAFTWorldModel
-from worldmodel.evaluation import ABLATIONS, STEPS, by_episode, final_error, make_world, predicted_state, scene_theta
+from worldmodel.evaluation import (
+    ABLATIONS,
+    STEPS,
+    by_episode,
+    final_error,
+    make_world,
+    predicted_state,
+    scene_theta,
+)
 from worldmodel.metrics import interaction_f1
 from worldmodel.nn.interactions import transition_pairs
 from worldmodel.spec import DataSpec
@@ -57,12 +65,14 @@ from worldmodel.training.pipeline import (
 
 MODELS = (*ABLATIONS, "no class templates", "GNN baseline", "MLP baseline")
 SPLITS = ("test", "test4", "test_theta")  # the held-out splits of one trajectory per scene (make_world)
+DIAGNOSTICS = ("true contacts as edges", "no edges", "prior_f1_vs_contacts", "prior_f1_vs_predicted_contacts",
+               "predicted_contacts_f1")  # the keys of edge_diagnostics
 
 
 def held_out(arrays: dict[str, np.ndarray], episodes: int, context: int, horizon: int) -> dict[str, torch.Tensor]:
     """The held-out episodes as tensors (E, T + 1, ...), checked against the open-loop window."""
     if context + horizon > STEPS:
-        raise ValueError(f"--context + --horizon must be at most {STEPS}, got {context + horizon}")
+        raise BenchmarkError(f"--context + --horizon must be at most {STEPS}, got {context + horizon}")
     keys = ("objects", "valid", "classes", "actions", "contacts")
     return {key: torch.from_numpy(v) for key, v in by_episode(arrays, episodes, keys).items()}
 
@@ -137,38 +147,28 @@ def run_seed(seed: int, args: argparse.Namespace) -> dict[str, dict[str, float]]
     return results
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    parser.add_argument("--out", type=Path, default=Path("outputs/benchmarks/comparison"))
     parser.add_argument("--episodes", type=int, default=300, help="training episodes per file")
     parser.add_argument("--test-episodes", type=int, default=60)
     add_chain_arguments(parser)
-    parser.set_defaults(steps1=2000, steps2=500)  # the smaller worlds of worldmodel_interactions.py
+    parser.set_defaults(steps1=2000, steps2=500)  # the smaller worlds of `daft-bench worldmodel interactions`
     add_step22_arguments(parser)
     parser.add_argument("--context", type=int, default=10, help="observed steps before the open-loop prediction")
     parser.add_argument("--horizon", type=int, default=10)
-    parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--resume", action="store_true", help="reuse the checkpoints already in --out, continuing those a kill left unfinished")
     parser.add_argument("--models", nargs="+", choices=MODELS, default=list(MODELS), metavar="NAME",
                         help=f"the models to train and score, of {MODELS}")
-    args = parser.parse_args()
-    torch.set_num_threads(args.threads)
-    results = {seed: run_seed(seed, args) for seed in args.seeds}
-    names = [name for name in MODELS if name in results[args.seeds[0]]]
-    print(f"{args.horizon}-step open-loop error after {args.context} observed steps (standardised MSE), seeds {args.seeds}\n")
-    print("| model | 2-3 objects (new scenes) | 4 objects | unseen theta |\n|---|---|---|---|")
-    for name in names:
-        cells = [" / ".join(f"{results[s][name][split]:.3f}" for s in args.seeds) for split in SPLITS]
-        print(f"| {name} | {' | '.join(cells)} |")
-    if "DAFT edges" in results[args.seeds[0]]:
-        for key in ("true contacts as edges", "no edges", "prior_f1_vs_contacts", "prior_f1_vs_predicted_contacts",
-                    "predicted_contacts_f1"):
-            cells = [" / ".join(f"{results[s]['DAFT edges'][split][key]:.3f}" for s in args.seeds) for split in SPLITS]
-            print(f"| DAFT, {key.replace('_', ' ')} | {' | '.join(cells)} |")
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / f"comparison_{'_'.join(map(str, args.seeds))}.json").write_text(json.dumps(results, indent=1))
 
 
-if __name__ == "__main__":
-    main()
+def run(args: argparse.Namespace) -> list[dict]:
+    print(f"{args.horizon}-step open-loop error after {args.context} observed steps (standardised MSE)")
+    rows = []
+    for seed in args.seeds:
+        results = run_seed(seed, args)
+        rows += [{"seed": seed, "model": name, **results[name]} for name in MODELS if name in results]
+        for key in DIAGNOSTICS if "DAFT edges" in results else ():
+            rows.append({"seed": seed, "model": f"DAFT, {key.replace('_', ' ')}",
+                         **{split: results["DAFT edges"][split][key] for split in SPLITS}})
+        print(f"seed {seed}: " + ", ".join(f"{row['model']} {row['test']:.3f}" for row in rows if row["seed"] == seed), flush=True)
+    return rows

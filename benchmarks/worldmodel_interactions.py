@@ -1,6 +1,6 @@
 """Step 2.2 recovery on synthetic ground truth: interaction edges, interaction patterns and latent parameters.
 
-    python benchmarks/worldmodel_interactions.py --seeds 0 1 2 3 4 [--out outputs/benchmarks/interactions]
+    daft-bench worldmodel interactions --seeds 0 1 2 3 4 [--out outputs/bench/worldmodel_interactions]
 
 Per seed: a new synthetic world with contact-triggered interactions and one latent parameter per object; step 1
 on single-object data, step 2.1 and step 2.2 on scenes of 2 to 3 objects. Then, on held-out scenes (each
@@ -26,13 +26,13 @@ window's theta inferred from another episode of its scene (``SymbolicTrajectoryD
 edge effects scored under the masks' probabilities (``--effect-masks expected``); steps 1 and 2.1 follow the
 synthetic configs (``worldmodel.training.pipeline``) with this benchmark's step counts, 2000 and 500.
 
-Prints a markdown table and writes ``results_<seeds>.json``.
+One row per seed and held-out split; every seed's files, checkpoints, ``learned_graphs.json`` and
+``edges_over_time.png`` go to ``--out``.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import h5py
@@ -44,7 +44,6 @@ from worldmodel.evaluation import (
     ATTRIBUTES,
     BATCH3,
     CLASSES,
-    FEW,
     STEPS,
     WINDOW3,
     by_episode,
@@ -54,11 +53,21 @@ from worldmodel.evaluation import (
     make_world,
     trajectory_features,
 )
-from worldmodel.metrics import graphs_recovery, interaction_f1, structural_hamming_distance, theta_correlation
+from worldmodel.metrics import (
+    graphs_recovery,
+    interaction_f1,
+    structural_hamming_distance,
+    theta_correlation,
+)
 from worldmodel.nn.interactions import transition_pairs
 from worldmodel.synthetic import SyntheticWorld
 from worldmodel.training.datamodule import SymbolicTrajectoryData
-from worldmodel.training.interactions import EDGE_ESTIMATORS, PRIOR_FITS, InteractionLearning, edge_scores
+from worldmodel.training.interactions import (
+    EDGE_ESTIMATORS,
+    PRIOR_FITS,
+    InteractionLearning,
+    edge_scores,
+)
 from worldmodel.training.pipeline import (
     StepRecipe,
     add_chain_arguments,
@@ -177,10 +186,8 @@ def run_seed(seed: int, args: argparse.Namespace) -> dict:
     return result
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
-    parser.add_argument("--out", type=Path, default=Path("outputs/benchmarks/interactions"))
     parser.add_argument("--episodes", type=int, default=300, help="training episodes of steps 1 and 2.1 (one file each)")
     parser.add_argument("--test-episodes", type=int, default=60)
     add_chain_arguments(parser)
@@ -197,34 +204,28 @@ def main() -> None:
     parser.add_argument("--theta-kl-weight", type=float, default=0.0, help="weight of the latent parameter KL")
     parser.add_argument("--whole-window-theta", action="store_true", help="theta pooled over the whole window in training (the earlier estimator)")
     parser.add_argument("--resume", action="store_true", help="reuse the checkpoints already in --out, continuing those a kill left unfinished")
-    parser.add_argument("--threads", type=int, default=1)
-    args = parser.parse_args()
-    torch.set_num_threads(args.threads)
-    print("| seed | template SHD per class | pattern SHD | theta mask SHD | edge F1 (posterior / prior / all ones) | theta corr per class (linear"
-          " reference) | 4 objects: edge F1 / all ones | 4 objects: theta corr per class (linear reference) |"
-          " unseen theta: edge F1 | unseen theta: theta corr per class (linear reference) |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
-    results = []
+
+
+def seed_rows(r: dict) -> list[dict]:
+    """One row per held-out split; theta correlations per class, the linear reference's beside them."""
+    rows = []
+    for split in ("test", "test4", "test_theta", "test_few"):
+        scores = r[split]
+        row = {"seed": r["seed"], "split": split, "template_shd": " / ".join(map(str, r["template_shd"])),
+               "pattern_shd": r["pattern_shd"], "theta_mask_shd": r["theta_mask_shd"],
+               "edge_f1": scores["edge_f1"], "prior_f1": r["prior_f1"] if split == "test" else None,
+               "edge_f1_all_ones": scores["edge_f1_all_ones"]}
+        for c, value in scores["theta_corr_per_class"].items():
+            row[f"theta_corr_{c}"] = value
+            row[f"linear_reference_{c}"] = scores["theta_corr_linear_reference"][c]
+        rows.append(row)
+    return rows
+
+
+def run(args: argparse.Namespace) -> list[dict]:
+    rows = []
     for seed in args.seeds:
         r = run_seed(seed, args)
-        results.append(r)
-        corr = {name: " / ".join(f"{v:.2f}" for v in r[name]["theta_corr_per_class"].values())
-                + " (" + " / ".join(f"{v:.2f}" for v in r[name]["theta_corr_linear_reference"].values()) + ")"
-                for name in ("test", "test4", "test_theta")}
-        print(f"| {seed} | {' / '.join(map(str, r['template_shd']))} | {r['pattern_shd']} | {r['theta_mask_shd']} | {r['test']['edge_f1']:.3f} / {r['prior_f1']:.3f} / "
-              f"{r['test']['edge_f1_all_ones']:.3f} | {corr['test']} | {r['test4']['edge_f1']:.3f} / "
-              f"{r['test4']['edge_f1_all_ones']:.3f} | {corr['test4']} | {r['test_theta']['edge_f1']:.3f} | "
-              f"{corr['test_theta']} |", flush=True)
-    print(f"\ntheta corr per class (linear reference) and edge F1 from {FEW} trajectories per scene (2 to 3 objects):")
-    for r in results:
-        few = r["test_few"]
-        print(f"seed {r['seed']}: " + " / ".join(f"{v:.2f}" for v in few["theta_corr_per_class"].values()) + " ("
-              + " / ".join(f"{v:.2f}" for v in few["theta_corr_linear_reference"].values()) + f"), edge F1 {few['edge_f1']:.3f}")
-    exact = sum(r["pattern_shd"] == 0 for r in results)
-    print(f"\npatterns exact (SHD 0): {exact} of {len(results)} seeds")
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / f"results_{'_'.join(map(str, args.seeds))}.json").write_text(json.dumps(results, indent=1))
-
-
-if __name__ == "__main__":
-    main()
+        rows += seed_rows(r)
+        print(f"seed {seed}: pattern SHD {r['pattern_shd']}, edge F1 {r['test']['edge_f1']:.3f}", flush=True)
+    return rows

@@ -1,8 +1,8 @@
 """World-model recovery: class template graphs (SHD, edge F1) and action binding against known ground truth.
 
-    python benchmarks/worldmodel_recovery.py --seeds 0 1 2 3 4 [--out outputs/benchmarks/worldmodel]
-    python benchmarks/worldmodel_recovery.py --seeds 0 1 2 --sprites-single S1.h5 --sprites-multi SM.h5 --sprites-test ST.h5
-    python benchmarks/worldmodel_recovery.py --skip-synthetic --sprites-features slots \
+    daft-bench worldmodel recovery --seeds 0 1 2 3 4 [--out outputs/bench/worldmodel_recovery]
+    daft-bench worldmodel recovery --seeds 0 1 2 --sprites-single S1.h5 --sprites-multi SM.h5 --sprites-test ST.h5
+    daft-bench worldmodel recovery --skip-synthetic --sprites-features slots \
         --sprites-single E1.h5 --sprites-multi EM.h5 --sprites-test ET.h5      # pixel mode: `daft-perception encode` files
 
 Synthetic part, per seed: a new synthetic world (graphs and dynamics), step 1 on single-object data, step 2.1
@@ -10,8 +10,9 @@ on multi-object data, then on held-out multi-object trajectories the binding acc
 10-step open-loop errors (standardised MSE). Scene part (optional): the same chain on dataset files, with
 binding accuracy against the simulator's ``action_target``, in symbolic mode or, with ``--SCENE-features``, in
 pixel mode on the slots of ``daft-perception encode`` files (each slot is an object; the moved object's slot is
-the target). Beside each error, that of predicting no change, in the same standardised units. Prints markdown
-tables and writes ``results.json``. Each part trains with its shipped configs (``worldmodel/configs``:
+the target). Beside each error, that of predicting no change, in the same standardised units. One row per
+seed and part (per class for the synthetic graphs); every seed's data, checkpoints, ``learned_graphs.json`` and
+``learned_graphs.png`` go to ``--out``. Each part trains with its shipped configs (``worldmodel/configs``:
 ``synthetic_step1.yaml`` and ``synthetic_step21.yaml``, ``sprites_*``, ``stacking_*``) through
 ``worldmodel.training.pipeline.chain``; ``--steps1``, ``--steps2``, ``--sparsity``, ``--warmup``, ``--[no-]residual``
 and ``--[no-]self-edges`` override them.
@@ -20,17 +21,21 @@ and ``--[no-]self-edges`` override them.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
-import torch
 
+from benchmarks.cli import BenchmarkError
 from worldmodel.api import DAFTWorldModel
 from worldmodel.graphs import ClassTemplateGraph, DAFTGraphs
 from worldmodel.metrics import graphs_recovery
 from worldmodel.synthetic import SyntheticWorld, write_hdf5
-from worldmodel.training.pipeline import add_chain_arguments, chain, chain_recipes, read_chain
+from worldmodel.training.pipeline import (
+    add_chain_arguments,
+    chain,
+    chain_recipes,
+    read_chain,
+)
 from worldmodel.views.figure import save_figure
 
 
@@ -88,13 +93,10 @@ def synthetic(seed: int, args: argparse.Namespace) -> dict:
             "f1": {c: round(r["f1"], 3) for c, r in recovery.items()}}
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
-    parser.add_argument("--out", type=Path, default=Path("outputs/benchmarks/worldmodel"))
     parser.add_argument("--episodes", type=int, default=300, help="training episodes per synthetic file")
     add_chain_arguments(parser)
-    parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--eval-window", type=int, default=10,
                         help="open-loop steps of the scene evaluation (at most the shortest test episode)")
     parser.add_argument("--skip-synthetic", action="store_true")
@@ -108,53 +110,51 @@ def main() -> None:
                             help=f"pixel mode: model the per-object features KEY of {scene} files written by "
                                  "`daft-perception encode` (e.g. slots) instead of the symbolic attributes")
         parser.add_argument(f"--{scene}-attribute-dim", type=int, default=4, help="numbers per attribute in pixel mode")
-    args = parser.parse_args()
-    torch.set_num_threads(args.threads)
-    results: dict[str, list] = {"synthetic": []}
+
+
+def scene_rows(scene: str, files: list[str], args: argparse.Namespace) -> list[dict]:
+    features = getattr(args, f"{scene}_features")
+    if features is not None and getattr(args, f"{scene}_attributes") is not None:
+        raise BenchmarkError(f"--{scene}-attributes selects symbolic columns; it cannot be combined with --{scene}-features")
+    if features is None:
+        mode, data_options = "symbolic", {"attributes": getattr(args, f"{scene}_attributes")}
+    else:
+        mode, data_options = f"pixel: {features}", {"features_key": features, "attribute_dim": getattr(args, f"{scene}_attribute_dim")}
+    rows = []
+    for seed in args.seeds:
+        out = args.out / (f"{scene}_seed{seed}" if features is None else f"{scene}_{features}_seed{seed}")
+        recipes = chain_recipes(args, *read_chain(f"{scene}_step1.yaml", f"{scene}_step21.yaml"))
+        ckpt, scores = chain(*files, out, seed, *recipes, data_options, args.eval_window, args.resume)
+        learned = DAFTWorldModel.load(ckpt).graphs()
+        learned.save(out / "learned_graphs.json")
+        if features is None:  # slot features have no physics to draw the implied graphs of
+            implied = (sprites_implied if scene == "sprites" else stacking_implied)(
+                learned.class_templates[0].attribute_names, learned.class_names
+            )
+            save_figure(learned, out / "learned_graphs.png", implied)
+        rows.append({"part": scene, "mode": mode, "seed": seed, "binding_acc": scores["binding_acc"],
+                     "mse_1": scores["mse_1"], "copy_1": scores["copy_1"],
+                     f"mse_{args.eval_window}": scores["mse_open_loop"], f"copy_{args.eval_window}": scores["copy_open_loop"]})
+        print(f"{scene} seed {seed}: binding acc {scores['binding_acc']:.3f}, 1-step MSE {scores['mse_1']:.4f} "
+              f"(no change {scores['copy_1']:.4f})", flush=True)
+    return rows
+
+
+def run(args: argparse.Namespace) -> list[dict]:
+    rows = []
     if not args.skip_synthetic:
-        print("| seed | SHD per class | of which kept self edges | edge F1 per class | binding acc (held out) | 1-step MSE | 10-step MSE |")
-        print("|---|---|---|---|---|---|---|")
+        exact = 0
         for seed in args.seeds:
             r = synthetic(seed, args)
-            results["synthetic"].append(r)
-            print(f"| {seed} | {list(r['shd'].values())} | {list(r['kept_self_edges'].values())} | {list(r['f1'].values())} | {r['binding_acc']:.3f} | "
-                  f"{r['mse_1']:.4f} | {r['mse_open_loop']:.4f} |", flush=True)
-        exact = sum(all(v == r["kept_self_edges"][c] for c, v in r["shd"].items()) for r in results["synthetic"])
-        print(f"\nexact recovery (SHD 0 in every class, kept self edges apart): {exact} of {len(args.seeds)} seeds")
+            exact += all(v == r["kept_self_edges"][c] for c, v in r["shd"].items())
+            for c in r["shd"]:
+                rows.append({"part": "synthetic", "seed": seed, "class": c, "shd": r["shd"][c],
+                             "kept_self_edges": r["kept_self_edges"][c], "f1": r["f1"][c],
+                             "binding_acc": r["binding_acc"], "mse_1": r["mse_1"], "mse_10": r["mse_open_loop"]})
+            print(f"synthetic seed {seed}: SHD {list(r['shd'].values())}, binding acc {r['binding_acc']:.3f}", flush=True)
+        print(f"exact recovery (SHD 0 in every class, kept self edges apart): {exact} of {len(args.seeds)} seeds")
     for scene in ("sprites", "stacking"):
         files = [getattr(args, f"{scene}_{part}") for part in ("single", "multi", "test")]
-        if not all(files):
-            continue
-        features = getattr(args, f"{scene}_features")
-        if features is not None and getattr(args, f"{scene}_attributes") is not None:
-            parser.error(f"--{scene}-attributes selects symbolic columns; it cannot be combined with --{scene}-features")
-        if features is None:
-            mode, data_options = "symbolic", {"attributes": getattr(args, f"{scene}_attributes")}
-        else:
-            mode, data_options = f"pixel: {features}", {"features_key": features, "attribute_dim": getattr(args, f"{scene}_attribute_dim")}
-        results[scene] = []
-        print(f"\n{scene} ({mode})\n| seed | binding acc vs action_target | 1-step MSE (no change) | "
-              f"{args.eval_window}-step MSE (no change) |\n|---|---|---|---|")
-        for seed in args.seeds:
-            out = args.out / (f"{scene}_seed{seed}" if features is None else f"{scene}_{features}_seed{seed}")
-            recipes = chain_recipes(args, *read_chain(f"{scene}_step1.yaml", f"{scene}_step21.yaml"))
-            ckpt, scores = chain(*files, out, seed, *recipes, data_options, args.eval_window, args.resume)
-            learned = DAFTWorldModel.load(ckpt).graphs()
-            learned.save(out / "learned_graphs.json")
-            if features is None:  # slot features have no physics to draw the implied graphs of
-                implied = (sprites_implied if scene == "sprites" else stacking_implied)(
-                    learned.class_templates[0].attribute_names, learned.class_names
-                )
-                save_figure(learned, out / "learned_graphs.png", implied)
-            results[scene].append({"seed": seed, **scores})
-            print(f"| {seed} | {scores['binding_acc']:.3f} | {scores['mse_1']:.4f} ({scores['copy_1']:.4f}) | "
-                  f"{scores['mse_open_loop']:.4f} ({scores['copy_open_loop']:.4f}) |", flush=True)
-        for key in ("binding_acc", "mse_1", "mse_open_loop", "copy_1", "copy_open_loop"):
-            values = np.array([r[key] for r in results[scene]])
-            print(f"{key}: {values.mean():.4f} +- {values.std():.4f}")
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "results.json").write_text(json.dumps(results, indent=1, default=float))
-
-
-if __name__ == "__main__":
-    main()
+        if all(files):
+            rows += scene_rows(scene, files, args)
+    return rows

@@ -1,9 +1,9 @@
 """Step 2.2 on a simulator's scenes, symbolic or pixel mode: interaction edges against the simulator's contacts,
 theta against the hidden masses (and frictions), and the open-loop error of DAFT, its ablations and two baselines.
 
-    python benchmarks/worldmodel_scene_interactions.py --single S.h5 --multi M.h5 --test T.h5 [T2.h5 ...] \\
-        --attributes x y z colour --hidden mass --seeds 0 [--out outputs/benchmarks/scene_interactions]
-    python benchmarks/worldmodel_scene_interactions.py --features slots --single ES.h5 --multi EM.h5 --test ET.h5 \\
+    daft-bench worldmodel scenes --single S.h5 --multi M.h5 --test T.h5 [T2.h5 ...] \\
+        --attributes x y z colour --hidden mass --seeds 0 [--out outputs/bench/worldmodel_scenes]
+    daft-bench worldmodel scenes --features slots --single ES.h5 --multi EM.h5 --test ET.h5 \\
         --hidden mass friction --theta-dim 2      # pixel mode, on files written by `daft-perception encode`
 
 Per seed: step 1 on the single-object file and step 2.1 on the multi-object file (``worldmodel_recovery.chain``)
@@ -15,18 +15,20 @@ matched to); then step 2.2 on the multi-object file. On every episode of each ``
 - interaction-edge F1 of the posterior edges against the file's ``contacts``, pooled over pairs and steps, and
   the all-ones graph's (every pair that exists interacts);
 - per hidden attribute, the correlation of theta with it within each class (``theta_correlation``), and beside
-  it the linear reference of ``worldmodel_interactions.py`` (a least-squares read-out from the observed
+  it the linear reference of ``daft-bench worldmodel interactions`` (a least-squares read-out from the observed
   attributes' trajectory statistics, fitted on the multi-object file with the true values).
 
-Prediction (``--models``): the models of ``worldmodel_comparison.py`` trained on the same files (the step-2.2
+Prediction (``--models``): the models of ``daft-bench worldmodel comparison`` trained on the same files (the step-2.2
 ablations on the same step 2.1, "no class templates" from its own step 1, the GNN and MLP baselines on the
 multi-object file for as many steps as steps 2.1 and 2.2 together), and the step-2.1 model (no interactions).
 Each sees the first ``--context`` steps of a test episode (step-2.2 models infer theta from them) and predicts the
 next ``--horizon`` states open loop; the error is that of the last state in the multi-object file's standard
 deviations, beside that of predicting no change, in all and per attribute.
 
-Prints markdown tables and writes ``results_<seeds>.json``; ``--resume`` reuses the checkpoints already in
-``--out`` and continues those a kill left unfinished.
+Rows: per seed and test file, one of the recovery scores (theta correlations per hidden attribute and class,
+``theta_vs_observed`` the correlation of theta with each observed attribute's mean) and one per model of the
+open-loop errors, in all and per attribute. ``--resume`` reuses the checkpoints already in ``--out`` and continues
+those a kill left unfinished.
 """
 
 from __future__ import annotations
@@ -39,18 +41,32 @@ import h5py
 import numpy as np
 import torch
 
+from benchmarks.cli import BenchmarkError
 from data.datasets import open_checked
 from data.datasets.features import MATCHED_OBJECTS
 from data.datasets.schema import EPISODE_ENDS
 from worldmodel.api import DAFTWorldModel
-from worldmodel.evaluation import ABLATIONS, attribute_errors, linear_reference, predicted_state, trajectory_features
+from worldmodel.evaluation import (
+    ABLATIONS,
+    attribute_errors,
+    linear_reference,
+    predicted_state,
+    trajectory_features,
+)
 from worldmodel.metrics import interaction_f1, theta_correlation
 from worldmodel.nn.interactions import transition_pairs
 from worldmodel.spec import DataSpec
 from worldmodel.training.datamodule import SymbolicTrajectoryData, read_arrays
 from worldmodel.training.interactions import EFFECT_MASKS
 from worldmodel.training.modules import BaselineLearning
-from worldmodel.training.pipeline import StepRecipe, add_chain_arguments, chain, chain_recipes, read_chain, trained
+from worldmodel.training.pipeline import (
+    StepRecipe,
+    add_chain_arguments,
+    chain,
+    chain_recipes,
+    read_chain,
+    trained,
+)
 
 STEP21 = "step 2.1 (no interactions)"
 MODELS = (*(name for name in ABLATIONS if name != "DAFT"), "no class templates", "GNN baseline", "MLP baseline")  # besides DAFT and step 2.1
@@ -187,34 +203,27 @@ def run_seed(seed: int, args: argparse.Namespace, data_options: dict, files: dic
     return result
 
 
-def print_tables(results: list[dict], args: argparse.Namespace) -> None:
-    print("| seed | test file | binding acc | edge F1 / all ones | "
-          + " | ".join(f"theta vs {h} per class (linear reference)" for h in args.hidden)
-          + " | theta vs each observed attribute's mean, per class |\n|---|---|---|---|" + "---|" * (len(args.hidden) + 1))
-    for r in results:
-        for path, found in r["recovery"].items():
-            cells = [" / ".join(f"{v:.2f}" for v in found["theta_corr"][h].values()) + " ("
-                     + " / ".join(f"{v:.2f}" for v in found["linear_reference"][h].values()) + ")" for h in args.hidden]
-            cells.append(", ".join(f"{name} " + " / ".join(f"{v:.2f}" for v in per_class.values())
-                                   for name, per_class in found["theta_vs_observed"].items()) or "-")
-            print(f"| {r['seed']} | {Path(path).name} | {r['binding_acc']:.3f} | {found['edge_f1']:.3f} / "
-                  f"{found['edge_f1_all_ones']:.3f} | " + " | ".join(cells) + " |")
-    print(f"\n{args.horizon}-step open-loop error after {args.context} observed steps (standardised MSE), "
-          f"seeds {args.seeds}\n\n| model | " + " | ".join(Path(p).name for p in args.test) + " |\n|---|"
-          + "---|" * len(args.test))
-    for name in results[0]["prediction"][args.test[0]]:
-        cells = [" / ".join(f"{r['prediction'][p][name]:.3f}" for r in results) for p in args.test]
-        print(f"| {name} | " + " | ".join(cells) + " |")
-    names = results[0]["attributes"]
-    for path in args.test:  # where the errors come from: the means above weigh every attribute alike
-        print(f"\nPer attribute, {Path(path).name}\n\n| model | " + " | ".join(names) + " |\n|---|" + "---|" * len(names))
-        for name in results[0]["per_attribute"][path]:
-            cells = [" / ".join(f"{r['per_attribute'][path][name][a]:.3f}" for r in results) for a in range(len(names))]
-            print(f"| {name} | " + " | ".join(cells) + " |")
+def seed_rows(r: dict) -> list[dict]:
+    """The flat rows of one seed's ``run_seed`` result: recovery per test file, then the errors per model."""
+    rows = []
+    for path, found in r["recovery"].items():
+        row = {"seed": r["seed"], "test": Path(path).name, "model": "DAFT recovery", "binding_acc": r["binding_acc"],
+               "edge_f1": found["edge_f1"], "edge_f1_all_ones": found["edge_f1_all_ones"]}
+        for hidden, per_class in found["theta_corr"].items():
+            row |= {f"theta_vs_{hidden}_{c}": v for c, v in per_class.items()}
+            row |= {f"linear_reference_{hidden}_{c}": v for c, v in found["linear_reference"][hidden].items()}
+        for name, per_class in found["theta_vs_observed"].items():
+            row |= {f"theta_vs_{name}_mean_{c}": v for c, v in per_class.items()}
+        rows.append(row)
+    for path, errors in r["prediction"].items():
+        for name, error in errors.items():
+            per_attribute = dict(zip(r["attributes"], r["per_attribute"][path][name]))
+            rows.append({"seed": r["seed"], "test": Path(path).name, "model": name, "error": error,
+                         **{f"error_{a}": v for a, v in per_attribute.items()}})
+    return rows
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--single", required=True, help="single-object trajectory file (step 1)")
     parser.add_argument("--multi", required=True, help="multi-object trajectory file (steps 2.1 and 2.2)")
     parser.add_argument("--test", nargs="+", required=True, help="held-out multi-object files (the first also scores step 2.1)")
@@ -227,7 +236,6 @@ def main() -> None:
     parser.add_argument("--models", nargs="*", choices=MODELS, default=list(MODELS), metavar="NAME",
                         help=f"models to train and score besides DAFT and step 2.1, of {MODELS}")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
-    parser.add_argument("--out", type=Path, default=Path("outputs/benchmarks/scene_interactions"))
     parser.add_argument("--configs", choices=("sprites", "stacking"), default="stacking",
                         help="the step-1 and step-2.1 configs (worldmodel/configs/NAME_step1.yaml, NAME_step21.yaml)")
     add_chain_arguments(parser)
@@ -241,28 +249,25 @@ def main() -> None:
     parser.add_argument("--horizon", type=int, default=10)
     parser.add_argument("--theta-dim", type=int, default=1)
     parser.add_argument("--resume", action="store_true", help="reuse the checkpoints already in --out, continuing those a kill left unfinished")
-    parser.add_argument("--threads", type=int, default=1)
-    args = parser.parse_args()
+
+
+def run(args: argparse.Namespace) -> list[dict]:
     if set(args.attributes or []) & set(args.hidden):
-        parser.error(f"an attribute cannot be both observed and hidden: {sorted(set(args.attributes) & set(args.hidden))}")
+        raise BenchmarkError(f"an attribute cannot be both observed and hidden: {sorted(set(args.attributes) & set(args.hidden))}")
     for path in args.test:  # before hours of training, not after
         with open_checked(path) as f:
             longest = int(np.diff(f[EPISODE_ENDS][()], prepend=0).max())
         if longest < args.context + args.horizon + 1:
-            parser.error(f"{path}: its longest episode has {longest} frames, fewer than --context + --horizon + 1 = "
-                         f"{args.context + args.horizon + 1}")
+            raise BenchmarkError(f"{path}: its longest episode has {longest} frames, fewer than --context + --horizon + 1 = "
+                                 f"{args.context + args.horizon + 1}")
     data_options = ({"attributes": args.attributes} if args.features is None
                     else {"features_key": args.features, "attribute_dim": args.attribute_dim})
-    torch.set_num_threads(args.threads)
     try:  # read once, and before any training: a wrong attribute or file fails here
         files = {path: episodes(path, data_options, args.hidden) for path in (args.multi, *args.test)}
     except (OSError, ValueError) as error:
-        parser.error(str(error))
-    results = [run_seed(seed, args, data_options, files) for seed in args.seeds]
-    print_tables(results, args)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / f"results_{'_'.join(map(str, args.seeds))}.json").write_text(json.dumps(results, indent=1))
-
-
-if __name__ == "__main__":
-    main()
+        raise BenchmarkError(str(error)) from None
+    rows = []
+    for seed in args.seeds:
+        rows += seed_rows(run_seed(seed, args, data_options, files))
+        print(f"seed {seed} done", flush=True)
+    return rows
