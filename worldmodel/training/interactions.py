@@ -172,6 +172,7 @@ class InteractionLearning(WorldModelModule):
         self.core.masks.freeze()
         for parameter in self.core.binding.parameters():
             parameter.requires_grad_(False)
+        self.freeze_idle()
         if latent_parameters and not previous.get("template_factorisation", True):
             self.core.masks.theta.fix(True)  # the ablation without class templates: theta reaches every attribute
         elif latent_parameters:
@@ -303,7 +304,7 @@ class InteractionLearning(WorldModelModule):
         out = super().evaluate(batch, stage)
         if batch.contacts is not None:
             scores = edge_scores(out.encoding, batch.contacts)
-            self.log_dict({f"{stage}/{k}": v for k, v in scores.items()}, batch_size=len(batch.rewards))
+            self.log_dict({f"{stage}/{k}": v for k, v in scores.items()}, batch_size=len(batch.rewards), sync_dist=True)
         return out
 
     def on_validation_epoch_end(self) -> None:

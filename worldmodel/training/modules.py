@@ -109,7 +109,7 @@ class WorldModelModule(L.LightningModule):
         }
         if self.binds_actions and batch.valid.shape[-1] > 1 and (batch.action_targets >= 0).any():
             logs[f"{stage}/binding_acc"] = binding_accuracy(out.alpha, batch.action_targets)
-        self.log_dict(logs, batch_size=len(batch.rewards))
+        self.log_dict(logs, batch_size=len(batch.rewards), sync_dist=True)  # the mean over every rank's batches
         return out
 
     def validation_step(self, batch: TrajectoryBatch, batch_idx: int) -> None:
@@ -134,6 +134,16 @@ class WorldModelModule(L.LightningModule):
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         checkpoint[CORE_KEY] = self.core_config
         checkpoint[CORE_CLASS_KEY] = type(self.core).__name__
+
+    def freeze_idle(self) -> None:
+        """Freeze the weights this step never reaches, the binding before step 2.1 and the hidden-to-hidden GRU
+        weights of a model without memory: DDP fails on a trainable weight that gets no gradient."""
+        core = self.core
+        idle = [] if core.recurrent else [core.dynamics.gru.hidden_map.weight, core.reward.gru.hidden_map.weight]
+        if not bool(core.binding_enabled):
+            idle += list(core.binding.parameters())
+        for parameter in idle:
+            parameter.requires_grad_(False)
 
     def configure_optimizers(self) -> torch.optim.Optimizer:
         masks = self.mask_parameters()
@@ -196,6 +206,7 @@ class ClassLearning(WorldModelModule):
             "self_edges": self_edges,
         }
         self.core = FactoredWorldModel(**self.core_config)
+        self.freeze_idle()
 
     def extra_loss(self, batch: TrajectoryBatch, out: Unroll) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         l1 = self.core.masks.l1()
@@ -252,6 +263,7 @@ class ActionBindingLearning(WorldModelModule):
             raise ValueError(f"init_from: {init_from} does not match the model (missing {missing}, unexpected {unexpected})")
         self.core.masks.freeze()
         self.core.binding_enabled.fill_(True)
+        self.freeze_idle()
 
 
 class BaselineLearning(WorldModelModule):

@@ -18,6 +18,8 @@ class ProgressLines(pl.Callback):
         self.every_n_steps = every_n_steps
 
     def _line(self, trainer: pl.Trainer, metrics: dict[str, float]) -> None:
+        if not trainer.is_global_zero:  # one line per run, not per process; validation metrics are synced
+            return
         total = trainer.max_steps if trainer.max_steps and trainer.max_steps > 0 else "?"
         shown = "  ".join(f"{k} {float(v):.4g}" for k, v in metrics.items())
         print(f"step {trainer.global_step}/{total} epoch {trainer.current_epoch}: {shown}", flush=True)
