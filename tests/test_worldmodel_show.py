@@ -13,6 +13,7 @@ from worldmodel.cli import main
 from worldmodel.nn.interaction_model import InteractionWorldModel
 from worldmodel.synthetic import write_hdf5
 from worldmodel.training import ClassLearning, SymbolicTrajectoryData
+from worldmodel.views.show import changing_attributes
 
 
 def test_show_writes_graphs_frames_and_binding(tmp_path):
@@ -29,13 +30,24 @@ def test_show_writes_graphs_frames_and_binding(tmp_path):
         paths.setdefault(str(chunk.entity_path), set()).update(chunk.timeline_names)
     assert {"/graphs/class0", "/graphs/class1"} <= set(paths)
     for e in (0, 1):
-        assert "step" in paths[f"/episodes/{e}/frame"] and "step" in paths[f"/episodes/{e}/binding"]
-        assert f"/episodes/{e}/alpha/object0" in paths
+        assert "step" in paths[f"/episodes/{e}/frame"] and "step" in paths[f"/episodes/{e}/alpha/object0"]
+        assert "step" in paths[f"/episodes/{e}/attributes/px/object0"]  # the true values and the 1-step predictions
+        assert "step" in paths[f"/episodes/{e}/attributes/px/object0_predicted"]
     assert not any(path.startswith("/episodes/2") for path in paths)
     with pytest.raises(ValueError, match="selects no episode"):
         main(["show", "--ckpt", str(ckpt), "--data", str(data), "--episodes", "5:7", "--out", str(out)])
     with pytest.raises(ValueError, match="symbolic attributes; drop --features-key"):
         main(["show", "--ckpt", str(ckpt), "--data", str(data), "--out", str(out), "--features-key", "slots"])
+
+
+def test_attributes_constant_for_every_object_get_no_plot():
+    objects = torch.zeros(4, 2, 3)  # (T, K, S): attribute 0 moves, 1 differs between the objects but stays, 2 is 0
+    objects[:, 0, 0] = torch.arange(4.0)
+    objects[:, 1, 1] = 5.0
+    valid = torch.ones(4, 2, dtype=torch.bool)
+    assert changing_attributes(objects, valid, ("a", "b", "c")) == [0]
+    valid[:, 0] = False
+    assert changing_attributes(objects, valid, ("a", "b", "c")) == []
 
 
 def test_show_adds_patterns_interactions_and_theta_of_a_step22_model(tmp_path):

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
+import torch
 
 from data.datasets import open_checked
 from worldmodel.api import DAFTWorldModel
@@ -21,6 +22,8 @@ from worldmodel.training.datamodule import feature_names, read_arrays
 APP_ID = "daft-worldmodel"
 COLUMN_GAP = 300.0  # horizontal distance between the t and t+1 node columns, graph view units
 ROW_GAP = 60.0  # vertical distance between attribute nodes, graph view units
+PALETTE = ([31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [148, 103, 189], [140, 86, 75],
+           [227, 119, 194], [127, 127, 127])  # RGB, one per object slot
 
 
 def two_columns(n: int) -> np.ndarray:
@@ -67,23 +70,72 @@ def log_pattern_graphs(stream: rr.RecordingStream, graphs: DAFTGraphs) -> None:
         stream.log(path, rr.GraphEdges(edges, graph_type="directed"), static=True)
 
 
+def ring(k: int) -> np.ndarray:
+    """Positions (k, 2) of ``k`` object slots on a circle, graph view units: a slot keeps its place at every step,
+    and objects that stand on one another (the same x and y) do not hide each other."""
+    angle = 2 * np.pi * np.arange(k) / k - np.pi / 2
+    return np.stack([np.cos(angle), np.sin(angle)], 1) * COLUMN_GAP / 2
+
+
 def log_interactions(
     stream: rr.RecordingStream, base: str, model: DAFTWorldModel, objects, classes, valid, class_names
-) -> None:
-    """Infer the episode's interaction graph and theta; log the graph at every step (objects placed at their
-    first two attributes, scaled) and the first latent parameter of every object as a bar chart."""
+) -> torch.Tensor:
+    """Infer the episode's interaction graph and theta; log the graph at every step (each object slot at its
+    place on a ring) and the first latent parameter of every object as a bar chart. Returns theta (K, D)."""
     found = model.infer(objects[None], classes, valid[None])
     edges = found.edges[0].cpu().numpy()  # (T, K, K)
     stream.log(f"{base}/theta", rr.BarChart(found.theta[:, 0].cpu().numpy()), static=True)
+    places = ring(objects.shape[1])
     for t in range(len(edges)):
         stream.set_time("step", sequence=t)
         present = np.flatnonzero(valid[t].numpy())
         ids = [f"object {k}" for k in present]
         labels = [f"{k}: {class_names[int(classes[k])]}" for k in present]
-        positions = objects[t, present, :2].numpy() * [COLUMN_GAP, -COLUMN_GAP]
-        stream.log(f"{base}/interactions", rr.GraphNodes(ids, labels=labels, positions=positions, show_labels=True))
+        stream.log(f"{base}/interactions", rr.GraphNodes(ids, labels=labels, positions=places[present], show_labels=True))
         pairs = [(f"object {j}", f"object {i}") for j, i in zip(*np.nonzero(edges[t]))]
         stream.log(f"{base}/interactions", rr.GraphEdges(pairs, graph_type="directed"))
+    return found.theta
+
+
+def changing_attributes(objects: torch.Tensor, valid: torch.Tensor, names: tuple[str, ...]) -> list[int]:
+    """Indices of the attributes that some object changes over the episode (objects (T, K, S)); an attribute
+    constant for every object (a colour, a mass) gets no plot."""
+    values, present = objects.numpy(), valid.numpy()
+    spread = [np.ptp(values[present[:, k], k], axis=0) for k in range(values.shape[1]) if present[:, k].any()]
+    moving = np.max(spread, axis=0) > 1e-6 if spread else np.zeros(len(names), bool)
+    return [a for a in range(len(names)) if moving[a]]
+
+
+def object_colour(k: int) -> list[int]:
+    """One colour per object slot, the same in every plot."""
+    return PALETTE[k % len(PALETTE)]
+
+
+def log_attributes(
+    stream: rr.RecordingStream, base: str, model: DAFTWorldModel, objects, classes, valid, actions, theta
+) -> None:
+    """Per changing attribute, every object's value (a line) and the model's one-step prediction from the step
+    before (dots of the object's colour), under ``base/attributes/<name>/object<k>[_predicted]``."""
+    names = model.spec.attribute_names
+    steps = len(objects) - 1
+    given = {} if theta is None else {"theta": theta.expand(steps, *theta.shape)}
+    with torch.no_grad():  # every step's start, one action each: (T, 1, K, S)
+        predicted, _ = model.rollout(objects[:-1], classes.expand(steps, -1), actions[:, None], valid[:-1], **given)
+    predicted = predicted[:, 0].cpu().numpy()
+    shown = changing_attributes(objects, valid, names)
+    for k in np.flatnonzero(valid.numpy().any(0)):
+        for a in shown:
+            path = f"{base}/attributes/{names[a]}/object{k}"
+            stream.log(path, rr.SeriesLines(colors=[object_colour(k)], names=[f"object {k}"]), static=True)
+            stream.log(f"{path}_predicted", rr.SeriesPoints(colors=[object_colour(k)], names=[f"object {k}, predicted"],
+                                                            marker_sizes=[3.0]), static=True)
+    for t in range(len(objects)):
+        stream.set_time("step", sequence=t)
+        for k in np.flatnonzero(valid[t].numpy()):
+            for a in shown:
+                stream.log(f"{base}/attributes/{names[a]}/object{k}", rr.Scalars(float(objects[t, k, a])))
+                if t > 0:
+                    stream.log(f"{base}/attributes/{names[a]}/object{k}_predicted", rr.Scalars(float(predicted[t - 1, k, a])))
 
 
 def parse_episodes(text: str, num_episodes: int) -> list[int]:
@@ -96,6 +148,34 @@ def parse_episodes(text: str, num_episodes: int) -> list[int]:
     if not chosen or min(chosen) < 0 or max(chosen) >= num_episodes:
         raise ValueError(f"--episodes {text} selects no episode of the {num_episodes} in the file")
     return chosen
+
+
+def blueprint(graphs: DAFTGraphs, chosen: list[int], plotted: dict[int, list[str]], slots: bool, interactions: bool) -> rrb.Blueprint:
+    """The graphs in tabs on the left; per episode on the right the frame (and slots, and for a step-2.2 model the
+    interaction graph and theta) in a row, alpha per object, then a plot per changing attribute."""
+    def episode_view(e: int) -> rrb.Vertical:
+        row = [rrb.Spatial2DView(origin=f"episodes/{e}/frame", name="frame")]
+        row += [rrb.Spatial2DView(origin=f"episodes/{e}/slots", name="slots")] if slots else []
+        if interactions:
+            row += [rrb.GraphView(origin=f"episodes/{e}/interactions", name="interaction graph"),
+                    rrb.BarChartView(origin=f"episodes/{e}/theta", name="theta per object")]
+        plots = [rrb.TimeSeriesView(origin=f"episodes/{e}/attributes/{name}", name=f"{name}, dots predicted",
+                                    plot_legend=rrb.PlotLegend(visible=False))  # the colours are alpha's
+                 for name in plotted[e]]
+        return rrb.Vertical(rrb.Horizontal(*row), rrb.TimeSeriesView(origin=f"episodes/{e}/alpha", name="alpha per object"),
+                            *([rrb.Grid(*plots)] if plots else []), row_shares=[2, 1, 3] if plots else [2, 1],
+                            name=f"episode {e}")
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Tabs(
+                *(rrb.GraphView(origin=f"graphs/{g.class_name}", name=g.class_name) for g in graphs.class_templates),
+                *(rrb.GraphView(origin=pattern_path(g), name=f"{g.source_class} -> {g.target_class}") for g in graphs.interaction_patterns),
+            ),
+            rrb.Tabs(*(episode_view(e) for e in chosen)),
+            column_shares=[2, 3],
+        ),
+        collapse_panels=True,
+    )
 
 
 def record(ckpt: str, data: str, episodes: str, out: str, features_key: str | None = None) -> Path:
@@ -122,46 +202,29 @@ def record(ckpt: str, data: str, episodes: str, out: str, features_key: str | No
         images = {e: f["images"][starts[e] : ends[e]] for e in chosen}
         slot_masks = {e: f["slot_masks"][starts[e] : ends[e]] for e in chosen} if features_key and "slot_masks" in f else {}
     graphs = model.graphs()
-    interaction_views = [  # a step-2.2 model's views of an episode
-        lambda e: rrb.GraphView(origin=f"episodes/{e}/interactions", name="interaction graph"),
-        lambda e: rrb.BarChartView(origin=f"episodes/{e}/theta", name="theta per object"),
-    ] if model.has_interactions else []
-    blueprint = rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Tabs(
-                *(rrb.GraphView(origin=f"graphs/{g.class_name}", name=g.class_name) for g in graphs.class_templates),
-                *(rrb.GraphView(origin=pattern_path(g), name=f"{g.source_class} -> {g.target_class}") for g in graphs.interaction_patterns),
-            ),
-            rrb.Tabs(*(
-                rrb.Vertical(
-                    rrb.Spatial2DView(origin=f"episodes/{e}/frame", name="frame"),
-                    *([rrb.Spatial2DView(origin=f"episodes/{e}/slots", name="slots")] if slot_masks else []),
-                    rrb.BarChartView(origin=f"episodes/{e}/binding", name="alpha over objects"),
-                    rrb.TimeSeriesView(origin=f"episodes/{e}/alpha", name="alpha per object"),
-                    *(view(e) for view in interaction_views),
-                    name=f"episode {e}",
-                )
-                for e in chosen
-            )),
-            column_shares=[1, 1],
-        ),
-        collapse_panels=True,
-    )
-    path = Path(out)
+    episode = {}  # e -> (objects (T, K, S), valid (T, K), classes (K,), actions (T - 1, ...), targets (T,))
+    for e in chosen:
+        rows = slice(int(starts[e]), int(ends[e]))
+        episode[e] = (arrays["objects"][rows], arrays["valid"][rows], arrays["classes"][rows.start],
+                      arrays["actions"][rows][:-1], arrays["action_targets"][rows].numpy())
+    plotted = {e: [spec.attribute_names[a] for a in changing_attributes(v[0], v[1], spec.attribute_names)] for e, v in episode.items()}
     stream = rr.RecordingStream(APP_ID)
-    stream.save(path, default_blueprint=blueprint)
+    stream.save(Path(out), default_blueprint=blueprint(graphs, chosen, plotted, bool(slot_masks), model.has_interactions))
     log_class_graphs(stream, graphs, static=True)
     log_pattern_graphs(stream, graphs)
-    for e in chosen:
+    for e, (objects, valid, classes, actions, targets) in episode.items():
         if slot_masks:
             slots = slot_masks[e].shape[1]
             stream.log(f"episodes/{e}/slots", rr.AnnotationContext([(k + 1, f"slot {k}") for k in range(slots)]), static=True)
-        rows = slice(int(starts[e]), int(ends[e]))
-        objects, valid, classes = arrays["objects"][rows], arrays["valid"][rows], arrays["classes"][rows.start]
+        theta = None
         if model.has_interactions:
-            log_interactions(stream, f"episodes/{e}", model, objects, classes, valid, spec.class_names)
-        alpha = model.action_binding(objects, classes, arrays["actions"][rows][:-1], valid).cpu().numpy()
-        targets = arrays["action_targets"][rows].numpy()
+            theta = log_interactions(stream, f"episodes/{e}", model, objects, classes, valid, spec.class_names)
+        log_attributes(stream, f"episodes/{e}", model, objects, classes, valid, actions, theta)
+        alpha = model.action_binding(objects, classes, actions, valid).cpu().numpy()
+        for k in np.flatnonzero(valid.numpy().any(0)):
+            stream.log(f"episodes/{e}/alpha/object{k}", rr.SeriesLines(colors=[object_colour(k)], names=[f"object {k}"]), static=True)
+        stream.log(f"episodes/{e}/alpha/moved_object", rr.SeriesPoints(colors=[[0, 0, 0]], names=["the moved object"], marker_sizes=[4.0]),
+                   static=True)
         for t in range(len(objects)):
             stream.set_time("step", sequence=t)
             stream.log(f"episodes/{e}/frame", rr.Image(images[e][t]))
@@ -169,12 +232,12 @@ def record(ckpt: str, data: str, episodes: str, out: str, features_key: str | No
                 stream.log(f"episodes/{e}/slots", rr.SegmentationImage(slot_masks[e][t].argmax(0).astype(np.uint8) + 1))
             if t == len(objects) - 1:
                 break
-            stream.log(f"episodes/{e}/binding", rr.BarChart(alpha[t]))
             for k in np.flatnonzero(valid[t].numpy()):
                 stream.log(f"episodes/{e}/alpha/object{k}", rr.Scalars(float(alpha[t, k])))
-            stream.log(f"episodes/{e}/alpha/true_target", rr.Scalars(float(targets[t])))
+            if targets[t] >= 0:  # on the alpha scale: the line runs on top of the others where the binding is right
+                stream.log(f"episodes/{e}/alpha/moved_object", rr.Scalars(float(alpha[t, targets[t]])))
     stream.flush()
-    return path
+    return Path(out)
 
 
 def main(argv: list[str]) -> None:
