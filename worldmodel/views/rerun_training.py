@@ -6,15 +6,18 @@
 from __future__ import annotations
 
 import lightning.pytorch as pl
+import rerun.blueprint as rrb
 
 from data.recording import RecordingCallback
+from worldmodel.graphs import DAFTGraphs
 from worldmodel.training.modules import WorldModelModule
 from worldmodel.views.show import APP_ID, log_class_graphs
 
 
 class RerunTraining(RecordingCallback):
     """Log the training losses and sparsity every ``every_n_steps`` optimiser steps, and at each validation the
-    validation metrics, the edge count of every class and the hard class template graphs, on the ``step`` timeline.
+    validation metrics, the edge count of every class and the hard class template graphs, on the ``step`` timeline;
+    the recording opens with the graphs in tabs beside a plot per metric.
 
     Args:
         path: the ``.rrd`` file to write; ``None`` switches the callback off.
@@ -28,6 +31,22 @@ class RerunTraining(RecordingCallback):
         if every_n_steps < 1:
             raise ValueError(f"every_n_steps must be at least 1, got {every_n_steps}")
         self.every_n_steps = every_n_steps
+        self.laid_out = False
+
+    def layout(self, trainer: pl.Trainer, graphs: DAFTGraphs) -> rrb.Blueprint:
+        """The class graphs in tabs on the left, a plot per scalar metric on the right (one scale each): sent at
+        the first validation, once the metric names are known."""
+        names = sorted(name for name, value in trainer.callback_metrics.items()
+                       if name.startswith(("train/", "val/", "graph/")) and value.numel() == 1)
+        return rrb.Blueprint(
+            rrb.Horizontal(
+                rrb.Tabs(*(rrb.GraphView(origin=f"graphs/{g.class_name}", name=g.class_name) for g in graphs.class_templates)),
+                rrb.Grid(*(rrb.TimeSeriesView(origin=f"metrics/{name}", name=name, plot_legend=rrb.PlotLegend(visible=False))
+                           for name in names)),
+                column_shares=[2, 3],
+            ),
+            collapse_panels=True,
+        )
 
     def on_train_batch_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule, outputs, batch, batch_idx) -> None:
         if self.rec is not None and trainer.global_step % self.every_n_steps == 0:
@@ -37,5 +56,9 @@ class RerunTraining(RecordingCallback):
         if self.rec is None or trainer.sanity_checking:
             return
         self.log_metrics(trainer, ("val/", "graph/"))
-        log_class_graphs(self.rec, pl_module.graphs())
+        graphs = pl_module.graphs()
+        log_class_graphs(self.rec, graphs)
+        if not self.laid_out:
+            self.rec.send_blueprint(self.layout(trainer, graphs))
+            self.laid_out = True
         self.rec.flush()
