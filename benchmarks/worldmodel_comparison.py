@@ -119,7 +119,7 @@ def train_daft(files: dict, out: Path, seed: int, args: argparse.Namespace, temp
     variants = {name: switches for name, switches in ABLATIONS.items() if name in args.models}
     if not template_factorisation:
         variants = {"no class templates": {}}
-    return {name: trained(lambda: step22.make(data3.data_spec, ckpt2, **switches),
+    return {name: trained(lambda switches=switches: step22.make(data3.data_spec, ckpt2, **switches),
                           data3, step22.steps, out / f"step22_{name.replace(' ', '_')}", seed, args.resume)
             for name, switches in variants.items()}
 
@@ -133,7 +133,7 @@ def run_seed(seed: int, args: argparse.Namespace) -> dict[str, dict[str, float]]
     baselines = [architecture for architecture in ("gnn", "mlp") if f"{architecture.upper()} baseline" in args.models]
     data = SymbolicTrajectoryData(files["step22"], window=1, batch_size=256, val_fraction=0.0) if baselines else None
     for architecture in baselines:
-        ckpts[f"{architecture.upper()} baseline"] = trained(lambda: BaselineLearning(data.data_spec, architecture), data,
+        ckpts[f"{architecture.upper()} baseline"] = trained(lambda architecture=architecture: BaselineLearning(data.data_spec, architecture), data,
                                                             args.steps2 + args.steps3, out / architecture, seed, args.resume)
     scale = SymbolicTrajectoryData(files["multi"], window=1, batch_size=256, val_fraction=0.0).spec  # the errors' units
     test = {split: held_out(test_arrays[split], args.test_episodes, args.context, args.horizon) for split in SPLITS}

@@ -177,7 +177,7 @@ def train_models(
         if f"{architecture.upper()} baseline" in args.models:
             options = {"max_objects": max_objects} if architecture == "mlp" else {}
             ckpts[f"{architecture.upper()} baseline"] = trained(
-                lambda: BaselineLearning(data.data_spec, architecture, **options), data, args.steps2 + args.steps3,
+                lambda architecture=architecture, options=options: BaselineLearning(data.data_spec, architecture, **options), data, args.steps2 + args.steps3,
                 out / architecture, seed, args.resume)
     return ckpts, step21, data.spec
 

@@ -51,9 +51,9 @@ class ClassTemplateGraph:
     def edges(self) -> list[tuple[str, str]]:
         """Edges as ``(source, target)`` node names: ``"x@t"``, ``"x@t+1"``, ``"action"``, ``"theta"``, ``"reward"``."""
         names = self.attribute_names
-        out = [(f"{names[i]}@t", f"{names[l]}@t+1") for l, i in zip(*np.nonzero(self.state))]
-        out += [("action", f"{names[l]}@t+1") for l in np.flatnonzero(self.action)]
-        out += [("theta", f"{names[l]}@t+1") for l in np.flatnonzero(self.theta)]
+        out = [(f"{names[i]}@t", f"{names[a]}@t+1") for a, i in zip(*np.nonzero(self.state))]
+        out += [("action", f"{names[a]}@t+1") for a in np.flatnonzero(self.action)]
+        out += [("theta", f"{names[a]}@t+1") for a in np.flatnonzero(self.theta)]
         out += [(f"{names[i]}@t", "reward") for i in np.flatnonzero(self.reward_state)]
         return out + ([("action", "reward")] if self.reward_action else [])
 

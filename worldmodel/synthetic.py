@@ -69,7 +69,7 @@ class SyntheticWorld:
 
     @property
     def attribute_names(self) -> tuple[str, ...]:
-        return ("px", "py", *(f"s{l}" for l in range(2, self.num_attributes)))
+        return ("px", "py", *(f"s{a}" for a in range(2, self.num_attributes)))
 
     @property
     def class_names(self) -> tuple[str, ...]:
@@ -102,14 +102,14 @@ class SyntheticWorld:
             kinds[c, 2:] = rng.choice([1, 2, 3], size=n - 2, p=[0.25, 0.45, 0.3])
             if not (kinds[c, 2:] != 1).any():  # a position needs a non-static attribute to move it
                 kinds[c, 2] = 2
-            movers = [l for l in range(2, n) if kinds[c, l] != 1]
-            for l in range(n):
-                if kinds[c, l] == 1:
+            movers = [a for a in range(2, n) if kinds[c, a] != 1]
+            for a in range(n):
+                if kinds[c, a] == 1:
                     continue
-                pool = movers if l < 2 else [j for j in range(n) if j != l]
+                pool = movers if a < 2 else [j for j in range(n) if j != a]
                 for j in rng.choice(pool, size=min(len(pool), int(rng.integers(1, 3))), replace=False):
-                    parents[c, l, j] = weights(())
-            dynamic = [l for l in range(n) if kinds[c, l] != 1]
+                    parents[c, a, j] = weights(())
+            dynamic = [a for a in range(n) if kinds[c, a] != 1]
             hit = rng.choice(dynamic, size=min(len(dynamic), int(rng.integers(1, 3))), replace=False)
             action[c, hit] = weights((len(hit), d))
             if theta:
@@ -122,7 +122,7 @@ class SyntheticWorld:
         if interactions:
             for c in range(k):
                 for c2 in range(k):
-                    target = rng.choice([l for l in range(n) if kinds[c, l] != 1])
+                    target = rng.choice([a for a in range(n) if kinds[c, a] != 1])
                     # from a non-position attribute: two objects in contact have nearly the same position, so a
                     # position source would act like the receiver's own position and could not be told apart
                     inter[c, c2, target, rng.integers(2, n)] = INTERACTION_GAIN * weights(())

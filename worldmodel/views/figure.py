@@ -19,8 +19,8 @@ def _node_positions(graph: ClassTemplateGraph) -> dict[str, tuple[int, int]]:
     w, h = PANEL
     gap = (h - 110) / max(n - 1, 1)
     positions = {}
-    for l, name in enumerate(graph.attribute_names):
-        y = int(60 + l * gap)
+    for a, name in enumerate(graph.attribute_names):
+        y = int(60 + a * gap)
         positions[f"{name}@t"], positions[f"{name}@t+1"] = (90, y), (w - 90, y)
     positions["action"], positions["reward"], positions["theta"] = (w // 2, 35), (w // 2, h - 25), (w // 2, h - 60)
     return positions
