@@ -70,3 +70,11 @@ def test_readme_command_parses(argv, monkeypatch):
     monkeypatch.setattr(argparse.ArgumentParser, "parse_args", parse_then_stop)
     with pytest.raises(Parsed):
         main(args)
+
+
+@pytest.mark.parametrize("page", [*READMES, *sorted((ROOT / "docs" / "experiments").glob("*.md"))],
+                         ids=lambda p: str(p.relative_to(ROOT)))
+def test_links_point_at_files_that_exist(page):
+    links = re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", page.read_text())
+    missing = [link for link in links if "://" not in link and not (page.parent / link).exists()]
+    assert not missing, f"{page.relative_to(ROOT)} links to missing files: {missing}"
