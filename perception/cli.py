@@ -14,6 +14,7 @@ import warnings
 from collections.abc import Sequence
 
 import torch
+from jsonargparse._deprecated import JsonargparseDeprecationWarning
 from lightning.pytorch import Callback
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
@@ -139,16 +140,21 @@ def check_checkpoint(path: str, class_path: str) -> None:
 
 def cli_main(args: Sequence[str] | None = None, run: bool = True) -> PerceptionCLI:
     """Run the LightningCLI on ``args`` (``sys.argv`` when None); with ``run=False`` only build it (no subcommand)."""
-    return PerceptionCLI(
-        ObjectCentricModule,
-        TrajectoryFramesDataModule,
-        subclass_mode_model=True,
-        seed_everything_default=0,
-        save_config_kwargs={"overwrite": True},
-        auto_configure_optimizers=False,
-        args=args,
-        run=run,
-    )
+    with warnings.catch_warnings():
+        # args given from Python (tests, notebooks, benchmarks) while sys.argv holds the caller's own: intended
+        warnings.filterwarnings("ignore", message="LightningCLI's args parameter")
+        # Lightning's own calls into jsonargparse's deprecated API: nothing a user of this CLI can change
+        warnings.filterwarnings("ignore", category=JsonargparseDeprecationWarning)
+        return PerceptionCLI(
+            ObjectCentricModule,
+            TrajectoryFramesDataModule,
+            subclass_mode_model=True,
+            seed_everything_default=0,
+            save_config_kwargs={"overwrite": True},
+            auto_configure_optimizers=False,
+            args=args,
+            run=run,
+        )
 
 
 def parse_episodes(text: str) -> list[int]:

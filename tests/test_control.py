@@ -288,7 +288,7 @@ def test_the_shipped_demo_model_is_small_loads_and_plans():
 
 
 def test_pixel_mode_runs_end_to_end_on_a_tiny_perception_model(tmp_path, capsys):
-    from test_perception_data import tiny_fit
+    from helpers import tiny_fit
 
     from data.datasets.generate import GenerationSettings, generate_dataset
 
