@@ -73,8 +73,8 @@ def main(argv: list[str] | None = None) -> None:
         on_objects = np.where(item["masks"][b].numpy() > 0, out.pred_ids[b].numpy() + 1, 0).astype(np.uint8)
         tiles = [panel(to_hwc(item["image"][b]), f"frame {frames[b]}", args.scale),
                  panel(to_hwc(out.recon[b]), "reconstruction", args.scale),
-                 panel(mask_colours(item["masks"][b].numpy().astype(np.uint8), int(item["masks"][b].max())), "true masks", args.scale),
-                 panel(mask_colours(on_objects, num_slots), "slot per object", args.scale)]
+                 panel(mask_colours(item["masks"][b].numpy().astype(np.uint8)), "true masks", args.scale),
+                 panel(mask_colours(on_objects), "slot per object", args.scale)]
         tiles += [panel(to_hwc(out.masks[b, k] * out.slot_rgb[b, k]), f"{k}: {class_names[classes[b, k]]}", args.scale)
                   for k in range(num_slots)]
         rows.append(np.concatenate(tiles, axis=1))
