@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import re
 import sys
 import warnings
@@ -85,6 +86,15 @@ class WorldModelCLI(LightningCLI):
         return f"{cause}; make it first with `daft-worldmodel synthetic` or `daft-data generate`"
 
 
+def _no_tips(record: logging.LogRecord) -> bool:
+    """Lightning's advertising tips say nothing about the run."""
+    return "Tip:" not in record.getMessage()
+
+
+for _name in ("lightning.pytorch.utilities.rank_zero", "lightning.fabric.utilities.rank_zero"):
+    logging.getLogger(_name).addFilter(_no_tips)
+
+
 def cli_main(args: list[str]) -> WorldModelCLI:
     """Run a LightningCLI subcommand (``fit``, ``validate``, ``test``, ``predict``) on ``args``."""
     with warnings.catch_warnings():
@@ -93,6 +103,8 @@ def cli_main(args: list[str]) -> WorldModelCLI:
         # Lightning's own calls into jsonargparse's deprecated API: nothing a user of this CLI can change
         warnings.filterwarnings("ignore", category=JsonargparseDeprecationWarning)
         warnings.filterwarnings("ignore", message=r"`isinstance\(treespec, LeafSpec\)` is deprecated")  # Lightning's, with this torch
+        # small files make epochs shorter than Lightning's logging interval; the metrics are logged per step anyway
+        warnings.filterwarnings("ignore", message=r"The number of training batches .* is smaller than the logging interval")
         return WorldModelCLI(
             WorldModelModule, SymbolicTrajectoryData, subclass_mode_model=True,
             save_config_kwargs={"overwrite": True}, args=args,
