@@ -21,6 +21,7 @@ from data.datasets.generate import GenerationSettings, generate_dataset
 from data.datasets.store import DatasetError
 from data.datasets.summary import summarise
 from data.envs.sprites_tasks import DEFAULT_TASK
+from data.ranges import episode_slice
 
 #: Scene name -> (Gymnasium id, the scene option that caps an episode's steps).
 SCENES = {"sprites": ("daft/Sprites-v0", "max_steps"), "stacking": ("daft/Stacking-v0", "max_steps")}
@@ -49,16 +50,6 @@ def _float_choices(text: str) -> list[float]:
         return [float(v) for v in text.split(",")]
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected X,X,...; got {text!r}") from None
-
-
-def _episode_range(text: str) -> slice:
-    try:
-        if ":" in text:
-            start, stop = text.split(":")
-            return slice(int(start or 0), int(stop) if stop else None)
-        return slice(int(text), int(text) + 1)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected START:STOP or N, got {text!r}") from None
 
 
 def _settings(args: argparse.Namespace) -> GenerationSettings:
@@ -109,7 +100,7 @@ def _parser() -> argparse.ArgumentParser:
 
     show = sub.add_parser("show", help="write a Rerun recording of some episodes")
     show.add_argument("file", type=Path)
-    show.add_argument("--episodes", type=_episode_range, default=slice(0, 3), help="START:STOP (default 0:3)")
+    show.add_argument("--episodes", type=episode_slice, default=slice(0, 3), help="START:STOP (default 0:3)")
     show.add_argument("--out", type=Path, required=True, help="the .rrd file to write")
 
     demo = sub.add_parser("demo", help="generate a small sprite dataset and a Rerun recording of it")

@@ -22,6 +22,7 @@ from tqdm import tqdm
 
 from data import TrajectoryDataset
 from data.datasets import DatasetError
+from data.ranges import chosen_episodes, episode_slice
 from perception.checkpoint import model_from_checkpoint, read_checkpoint, training_interpolation
 from perception.datamodule import IMAGE_KEYS, TrajectoryFramesDataModule
 from perception.encode import encode_file
@@ -157,21 +158,6 @@ def cli_main(args: Sequence[str] | None = None, run: bool = True) -> PerceptionC
         )
 
 
-def parse_episodes(text: str) -> list[int]:
-    """``"0:2"`` -> [0, 1]; ``"3"`` -> [3]; ``"0,4"`` -> [0, 4]."""
-    try:
-        if ":" in text:
-            start, stop = (int(x) for x in text.split(":"))
-            episodes = list(range(start, stop))
-        else:
-            episodes = [int(x) for x in text.split(",")]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"episodes must look like 0:2, 3 or 0,4; got {text!r}") from None
-    if not episodes or min(episodes) < 0:
-        raise argparse.ArgumentTypeError(f"episodes must be a non-empty range of indices >= 0; got {text!r}")
-    return episodes
-
-
 def tool_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="daft-perception", description="use a trained perception model")
     sub = parser.add_subparsers(dest="tool", required=True)
@@ -185,7 +171,7 @@ def tool_parser() -> argparse.ArgumentParser:
         p.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda")
         p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
         if name == "show":
-            p.add_argument("--episodes", type=parse_episodes, default=[0], help="episodes, e.g. 0:2 (default 0)")
+            p.add_argument("--episodes", type=episode_slice, default=slice(0, 1), help="episodes, e.g. 0:2 (default 0)")
     return parser
 
 
@@ -218,8 +204,9 @@ def run_tool(args: Sequence[str]) -> None:
         path = encode_file(model, opts.data, opts.out, checkpoint=opts.ckpt, resize=resize)
         print(f"wrote {path}")
     else:
-        class_names = TrajectoryDataset(opts.data, keys=IMAGE_KEYS).class_names
-        show_episodes(model, opts.data, opts.episodes, opts.out, class_names, resize=resize)
+        frames = TrajectoryDataset(opts.data, keys=IMAGE_KEYS)
+        episodes = chosen_episodes(opts.episodes, frames.num_episodes, opts.data)
+        show_episodes(model, opts.data, episodes, opts.out, frames.class_names, resize=resize)
         print(f"wrote {opts.out}")
 
 

@@ -288,9 +288,9 @@ def test_the_shipped_demo_model_is_small_loads_and_plans():
 
 
 def test_pixel_mode_runs_end_to_end_on_a_tiny_perception_model(tmp_path, capsys):
-    from helpers import tiny_fit
-
     from data.datasets.generate import GenerationSettings, generate_dataset
+
+    from helpers import tiny_fit
 
     frames = tmp_path / "stacking.h5"
     generate_dataset(GenerationSettings("daft/Stacking-v0", {"num_blocks": 2, "image_size": 16, "max_steps": 4}, 4, 4, 0),

@@ -72,7 +72,7 @@ def test_only_changing_attributes_get_plots():
     "argv, message",
     [
         (["info", "nowhere.h5"], "no such dataset file"),
-        (["show", "{toy}", "--episodes", "7:9", "--out", "x.rrd"], "select nothing"),
+        (["show", "{toy}", "--episodes", "7:9", "--out", "x.rrd"], "select no episode"),
     ],
 )
 def test_errors_are_one_line(toy_file, tmp_path, capsys, argv, message):
@@ -86,4 +86,4 @@ def test_errors_are_one_line(toy_file, tmp_path, capsys, argv, message):
 def test_bad_episode_range_is_rejected_by_the_parser(toy_file, capsys):
     with pytest.raises(SystemExit):
         main(["show", str(toy_file), "--episodes", "a:b", "--out", "x.rrd"])
-    assert "expected START:STOP" in capsys.readouterr().err
+    assert "expected a number or a range like 0:2" in capsys.readouterr().err

@@ -110,7 +110,7 @@ def test_show_records_whole_episodes(run):
     assert "/episode_2/image" not in counts
     assert counts["/episode_0"] == 9 and counts["/episode_0/labels"] == 9  # the per-frame class labels
     assert [entry.kind for entry in RrdReader(str(out)).blueprints()] == ["blueprint"]
-    with pytest.raises(SystemExit, match="no episode"):
+    with pytest.raises(SystemExit, match="episodes 5:8 ask for episodes past the 6"):
         main(["show", "--ckpt", str(root / "ckpt" / "last.ckpt"), "--data", data, "--episodes", "5:8", "--out", str(out)])
 
 

@@ -34,7 +34,7 @@ def test_show_writes_graphs_frames_and_binding(tmp_path):
         assert "step" in paths[f"/episodes/{e}/attributes/px/object0"]  # the true values and the 1-step predictions
         assert "step" in paths[f"/episodes/{e}/attributes/px/object0_predicted"]
     assert not any(path.startswith("/episodes/2") for path in paths)
-    with pytest.raises(ValueError, match="selects no episode"):
+    with pytest.raises(ValueError, match="select no episode"):
         main(["show", "--ckpt", str(ckpt), "--data", str(data), "--episodes", "5:7", "--out", str(out)])
     with pytest.raises(ValueError, match="symbolic attributes; drop --features-key"):
         main(["show", "--ckpt", str(ckpt), "--data", str(data), "--out", str(out), "--features-key", "slots"])

@@ -23,7 +23,7 @@ import torch
 from jsonargparse._deprecated import JsonargparseDeprecationWarning
 from lightning.pytorch.cli import LightningCLI
 
-from worldmodel.ranges import parse_range
+from data.ranges import parse_range
 from worldmodel.training.datamodule import SymbolicTrajectoryData
 from worldmodel.training.modules import WorldModelModule
 from worldmodel.views.rerun_training import RerunTraining

@@ -19,6 +19,7 @@ import rerun.blueprint as rrb
 
 from data.datasets.schema import EPISODE_ENDS
 from data.datasets.store import DatasetError, open_checked
+from data.ranges import chosen_episodes
 
 #: Distinct segmentation colours (background black), so masks read clearly over the frames.
 SEGMENTATION_PALETTE = np.array([(230, 25, 75), (60, 180, 75), (255, 225, 25), (0, 130, 200), (245, 130, 48), (145, 30, 180), (70, 240, 240), (240, 50, 230), (210, 245, 60), (250, 190, 212)], np.uint8)
@@ -28,9 +29,10 @@ SYMBOLIC_FRAME = 64
 
 def _episode_rows(ends: np.ndarray, episodes: slice) -> list[tuple[int, int, int]]:
     starts = np.concatenate([[0], ends[:-1]])
-    chosen = range(len(ends))[episodes]
-    if len(chosen) == 0:
-        raise DatasetError(f"episodes {episodes.start}:{episodes.stop} select nothing; the file has {len(ends)} episodes")
+    try:
+        chosen = chosen_episodes(episodes, len(ends))
+    except ValueError as error:
+        raise DatasetError(str(error)) from None
     return [(e, int(starts[e]), int(ends[e])) for e in chosen]
 
 

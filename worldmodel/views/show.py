@@ -14,9 +14,9 @@ import rerun.blueprint as rrb
 import torch
 
 from data.datasets import open_checked
+from data.ranges import chosen_episodes, episode_slice
 from worldmodel.api import DAFTWorldModel
 from worldmodel.graphs import ClassTemplateGraph, DAFTGraphs, InteractionPatternGraph
-from worldmodel.ranges import parse_range
 from worldmodel.training.datamodule import feature_names, read_arrays
 
 APP_ID = "daft-worldmodel"
@@ -138,18 +138,6 @@ def log_attributes(
                     stream.log(f"{base}/attributes/{names[a]}/object{k}_predicted", rr.Scalars(float(predicted[t - 1, k, a])))
 
 
-def parse_episodes(text: str, num_episodes: int) -> list[int]:
-    """``"a:b"`` (half-open) or ``"i"`` -> episode indices, checked against the file."""
-    try:
-        parsed = parse_range(text)
-    except ValueError as error:
-        raise ValueError(f"--episodes: {error}") from None
-    chosen = [parsed] if isinstance(parsed, int) else list(range(num_episodes))[slice(*parsed)]
-    if not chosen or min(chosen) < 0 or max(chosen) >= num_episodes:
-        raise ValueError(f"--episodes {text} selects no episode of the {num_episodes} in the file")
-    return chosen
-
-
 def blueprint(graphs: DAFTGraphs, chosen: list[int], plotted: dict[int, list[str]], slots: bool, interactions: bool) -> rrb.Blueprint:
     """The graphs in tabs on the left; per episode on the right the frame (and slots, and for a step-2.2 model the
     interaction graph and theta) in a row, alpha per object, then a plot per changing attribute."""
@@ -197,7 +185,7 @@ def record(ckpt: str, data: str, episodes: str, out: str, features_key: str | No
                          f"and {spec.class_names}")
     with open_checked(data) as f:
         ends = f["episode_ends"][()]
-        chosen = parse_episodes(episodes, len(ends))
+        chosen = chosen_episodes(episode_slice(episodes), len(ends), data)
         starts = np.concatenate([[0], ends[:-1]])
         images = {e: f["images"][starts[e] : ends[e]] for e in chosen}
         slot_masks = {e: f["slot_masks"][starts[e] : ends[e]] for e in chosen} if features_key and "slot_masks" in f else {}
