@@ -12,6 +12,7 @@ import logging
 import sys
 import warnings
 from collections.abc import Sequence
+from pathlib import Path
 
 import torch
 from jsonargparse._deprecated import JsonargparseDeprecationWarning
@@ -32,6 +33,7 @@ from perception.rerun_views import RerunCallback, show_episodes
 
 TOOLS = ("encode", "show")
 LIGHTNING_COMMANDS = ("fit", "validate", "test")
+BASE_CONFIG = Path(__file__).parent / "configs" / "base.yaml"
 LIGHTNING_CKPT_NAMES = ("last", "best", "hpc", "registry")  # ckpt_path values Lightning resolves itself
 HELP = """usage: daft-perception {fit,validate,test,encode,show} ...
 
@@ -153,9 +155,17 @@ def cli_main(args: Sequence[str] | None = None, run: bool = True) -> PerceptionC
             seed_everything_default=0,
             save_config_kwargs={"overwrite": True},
             auto_configure_optimizers=False,
+            parser_kwargs=base_config(LIGHTNING_COMMANDS if run else ()),
             args=args,
             run=run,
         )
+
+
+def base_config(subcommands: Sequence[str]) -> dict:
+    """``configs/base.yaml`` read before any ``--config``: for each subcommand's parser, or the one parser of a
+    CLI built without a subcommand."""
+    base = {"default_config_files": [str(BASE_CONFIG)]}
+    return {command: base for command in subcommands} if subcommands else base
 
 
 def tool_parser() -> argparse.ArgumentParser:

@@ -104,7 +104,8 @@ def test_synthetic_writes_scenes_of_several_episodes_and_rejects_a_bad_count(tmp
     assert "multiple of episodes_per_scene" in capsys.readouterr().err and not (tmp_path / "bad.h5").exists()
 
 
-@pytest.mark.parametrize("path", sorted(Path(__file__).parents[1].glob("worldmodel/configs/*.yaml")), ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", sorted(p for p in Path(__file__).parents[1].glob("worldmodel/configs/*.yaml") if p.name != "base.yaml"),
+                         ids=lambda p: p.stem)
 def test_every_shipped_config_parses(path, capsys):
     with pytest.raises(SystemExit) as exit_info:
         main(["fit", "--config", str(path), "--print_config"])

@@ -16,7 +16,7 @@ from worldmodel.training.interactions import InteractionLearning
 from worldmodel.training.modules import ActionBindingLearning, ClassLearning
 from worldmodel.training.pipeline import CONFIGS, StepRecipe
 
-CONFIG_NAMES = sorted(path.name for path in CONFIGS.glob("*.yaml"))
+CONFIG_NAMES = sorted(path.name for path in CONFIGS.glob("*.yaml") if path.name != "base.yaml")  # base: shared, partial
 
 
 @pytest.fixture(scope="module")

@@ -105,9 +105,11 @@ def cli_main(args: list[str]) -> WorldModelCLI:
         warnings.filterwarnings("ignore", message=r"`isinstance\(treespec, LeafSpec\)` is deprecated")  # Lightning's, with this torch
         # small files make epochs shorter than Lightning's logging interval; the metrics are logged per step anyway
         warnings.filterwarnings("ignore", message=r"The number of training batches .* is smaller than the logging interval")
+        base = {"default_config_files": [str(Path(__file__).parent / "configs" / "base.yaml")]}
         return WorldModelCLI(
             WorldModelModule, SymbolicTrajectoryData, subclass_mode_model=True,
             save_config_kwargs={"overwrite": True}, args=args,
+            parser_kwargs={command: base for command in LightningCLI.subcommands()},  # read before any --config
         )
 
 

@@ -1,6 +1,5 @@
 # AIR on 64x64 sprites (GPU size): full-resolution frames, larger glimpses and networks than the CPU config.
 #   daft-perception fit --config perception/configs/air_sprites.yaml
-seed_everything: 0
 model:
   class_path: perception.AIR
   init_args:
@@ -38,7 +37,6 @@ trainer:
   accelerator: auto
   max_steps: 100000
   val_check_interval: 1000
-  check_val_every_n_epoch: null
   default_root_dir: outputs/air_sprites
   logger:
     class_path: lightning.pytorch.loggers.CSVLogger

@@ -1,7 +1,6 @@
 # AIR on sprites, small enough to train on two CPU cores: frames downsampled to 32x32 (objects ~5 px across),
 # 5 steps for the 2 to 5 objects, the difference input (DAIR) and an object-size prior near the sprites' size.
 #   daft-perception fit --config perception/configs/air_sprites_cpu.yaml
-seed_everything: 0
 model:
   class_path: perception.AIR
   init_args:
@@ -41,7 +40,6 @@ trainer:
   max_steps: 20000
   max_time: "00:00:45:00"   # 45 minutes on two CPU cores
   val_check_interval: 250
-  check_val_every_n_epoch: null
   default_root_dir: outputs/air_sprites_cpu
   logger:
     class_path: lightning.pytorch.loggers.CSVLogger

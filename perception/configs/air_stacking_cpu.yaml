@@ -1,7 +1,6 @@
 # AIR on block stacking, small enough to train on two CPU cores: frames downsampled to 32x32, 4 steps for
 # the 2 to 4 blocks, the difference input (DAIR), a learned static background (fixed camera, table).
 #   daft-perception fit --config perception/configs/air_stacking_cpu.yaml
-seed_everything: 0
 model:
   class_path: perception.AIR
   init_args:
@@ -41,7 +40,6 @@ trainer:
   max_steps: 20000
   max_time: "00:00:45:00"   # 45 minutes on two CPU cores
   val_check_interval: 250
-  check_val_every_n_epoch: null
   default_root_dir: outputs/air_stacking_cpu
   logger:
     class_path: lightning.pytorch.loggers.CSVLogger

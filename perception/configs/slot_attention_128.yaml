@@ -2,7 +2,6 @@
 # resolution, 8x8 broadcast and four stride-2 transposed convolutions, 7 slots, batch 64. GPU size.
 # Generate 128x128 stacking scenes with `daft-data generate stacking --image-size 128 ...`.
 #   daft-perception fit --config perception/configs/slot_attention_128.yaml
-seed_everything: 0
 model:
   class_path: perception.SlotAttentionAutoEncoder
   init_args:
@@ -37,7 +36,6 @@ trainer:
   precision: bf16-mixed
   max_steps: 500000
   val_check_interval: 5000
-  check_val_every_n_epoch: null
   default_root_dir: outputs/slot_attention_128
   logger:
     class_path: lightning.pytorch.loggers.CSVLogger

@@ -4,7 +4,6 @@
 # CLEVR decoder of Locatello et al. in small), 0.42 instead of 0.63 s per batch-32 step on one thread. With
 # batch 16 (0.2 s per step) 30 minutes give ~7000 steps instead of ~2000.
 #   daft-perception fit --config perception/configs/slot_attention_sprites_cpu.yaml
-seed_everything: 0
 model:
   class_path: perception.SlotAttentionAutoEncoder
   init_args:
@@ -52,7 +51,6 @@ trainer:
   max_steps: 20000
   max_time: "00:00:30:00"   # 30 minutes on two CPU cores
   val_check_interval: 300   # ~75 s of training between validations
-  check_val_every_n_epoch: null
   default_root_dir: outputs/slot_attention_sprites_cpu
   logger:
     class_path: lightning.pytorch.loggers.CSVLogger

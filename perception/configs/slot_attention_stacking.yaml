@@ -1,7 +1,6 @@
 # Slot Attention on 64x64 block-stacking renders, the reference small-image setting (object-centric-library's
 # variant of Locatello et al. 2020: 32-channel encoder and full-resolution broadcast decoder). GPU size.
 #   daft-perception fit --config perception/configs/slot_attention_stacking.yaml
-seed_everything: 0
 model:
   class_path: perception.SlotAttentionAutoEncoder
   init_args:
@@ -36,7 +35,6 @@ trainer:
   precision: bf16-mixed
   max_steps: 200000
   val_check_interval: 2000
-  check_val_every_n_epoch: null
   default_root_dir: outputs/slot_attention_stacking
   logger:
     class_path: lightning.pytorch.loggers.CSVLogger

@@ -1,7 +1,6 @@
 # Slot Attention on stacking, small enough to train on two CPU cores: the sprites CPU config's architecture and
 # schedule on 32x32 frames of the stacking scene (a block is ~4 pixels across). Results: perception/README.md.
 #   daft-perception fit --config perception/configs/slot_attention_stacking_cpu.yaml
-seed_everything: 0
 model:
   class_path: perception.SlotAttentionAutoEncoder
   init_args:
@@ -43,7 +42,6 @@ trainer:
   max_steps: 20000
   max_time: "00:00:30:00"   # 30 minutes on two CPU cores
   val_check_interval: 300
-  check_val_every_n_epoch: null
   default_root_dir: outputs/slot_attention_stacking_cpu
   logger:
     class_path: lightning.pytorch.loggers.CSVLogger

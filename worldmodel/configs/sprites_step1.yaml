@@ -1,11 +1,7 @@
 # Step 1 (class learning) on sprites in symbolic mode (ground-truth attributes); the model's defaults.
 # Data: daft-data generate sprites --task free --image-size 32 --steps 30 --num-objects 1 --episodes 300 --seed 0 --out datasets/sprites_step1.h5
-seed_everything: 0
 trainer:
   max_steps: 1500
-  check_val_every_n_epoch: 10
-  gradient_clip_val: 1.0
-  enable_progress_bar: false  # ProgressLines prints a line per validation instead, readable in a log
   logger:
     class_path: lightning.pytorch.loggers.CSVLogger
     init_args: {save_dir: outputs/worldmodel, name: sprites_step1}

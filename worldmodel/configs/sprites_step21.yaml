@@ -1,11 +1,7 @@
 # Step 2.1 (action binding) on sprites in symbolic mode, from the step-1 checkpoint.
 # Data: daft-data generate sprites --task free --image-size 32 --steps 30 --num-objects 1-3 --episodes 300 --seed 1 --out datasets/sprites_train.h5
-seed_everything: 0
 trainer:
   max_steps: 800
-  check_val_every_n_epoch: 10
-  gradient_clip_val: 1.0
-  enable_progress_bar: false  # ProgressLines prints a line per validation instead, readable in a log
   logger:
     class_path: lightning.pytorch.loggers.CSVLogger
     init_args: {save_dir: outputs/worldmodel, name: sprites_step21}

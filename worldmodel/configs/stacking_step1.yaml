@@ -1,11 +1,7 @@
 # Step 1 (class learning) on stacking in symbolic mode (ground-truth attributes); the model's defaults.
 # Data: daft-data generate stacking --image-size 32 --num-blocks 1 --episodes 200 --steps 10 --seed 10 --out datasets/stacking_step1.h5
-seed_everything: 0
 trainer:
   max_steps: 1500
-  check_val_every_n_epoch: 10
-  gradient_clip_val: 1.0
-  enable_progress_bar: false  # ProgressLines prints a line per validation instead, readable in a log
   logger:
     class_path: lightning.pytorch.loggers.CSVLogger
     init_args: {save_dir: outputs/worldmodel, name: stacking_step1}

@@ -1,11 +1,7 @@
 # Step 2.1 (action binding) on stacking in symbolic mode, from the step-1 checkpoint.
 # Data: daft-data generate stacking --image-size 32 --num-blocks 2-4 --episodes 1000 --steps 10 --seed 11 --out datasets/stacking_train.h5
-seed_everything: 0
 trainer:
   max_steps: 1500
-  check_val_every_n_epoch: 10
-  gradient_clip_val: 1.0
-  enable_progress_bar: false  # ProgressLines prints a line per validation instead, readable in a log
   logger:
     class_path: lightning.pytorch.loggers.CSVLogger
     init_args: {save_dir: outputs/worldmodel, name: stacking_step21}

@@ -1,12 +1,8 @@
 # Baseline: a fully connected graph network (worldmodel.nn.baselines) on the synthetic multi-object data of
 # step 2.1, with the same losses and validation metrics as the DAFT steps (architecture: mlp for the MLP baseline).
 # Data: daft-worldmodel synthetic --out datasets/synthetic_multi.h5 --objects 2:4 --episodes 300 --seed 1
-seed_everything: 0
 trainer:
   max_steps: 3500  # as many as steps 2.1 and 2.2 of the comparison benchmark together
-  check_val_every_n_epoch: 10
-  gradient_clip_val: 1.0
-  enable_progress_bar: false  # ProgressLines prints a line per validation instead, readable in a log
   logger:
     class_path: lightning.pytorch.loggers.CSVLogger
     init_args: {save_dir: outputs/worldmodel, name: synthetic_gnn}

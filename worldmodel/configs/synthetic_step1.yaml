@@ -1,11 +1,7 @@
 # Step 1 (class learning) on synthetic single-object data with known graphs; the model's defaults.
 # Data: daft-worldmodel synthetic --out datasets/synthetic_single.h5 --objects 1 --episodes 300 --seed 0
-seed_everything: 0
 trainer:
   max_steps: 3500
-  check_val_every_n_epoch: 10
-  gradient_clip_val: 1.0
-  enable_progress_bar: false  # ProgressLines prints a line per validation instead, readable in a log
   logger:
     class_path: lightning.pytorch.loggers.CSVLogger
     init_args: {save_dir: outputs/worldmodel, name: synthetic_step1}

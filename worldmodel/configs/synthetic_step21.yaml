@@ -1,11 +1,7 @@
 # Step 2.1 (action binding) on synthetic multi-object data, from the step-1 checkpoint.
 # Data: daft-worldmodel synthetic --out datasets/synthetic_multi.h5 --objects 2:4 --episodes 300 --seed 1
-seed_everything: 0
 trainer:
   max_steps: 3000  # the binding keeps improving on near-ties (pick points between two objects)
-  check_val_every_n_epoch: 10
-  gradient_clip_val: 1.0
-  enable_progress_bar: false  # ProgressLines prints a line per validation instead, readable in a log
   logger:
     class_path: lightning.pytorch.loggers.CSVLogger
     init_args: {save_dir: outputs/worldmodel, name: synthetic_step21}

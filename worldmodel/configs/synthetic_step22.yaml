@@ -7,12 +7,9 @@
 # then this config's file, 300 scenes of two episodes (each window's theta comes from the other episode of its scene):
 #   daft-worldmodel synthetic --theta --interactions --out datasets/synthetic_inter_scenes.h5 --objects 2:4 --episodes 600 \
 #       --seed 1 --episodes-per-scene 2
-seed_everything: 0
 trainer:
   max_steps: 3000
   check_val_every_n_epoch: 5
-  gradient_clip_val: 1.0
-  enable_progress_bar: false  # ProgressLines prints a line per validation instead, readable in a log
   logger:
     class_path: lightning.pytorch.loggers.CSVLogger
     init_args: {save_dir: outputs/worldmodel, name: synthetic_step22}
