@@ -206,6 +206,7 @@ def fit_steps(model, steps: int, batch: dict[str, torch.Tensor], callbacks=()) -
     return trainer
 
 
+@pytest.mark.filterwarnings("ignore:train data has no ground-truth masks")  # image-only batches on purpose
 def test_gradient_clipping_and_warmup_in_training():
     batch = {"image": torch.rand(8, 3, 12, 16)}
     probe = GradientProbe()
@@ -246,6 +247,7 @@ def test_negative_classifier_joint_start_is_a_clear_error():
         tiny(classifier_joint_start=-1)
 
 
+@pytest.mark.filterwarnings("ignore:train data has no ground-truth masks")  # image-only batches on purpose
 def test_nan_loss_is_a_clear_error():
     model = tiny()
     with torch.no_grad():
