@@ -39,8 +39,8 @@ def chosen_episodes(episodes: slice, num_episodes: int, path: object = "the file
     """The episode indices ``episodes`` selects among ``num_episodes``; a one-line ValueError when it asks for an
     episode the file does not have."""
     stop = num_episodes if episodes.stop is None else episodes.stop
-    if episodes.start >= stop or stop > num_episodes:
-        raise RangeError(f"episodes {episodes.start}:{stop} select no episode of the {num_episodes} in {path}"
-                         if episodes.start >= min(stop, num_episodes) else
-                         f"episodes {episodes.start}:{stop} ask for episodes past the {num_episodes} in {path}")
+    if episodes.start >= min(stop, num_episodes):
+        raise RangeError(f"episodes {episodes.start}:{stop} select no episode of the {num_episodes} in {path}")
+    if stop > num_episodes:
+        raise RangeError(f"episodes {episodes.start}:{stop} ask for episodes past the {num_episodes} in {path}")
     return list(range(episodes.start, stop))
