@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import argparse
 
+from data.errors import UserError
 
-class RangeError(argparse.ArgumentTypeError, ValueError):
-    """A one-line parse error: argparse prints it as the option's error, other callers catch a ValueError."""
+
+class RangeError(argparse.ArgumentTypeError, UserError):
+    """A one-line parse error: argparse prints it as the option's error, other callers catch a UserError."""
 
 
 def parse_range(text: str) -> int | tuple[int | None, int | None]:

@@ -1,7 +1,4 @@
-"""The Rerun file recording that the training callbacks of every package share.
-
-A subclass sets ``application_id`` and logs to ``self.rec`` (None when switched off or on a non-zero rank).
-"""
+"""The Rerun file recording that the training callbacks of every package share."""
 
 from __future__ import annotations
 
@@ -10,9 +7,13 @@ import os
 import lightning.pytorch as pl
 import rerun as rr
 
+from data.output import close_stream, file_stream
+
 
 class RecordingCallback(pl.Callback):
-    """Opens a ``.rrd`` file stream at setup and closes it at teardown; ``path=None`` switches it off."""
+    """A subclass sets ``application_id`` and logs to ``self.rec`` (None when switched off or on a non-zero rank).
+
+    Opens a ``.rrd`` file stream at setup and closes it at teardown; ``path=None`` switches it off."""
 
     application_id = "daft-rl"
 
@@ -25,8 +26,7 @@ class RecordingCallback(pl.Callback):
         if self.path is None or self.rec is not None or trainer.global_rank != 0:
             return
         os.makedirs(os.path.dirname(os.path.abspath(self.path)), exist_ok=True)
-        self.rec = rr.RecordingStream(self.application_id, recording_id=f"{stage}-{os.getpid()}")
-        self.rec.save(self.path)  # before any log: a stream without a sink buffers in memory
+        self.rec = file_stream(self.application_id, self.path, recording_id=f"{stage}-{os.getpid()}")
 
     def log_metrics(self, trainer: pl.Trainer, prefixes: tuple[str, ...] = ("",)) -> None:
         """Log the trainer's scalar metrics whose names start with one of ``prefixes`` at the current step."""
@@ -38,6 +38,5 @@ class RecordingCallback(pl.Callback):
 
     def teardown(self, trainer: pl.Trainer, pl_module: pl.LightningModule, stage: str) -> None:
         if self.rec is not None:
-            self.rec.flush()
-            self.rec.disconnect()
+            close_stream(self.rec)
             self.rec = None

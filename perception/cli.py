@@ -22,12 +22,12 @@ from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 from tqdm import tqdm
 
 from data import TrajectoryDataset
-from data.datasets import DatasetError
+from data.errors import UserError, run_command
+from data.lightning_cli import CheckedCLI
 from data.ranges import chosen_episodes, episode_slice
 from perception.checkpoint import model_from_checkpoint, read_checkpoint, training_interpolation
 from perception.datamodule import IMAGE_KEYS, TrajectoryFramesDataModule
 from perception.encode import encode_file
-from perception.errors import UserError
 from perception.object_centric import ObjectCentricModule
 from perception.rerun_views import RerunCallback, show_episodes
 
@@ -81,7 +81,7 @@ class ValidationReport(Callback):
         tqdm.write(f"step {trainer.global_step}: " + ", ".join(f"{k} {metrics[k]:.3f}" for k in names))
 
 
-class PerceptionCLI(LightningCLI):
+class PerceptionCLI(CheckedCLI):
     """LightningCLI with a last checkpoint at every validation, a switchable Rerun callback, a validation line,
     ``--threads``, and bad input (files, settings) raised as :class:`UserError` before training starts."""
 
@@ -91,6 +91,7 @@ class PerceptionCLI(LightningCLI):
         return {k: v for k, v in LightningCLI.subcommands().items() if k in LIGHTNING_COMMANDS}
 
     def add_arguments_to_parser(self, parser: LightningArgumentParser) -> None:
+        super().add_arguments_to_parser(parser)
         parser.add_lightning_class_args(LatestCheckpoint, "checkpoint")
         parser.set_defaults({"checkpoint.save_last": True})
         parser.add_lightning_class_args(RerunCallback, "rerun")
@@ -220,26 +221,27 @@ def run_tool(args: Sequence[str]) -> None:
         print(f"wrote {opts.out}")
 
 
-def main(args: Sequence[str] | None = None) -> None:
+def main(args: Sequence[str] | None = None) -> int:
     """Console entry point: the help, the ``encode``/``show`` tools, else the LightningCLI subcommands."""
     argv = list(sys.argv[1:] if args is None else args)
     if not argv or argv[0] in ("-h", "--help"):
         print(HELP, end="")
-        return
+        return 0
     if argv[0] not in TOOLS + LIGHTNING_COMMANDS:
-        raise SystemExit(f"daft-perception: error: unknown subcommand {argv[0]!r}; choose one of "
-                         f"{', '.join(LIGHTNING_COMMANDS + TOOLS)} (see daft-perception --help)")
+        print(f"daft-perception: error: unknown subcommand {argv[0]!r}; choose one of "
+              f"{', '.join(LIGHTNING_COMMANDS + TOOLS)} (see daft-perception --help)", file=sys.stderr)
+        return 2
     quiet_lightning()
-    # training: only our own checked errors are one line (others keep their traceback); tools: any bad input
-    expected = (UserError, DatasetError) if argv[0] in LIGHTNING_COMMANDS else (ValueError, FileNotFoundError)
-    try:
+
+    def body() -> None:
         if argv[0] in TOOLS:
             run_tool(argv)
         else:
             cli_main(None if args is None else argv)  # None: LightningCLI reads sys.argv itself
-    except expected as err:
-        raise SystemExit(f"daft-perception {argv[0]}: error: {err}") from None
+
+    resume = "rerun with --ckpt_path last to resume from the last checkpoint" if argv[0] == "fit" else "nothing was written"
+    return run_command(f"daft-perception {argv[0]}", body, resume)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -12,7 +12,7 @@ from torch.nn import functional as F
 from torch.utils.data import DataLoader, Dataset, Subset
 
 from data.datasets import TrajectoryDataset, holdout_episodes, open_checked
-from perception.errors import UserError
+from data.errors import UserError
 
 #: File datasets perception reads; ground truth is optional for scoring.
 IMAGE_KEYS = ("images",)

@@ -20,7 +20,7 @@ from einops import rearrange
 from torch import Tensor
 from torch.nn import functional as F
 
-from perception.errors import UserError
+from data.errors import UserError
 from perception.metrics import fg_ari, match_slots, object_accuracy, slot_labels, tracking_consistency
 from perception.outputs import ObjectsOutput
 

@@ -3,14 +3,19 @@
 ``write_squares`` renders coloured squares on black (class = colour) that drift one pixel per step, with instance
 masks, following ``data/datasets/schema.py``; ``tiny_config`` / ``tiny_fit`` make and run a 6-step
 ``daft-perception fit``; ``SLOT_ATTENTION_MODEL`` and ``AIR_MODEL`` are tiny model configs for 16x16 frames;
-``toy_settings`` generates datasets of the tiny ``toy_scene`` environment.
+``toy_settings`` generates datasets of the tiny ``toy_scene`` environment; ``assert_refused`` runs a command on
+bad input and checks that it ends in one line with nothing it was given changed.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+from collections.abc import Callable, Iterable
+from pathlib import Path
 
 import numpy as np
+import pytest
 import yaml
 
 from data.datasets import SCHEMA_VERSION, GenerationSettings, write_dataset
@@ -113,3 +118,30 @@ TOY = "toy_scene:Toy-v0"
 def toy_settings(**overrides) -> GenerationSettings:
     kwargs = dict(env_id=TOY, options={"max_steps": 12}, episodes=6, steps=10, seed=3, option_choices={"num_objects": [2, 3]})
     return GenerationSettings(**{**kwargs, **overrides})
+
+
+def _digest(path: Path) -> str | None:
+    if path.is_dir():
+        return json.dumps({str(p.relative_to(path)): _digest(p) for p in sorted(path.rglob("*")) if p.is_file()})
+    return hashlib.sha256(path.read_bytes()).hexdigest() if path.exists() else None
+
+
+def assert_refused(main: Callable, argv: list[str], capfd: pytest.CaptureFixture, inputs: Iterable = (),
+                   match: str = "", code: int = 2) -> str:
+    """Run ``main(argv)`` in this process and assert the refusal of bad input: exit ``code``, exactly one line on
+    stderr (containing ``match``; it is returned), no traceback, and every path of ``inputs`` (files or folders)
+    byte-identical afterwards (an input that did not exist still does not)."""
+    inputs = [Path(p) for p in inputs]
+    before = [_digest(p) for p in inputs]
+    capfd.readouterr()
+    try:
+        result = main(argv)
+    except SystemExit as exit_:
+        result = exit_.code
+    err = capfd.readouterr().err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert result == code, f"exit {result!r}, stderr: {err}"
+    assert len(lines) == 1 and "Traceback" not in err, f"stderr is not one line: {err}"
+    assert match in lines[0], f"{match!r} not in {lines[0]!r}"
+    assert [_digest(p) for p in inputs] == before, f"an input changed: {lines[0]}"
+    return lines[0]

@@ -12,10 +12,11 @@ from typing import Any
 import h5py
 import numpy as np
 
+from data.errors import UserError
 from data.datasets.schema import EPISODE_ENDS, OPTIONAL_KEYS, ROW_KEYS, SCHEMA_VERSION
 
 
-class DatasetError(ValueError):
+class DatasetError(UserError):
     """A trajectory file that is missing, unreadable, of another schema, or inconsistent."""
 
 

@@ -1,0 +1,54 @@
+"""How every ``daft-*`` command ends on bad input: one line on stderr, exit code 2, no traceback.
+
+A :class:`UserError` (and its subclasses: bad data, bad checkpoints, mismatched settings) names the problem and
+the fix. :func:`run_command` turns it into that line; Ctrl-C becomes one line saying how to go on, and a reader
+that closed the pipe (``daft-data info F | head -n 1``) ends the command quietly. Any other exception is a bug and
+keeps its traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from collections.abc import Callable
+from typing import NoReturn
+
+EXIT_USER_ERROR = 2
+EXIT_INTERRUPTED = 130  # 128 + SIGINT, as a shell reports a command stopped by Ctrl-C
+
+
+class UserError(ValueError):
+    """Bad input the user can fix; the message names the file or value and the fix."""
+
+
+def one_line(message: object) -> str:
+    """``message`` on one line: wrapped or listed parts (as jsonargparse writes them) joined by spaces."""
+    lines = [line.strip() for line in str(message).splitlines()]
+    return " ".join(line for line in lines if line)
+
+
+def run_command(prog: str, body: Callable[[], object], interrupted: str = "nothing was finished") -> int:
+    """Run ``body`` and return the exit code: 0, or 2 after a one-line ``prog: error: ...`` for a
+    :class:`UserError`, or 130 after ``prog: interrupted; {interrupted}`` for Ctrl-C."""
+    try:
+        body()
+    except UserError as error:
+        print(f"{prog}: error: {one_line(error)}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except KeyboardInterrupt:
+        print(f"\n{prog}: interrupted; {interrupted}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        # the reader has gone; Python would complain again when it flushes stdout at exit
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+    return 0
+
+
+class Parser(argparse.ArgumentParser):
+    """``argparse`` whose errors are one line (``prog: error: ... (see prog --help)``), exit code 2."""
+
+    def error(self, message: str) -> NoReturn:
+        print(f"{self.prog}: error: {one_line(message)} (see {self.prog} --help)", file=sys.stderr)
+        raise SystemExit(EXIT_USER_ERROR)

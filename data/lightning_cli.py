@@ -1,0 +1,99 @@
+"""The LightningCLI base of ``daft-perception`` and ``daft-worldmodel``: bad input is one line, what ran is what is
+recorded, and no run ends normally after its loss ran away.
+
+- A parse error (an unknown option, a value of the wrong type) is a :class:`UserError` instead of jsonargparse's
+  usage text, so :func:`data.errors.run_command` prints it as one line.
+- ``--ckpt_path`` is read first (a missing or corrupt file is one line), and a model setting that differs from the
+  checkpoint's is refused: Lightning would otherwise replace the explicit value by the checkpoint's, or record the
+  new value while the restored optimizer keeps running at the old one.
+- Every ``fit`` carries the :class:`~data.divergence.DivergenceGuard` (``--divergence.factor``, ...).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import torch
+from jsonargparse import ArgumentError
+from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
+
+from data.divergence import DivergenceGuard
+from data.errors import UserError, one_line
+
+#: ``--ckpt_path`` values that Lightning resolves itself, to a file in the checkpoint folder
+LIGHTNING_CKPT_NAMES = ("last", "best", "hpc", "registry")
+#: Checkpoint hyper-parameters that describe how Lightning saved them, not the model.
+_BOOKKEEPING = ("_class_path", "_instantiator")
+
+
+def read_ckpt(path: str | Path, flag: str = "--ckpt_path") -> dict[str, Any]:
+    """The checkpoint at ``path`` (weights only, on the CPU), or a one-line :class:`UserError`."""
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"{flag} {path}: no such checkpoint file")
+    try:
+        checkpoint = torch.load(path, weights_only=True, map_location="cpu")
+    except Exception as error:  # torch raises many types for a truncated or foreign file
+        raise UserError(f"{flag} {path}: not a readable checkpoint (truncated or corrupt?): "
+                        f"{one_line(error)[:200]}") from None
+    if not isinstance(checkpoint, dict):
+        raise UserError(f"{flag} {path}: not a Lightning checkpoint")
+    return checkpoint
+
+
+def changed_settings(saved: dict[str, Any], given: dict[str, Any]) -> list[str]:
+    """``name: checkpoint A, given B`` for every setting in both that differs (lists and tuples alike)."""
+    def same(a: Any, b: Any) -> bool:
+        return json.dumps(a, sort_keys=True, default=str) == json.dumps(b, sort_keys=True, default=str)
+
+    return [f"{name}: checkpoint {saved[name]!r}, given {given[name]!r}" for name in sorted(set(saved) & set(given))
+            if name not in _BOOKKEEPING and not same(saved[name], given[name])]
+
+
+def _essentials(error: ArgumentError) -> str:
+    """jsonargparse's many-line message of a bad value, on one line and without the types it also tried."""
+    noise = ("Subtypes:", "Errors:", "Given value type:", "Given value:", "- Expected a <class 'NoneType'>")
+    return one_line("\n".join(line for line in str(error).splitlines() if not line.strip().startswith(noise)))
+
+
+class CheckedCLI(LightningCLI):
+    """``LightningCLI`` with one-line parse errors, checked ``--ckpt_path`` and the divergence guard."""
+
+    def __init__(self, *args: Any, parser_kwargs: dict[str, Any] | None = None, **kwargs: Any) -> None:
+        parser_kwargs = dict(parser_kwargs or {})
+        parser_kwargs["exit_on_error"] = False
+        for command in self.subcommands():
+            parser_kwargs[command] = {**parser_kwargs.get(command, {}), "exit_on_error": False}
+        try:
+            super().__init__(*args, parser_kwargs=parser_kwargs, **kwargs)
+        except ArgumentError as error:
+            raise UserError(_essentials(error)) from None
+
+    def add_arguments_to_parser(self, parser: LightningArgumentParser) -> None:
+        parser.add_lightning_class_args(DivergenceGuard, "divergence")
+
+    def checkpoint_file(self, ckpt_path: str) -> Path | None:
+        """The file ``--ckpt_path`` names, None for Lightning's names (a subclass resolves those it can find)."""
+        return None if ckpt_path in LIGHTNING_CKPT_NAMES else Path(ckpt_path)
+
+    def check_checkpoint(self, checkpoint: dict[str, Any], path: Path) -> None:
+        """Raise :class:`UserError` unless ``checkpoint`` fits the configured model (a subclass adds its checks)."""
+
+    def _parse_ckpt_path(self) -> None:
+        subcommand = self.config.get("subcommand")
+        ckpt_path = self.config[subcommand].get("ckpt_path") if subcommand else None
+        path = self.checkpoint_file(str(ckpt_path)) if ckpt_path is not None else None
+        if path is not None:
+            checkpoint = read_ckpt(path)
+            self.check_checkpoint(checkpoint, path)
+            model = self.config[subcommand].get("model")
+            init_args = model.get("init_args", model) if model is not None else None  # subclass mode or not
+            given = init_args.as_dict() if init_args is not None else {}
+            changed = changed_settings(checkpoint.get("hyper_parameters") or {}, given)
+            if changed:
+                raise UserError(f"--ckpt_path {path} was trained with other model settings ({'; '.join(changed[:3])}"
+                                f"{'; ...' if len(changed) > 3 else ''}); a resumed or scored model runs as it was "
+                                f"trained: drop the changed settings, or train a new model without --ckpt_path")
+        super()._parse_ckpt_path()
