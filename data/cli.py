@@ -15,12 +15,11 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-import gymnasium.error
-
 from data.datasets.generate import GenerationSettings, generate_dataset
-from data.datasets.store import DatasetError
 from data.datasets.summary import summarise
 from data.envs.sprites_tasks import DEFAULT_TASK
+from data.errors import Parser, UserError, run_command
+from data.output import writing
 from data.ranges import episode_slice
 
 #: Scene name -> (Gymnasium id, the scene option that caps an episode's steps).
@@ -57,7 +56,7 @@ def _settings(args: argparse.Namespace) -> GenerationSettings:
     for scene, names in SCENE_OPTIONS.items():
         given = [f"--{n.replace('_', '-')}" for n in names if scene != args.scene and getattr(args, n) is not None]
         if given:
-            raise ValueError(f"{' and '.join(given)}: {scene} options, not read by the {args.scene} scene")
+            raise UserError(f"{' and '.join(given)}: {scene} options, not read by the {args.scene} scene")
     options: dict = {step_option: args.steps, "image_size": args.image_size}
     choices: dict = {}
     if args.split is not None:
@@ -76,7 +75,7 @@ def _settings(args: argparse.Namespace) -> GenerationSettings:
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="daft-data", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = Parser(prog="daft-data", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
 
     gen = sub.add_parser("generate", help="roll out the exploration policy and write an HDF5 dataset (resumable)")
@@ -102,6 +101,7 @@ def _parser() -> argparse.ArgumentParser:
     show.add_argument("file", type=Path)
     show.add_argument("--episodes", type=episode_slice, default=slice(0, 3), help="START:STOP (default 0:3)")
     show.add_argument("--out", type=Path, required=True, help="the .rrd file to write")
+    show.add_argument("--overwrite", action="store_true", help="replace an existing --out")
 
     demo = sub.add_parser("demo", help="generate a small sprite dataset and a Rerun recording of it")
     demo.add_argument("--out-dir", type=Path, default=Path("outputs/demo"))
@@ -109,34 +109,34 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _show(file: Path, episodes: slice, out: Path) -> None:
+def _show(file: Path, episodes: slice, out: Path, overwrite: bool) -> None:
     from data.datasets.rerun_view import log_dataset
 
-    log_dataset(file, episodes, out)
+    with writing(out, inputs=[file], overwrite=overwrite) as tmp:
+        log_dataset(file, episodes, tmp)
     print(f"wrote {out}; open it with: rerun {out}")
+
+
+def _run(args: argparse.Namespace) -> None:
+    if args.command == "generate":
+        path = generate_dataset(_settings(args), args.out, workers=args.workers, overwrite=args.overwrite)
+        print(summarise(path))
+    elif args.command == "info":
+        print(summarise(args.file))
+    elif args.command == "show":
+        _show(args.file, args.episodes, args.out, args.overwrite)
+    elif args.command == "demo":
+        h5 = args.out_dir / "sprites_demo.h5"
+        settings = GenerationSettings("daft/Sprites-v0", {"task": "object_interaction", "max_steps": 50}, args.episodes, 50, 0)
+        generate_dataset(settings, h5, overwrite=True)  # the demo's own folder: a rerun replaces its files
+        print(summarise(h5))
+        _show(h5, slice(0, 3), args.out_dir / "sprites_demo.rrd", overwrite=True)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    try:
-        if args.command == "generate":
-            path = generate_dataset(_settings(args), args.out, workers=args.workers, overwrite=args.overwrite)
-            print(summarise(path))
-        elif args.command == "info":
-            print(summarise(args.file))
-        elif args.command == "show":
-            _show(args.file, args.episodes, args.out)
-        elif args.command == "demo":
-            args.out_dir.mkdir(parents=True, exist_ok=True)
-            h5 = args.out_dir / "sprites_demo.h5"
-            settings = GenerationSettings("daft/Sprites-v0", {"task": "object_interaction", "max_steps": 50}, args.episodes, 50, 0)
-            generate_dataset(settings, h5, overwrite=True)
-            print(summarise(h5))
-            _show(h5, slice(0, 3), args.out_dir / "sprites_demo.rrd")
-    except (DatasetError, ValueError, FileNotFoundError, gymnasium.error.Error) as err:
-        print(f"daft-data: error: {err}", file=sys.stderr)
-        return 2
-    return 0
+    resume = "rerun the same command to resume from the finished episodes" if args.command in ("generate", "demo") else "nothing was written"
+    return run_command("daft-data", lambda: _run(args), resume)
 
 
 if __name__ == "__main__":

@@ -33,6 +33,7 @@ def run_command(prog: str, body: Callable[[], object], interrupted: str = "nothi
     :class:`UserError`, or 130 after ``prog: interrupted; {interrupted}`` for Ctrl-C."""
     try:
         body()
+        sys.stdout.flush()  # here, not at exit: a reader that has gone is then still ours to handle
     except UserError as error:
         print(f"{prog}: error: {one_line(error)}", file=sys.stderr)
         return EXIT_USER_ERROR

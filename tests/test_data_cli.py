@@ -1,4 +1,4 @@
-"""``daft-data info`` and ``show`` on a toy dataset, and one-line errors for bad input."""
+"""``daft-data info`` and ``show`` on a toy dataset (bad input: tests/test_refusals_data.py)."""
 
 from __future__ import annotations
 
@@ -66,24 +66,3 @@ def test_only_changing_attributes_get_plots():
     valid = np.ones((4, 2), bool)
     valid[3, 1] = False
     assert varying_attributes({"objects": objects, "valid": valid}, ["x", "y", "mass"]) == ["x"]
-
-
-@pytest.mark.parametrize(
-    "argv, message",
-    [
-        (["info", "nowhere.h5"], "no such dataset file"),
-        (["show", "{toy}", "--episodes", "7:9", "--out", "x.rrd"], "select no episode"),
-    ],
-)
-def test_errors_are_one_line(toy_file, tmp_path, capsys, argv, message):
-    argv = [a.replace("{toy}", str(toy_file)).replace("x.rrd", str(tmp_path / "x.rrd")) for a in argv]
-    assert main(argv) == 2
-    err = capsys.readouterr().err.strip()
-    assert err.startswith("daft-data: error:") and message in err and "\n" not in err
-    assert not (tmp_path / "x.rrd").exists()
-
-
-def test_bad_episode_range_is_rejected_by_the_parser(toy_file, capsys):
-    with pytest.raises(SystemExit):
-        main(["show", str(toy_file), "--episodes", "a:b", "--out", "x.rrd"])
-    assert "expected a number or a range like 0:2" in capsys.readouterr().err

@@ -149,7 +149,8 @@ def test_a_symbolic_dataset_needs_no_images(tmp_path):
     assert windows[0]["objects"].shape == (4, 2, 3) and windows[0]["actions"].shape == (3,)
     with pytest.raises(DatasetError, match=r"no datasets \['images'\]"):
         TrajectoryDataset(path, keys=("images",))
-    recording = log_dataset(path, slice(0, 1), tmp_path / "symbolic.rrd")  # nodes placed from x, y alone
+    recording = tmp_path / "symbolic.rrd"
+    log_dataset(path, slice(0, 1), recording)  # nodes placed from x, y alone
     entities = {str(chunk.entity_path) for chunk in RrdReader(str(recording)).stream()}
     assert "/episode_0/scene/objects" in entities and "/episode_0/scene/frame" not in entities
     assert not any(e.startswith("/episode_0/attributes") for e in entities)  # every attribute is constant here

@@ -11,6 +11,7 @@ import torch
 import data.datasets.generate as generate_module
 from data.datasets import DatasetError, TrajectoryDataset, generate_dataset, read_attrs
 from data.datasets.episode import collect_episode, episode_seeds
+from data.errors import UserError
 
 from helpers import TOY, toy_settings
 
@@ -156,7 +157,7 @@ def test_bad_files_get_clear_errors(toy_file, tmp_path):
 
 
 def test_bad_settings():
-    with pytest.raises(ValueError, match="episodes and steps"):
+    with pytest.raises(UserError, match="--episodes and --steps must be at least 1"):
         toy_settings(episodes=0)
 
 

@@ -4,7 +4,9 @@ Every finished episode is written to its own ``.npz`` file in ``OUT.parts/`` (wr
 renamed, so a kill never leaves a half-written episode behind). When all episodes exist they are merged, in
 episode order, into ``OUT`` (again through a temporary file and a rename), and the parts are removed. A rerun of
 the same command after a kill skips the episodes already on disk; since each episode's randomness comes from
-``(seed, episode index)`` alone, the result equals an uninterrupted run with any number of workers.
+``(seed, episode index)`` alone, the result equals an uninterrupted run with any number of workers. A run holds
+the output's lock (:class:`data.output.OutputLock`) from its first check to the merge, so a second run on the same
+``OUT`` (and its ``OUT.parts``) is refused instead of mixing its episodes in.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import json
 import multiprocessing as mp
 import os
 import shutil
+import signal
 import zipfile
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
@@ -27,6 +30,8 @@ import data  # noqa: F401  (registers the scene ids in spawned workers)
 from data.datasets.episode import collect_episode, episode_seeds
 from data.datasets.schema import SCHEMA_VERSION
 from data.datasets.store import DatasetError, read_attrs, write_dataset
+from data.errors import UserError
+from data.output import OutputError, OutputLock
 
 
 @dataclass(frozen=True)
@@ -43,7 +48,7 @@ class GenerationSettings:
 
     def __post_init__(self) -> None:
         if self.episodes < 1 or self.steps < 1:
-            raise ValueError(f"episodes and steps must be >= 1, got {self.episodes} and {self.steps}")
+            raise UserError(f"--episodes and --steps must be at least 1, got {self.episodes} and {self.steps}")
         json.dumps(asdict(self))  # options must survive a round trip through the file's attributes
 
     def options_of(self, episode: int) -> dict[str, Any]:
@@ -144,27 +149,42 @@ def _check_resumable(out: Path, parts: Path, settings: GenerationSettings, overw
     return False
 
 
+def _ignore_interrupts() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle; a worker would print a traceback
+
+
 def generate_dataset(settings: GenerationSettings, out: str | os.PathLike, workers: int = 1, overwrite: bool = False, progress: bool = True) -> Path:
     """Generate (or finish generating) the dataset ``out`` described by ``settings``; return its path."""
     out = Path(out)
+    if out.is_dir():
+        raise OutputError(f"--out {out} is a folder; give the .h5 file to write")
+    try:  # bad options fail here, before any write
+        largest = _scene(settings.env_id, settings.largest_options()).unwrapped
+    except (ValueError, gym.error.Error) as error:
+        raise UserError(f"{settings.env_id}: {error}") from None
+    with OutputLock(out):
+        return _generate(settings, out, largest, workers, overwrite, progress)
+
+
+def _generate(settings: GenerationSettings, out: Path, largest: gym.Env, workers: int, overwrite: bool, progress: bool) -> Path:
     parts = out.with_name(out.name + ".parts")
-    largest = _scene(settings.env_id, settings.largest_options()).unwrapped  # bad options fail here, before any write
     if _check_resumable(out, parts, settings, overwrite):
         print(f"{out} is already complete")
         return out
     max_objects = largest.max_objects
     todo = [e for e in range(settings.episodes) if not _is_finished(_part_path(parts, e))]
     jobs = [(settings, e, max_objects, str(parts)) for e in todo]
-    bar = tqdm(total=settings.episodes, initial=settings.episodes - len(todo), unit="episode", desc=out.name, disable=not progress)
-    if workers > 1 and len(jobs) > 1:
-        with mp.get_context("spawn").Pool(workers) as pool:
-            for _ in pool.imap_unordered(_write_episode, jobs):
+    # a with block: the bar is closed before an interruption's message, not printed again after it
+    with tqdm(total=settings.episodes, initial=settings.episodes - len(todo), unit="episode", desc=out.name,
+              disable=not progress) as bar:
+        if workers > 1 and len(jobs) > 1:
+            with mp.get_context("spawn").Pool(workers, initializer=_ignore_interrupts) as pool:
+                for _ in pool.imap_unordered(_write_episode, jobs):
+                    bar.update()
+        else:
+            for job in jobs:
+                _write_episode(job)
                 bar.update()
-    else:
-        for job in jobs:
-            _write_episode(job)
-            bar.update()
-    bar.close()
     attrs = {
         "schema_version": SCHEMA_VERSION,
         "env_id": settings.env_id,

@@ -18,6 +18,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from data.datasets.schema import EPISODE_ENDS
+from data.output import close_stream, file_stream
 from data.datasets.store import DatasetError, open_checked
 from data.ranges import chosen_episodes
 
@@ -65,9 +66,9 @@ def _blueprint(episodes: list[tuple[str, list[str]]], has_goal: bool) -> rrb.Blu
     return rrb.Blueprint(rrb.Tabs(*tabs), collapse_panels=True)
 
 
-def log_dataset(path: str | os.PathLike, episodes: slice, out: str | os.PathLike) -> Path:
-    """Write the episodes ``episodes`` of the file at ``path`` to the Rerun recording ``out`` on a ``step`` timeline."""
-    out = Path(out)
+def log_dataset(path: str | os.PathLike, episodes: slice, out: str | os.PathLike) -> None:
+    """Write the episodes ``episodes`` of the file at ``path`` to the Rerun recording ``out`` on a ``step`` timeline
+    (the caller chooses ``out``: through :func:`data.output.writing` in the command)."""
     with open_checked(path) as f:
         rows = _episode_rows(f[EPISODE_ENDS][()], episodes)
         attribute_names = json.loads(f.attrs["attribute_names"])
@@ -75,14 +76,12 @@ def log_dataset(path: str | os.PathLike, episodes: slice, out: str | os.PathLike
         colour_names = json.loads(f.attrs.get("colour_names", "[]"))
         loaded = [(f"episode_{e}", {k: f[k][start:stop] for k in f if k != EPISODE_ENDS}) for e, start, stop in rows]
         has_goal = "goal_images" in f
-    rec = rr.RecordingStream("daft-rl")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    rec.save(out, default_blueprint=_blueprint([(base, varying_attributes(ep, attribute_names)) for base, ep in loaded], has_goal))
+    rec = file_stream("daft-rl", out, default_blueprint=_blueprint(
+        [(base, varying_attributes(ep, attribute_names)) for base, ep in loaded], has_goal))
     for base, ep in loaded:
         labels = _object_labels(ep, attribute_names, class_names, colour_names)
         _log_episode(rec, base, ep, attribute_names, labels)
-    rec.flush()
-    return out
+    close_stream(rec)
 
 
 def _object_labels(ep: dict[str, np.ndarray], attribute_names: list[str], class_names: list[str], colour_names: list[str]) -> dict[int, str]:
