@@ -28,7 +28,7 @@ demo-models: $(STAMP)
 		--multi $(WM)/stacking_multi10.h5 --test $(WM)/stacking_test20.h5 --attributes x y z colour \
 		--hidden mass --context 10 --horizon 10 --seeds 0 --out outputs/wm_control --threads 1 --resume --overwrite \
 		--no-residual --no-self-edges --effect-masks hard --models "GNN baseline" "MLP baseline"
-	$(BIN)/python -m control.export outputs/wm_control/seed0/step22/last.ckpt control/checkpoints/stacking_daft.ckpt
+	$(BIN)/python -m control.export outputs/wm_control/seed0/step22/last.ckpt control/checkpoints/stacking_daft.ckpt --overwrite
 
 test: $(STAMP)
 	$(BIN)/ruff check .

@@ -17,11 +17,13 @@ import argparse
 import datetime
 import importlib
 import json
-import os
 import sys
 import time
 from pathlib import Path
 from typing import Any
+
+from data.errors import Parser, UserError, run_command
+from data.output import writing
 
 #: group -> name -> (module, one-line description).
 BENCHMARKS: dict[str, dict[str, tuple[str, str]]] = {
@@ -50,12 +52,12 @@ BENCHMARKS: dict[str, dict[str, tuple[str, str]]] = {
 }
 
 
-class BenchmarkError(Exception):
-    """A problem the user can fix; printed as one line."""
+class BenchmarkError(UserError):
+    """A results file or folder the user can fix; printed as one line."""
 
 
 def _top_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="daft-bench", description=__doc__.splitlines()[0], formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="\n".join(f"  {f'daft-bench {g} {n}':34s} {d}" for g, names in BENCHMARKS.items() for n, (_, d) in names.items())
         + f"\n  {'daft-bench table RESULTS.json ...':34s} the table of earlier runs")
@@ -69,7 +71,7 @@ def _top_parser() -> argparse.ArgumentParser:
 
 
 def _bench_parser(group: str, name: str, module) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog=f"daft-bench {group} {name}", description=module.__doc__,
+    parser = Parser(prog=f"daft-bench {group} {name}", description=module.__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     shared = parser.add_argument_group("shared by every benchmark")
     shared.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
@@ -93,14 +95,6 @@ def markdown_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def write_results(path: Path, record: dict[str, Any]) -> None:
-    """Atomic: a kill never leaves a half-written results file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(record, indent=1, default=str))
-    os.replace(tmp, path)
-
-
 def _table(paths: list[str]) -> None:
     if not paths or paths[0] in ("-h", "--help"):
         print("usage: daft-bench table RESULTS.json [RESULTS.json ...]\n\nPrints each file's rows as a markdown table.")
@@ -121,20 +115,24 @@ def run_benchmark(group: str, name: str, argv: list[str]) -> dict[str, Any]:
         args, args.overrides = parser.parse_known_args(argv)
     else:
         args = parser.parse_args(argv)
+    if args.threads < 1:
+        raise BenchmarkError(f"--threads must be at least 1, got {args.threads}")
+    if args.out.is_file():
+        raise BenchmarkError(f"--out {args.out} is a file; give the folder for results.json")
     out = args.out / "results.json"
-    if out.exists() and not args.overwrite:
-        raise BenchmarkError(f"{out} exists; pass --overwrite to replace it or --out DIR for a new folder")
     import torch
 
-    torch.set_num_threads(args.threads)
-    start = time.perf_counter()
-    rows = module.run(args)
-    record = {"benchmark": f"{group} {name}", "argv": argv,
-              "settings": {k: v for k, v in vars(args).items() if k != "overwrite"}, "rows": rows,
-              "seconds": round(time.perf_counter() - start, 1),
-              "finished": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-              "torch": torch.__version__, "threads": args.threads}
-    write_results(out, record)
+    # held for the whole run: the folder is this run's (a second one is refused), results.json appears at the end
+    with writing(out, overwrite=args.overwrite) as tmp:
+        torch.set_num_threads(args.threads)
+        start = time.perf_counter()
+        rows = module.run(args)
+        record = {"benchmark": f"{group} {name}", "argv": argv,
+                  "settings": {k: v for k, v in vars(args).items() if k != "overwrite"}, "rows": rows,
+                  "seconds": round(time.perf_counter() - start, 1),
+                  "finished": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+                  "torch": torch.__version__, "threads": args.threads}
+        tmp.write_text(json.dumps(record, indent=1, default=str))
     if rows:
         print("\n" + markdown_table(rows))
     print(f"wrote {out}")
@@ -143,19 +141,15 @@ def run_benchmark(group: str, name: str, argv: list[str]) -> dict[str, Any]:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    try:
+
+    def body() -> None:
         if argv[:1] == ["table"]:
             _table(argv[1:])
         else:
             top = _top_parser().parse_args(argv[:2])  # GROUP NAME; the benchmark's own parser takes the rest
             run_benchmark(top.group, top.name, argv[2:])
-    except BenchmarkError as error:
-        print(f"daft-bench: error: {error}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("daft-bench: interrupted; nothing was written", file=sys.stderr)
-        return 130
-    return 0
+
+    return run_command("daft-bench", body)
 
 
 if __name__ == "__main__":

@@ -16,7 +16,7 @@ more models, blocks, seeds or episodes and the same planner settings reuses the 
 from __future__ import annotations
 
 import argparse
-import fcntl
+import contextlib
 import hashlib
 import json
 import shutil
@@ -30,6 +30,8 @@ from tqdm import tqdm
 from control.evaluate import NAMED_MODELS, RUN_LIST, BenchmarkSettings, pending_jobs, run_jobs, write_json
 from control.models import WorldModelPlanner
 from control.results import plot, success_table, summarise, table
+from data.errors import Parser, UserError, run_command
+from data.output import OutputLock, refuse_inputs, writing
 from perception.checkpoint import read_checkpoint
 
 SHIPPED = Path(__file__).parent / "checkpoints"
@@ -56,12 +58,8 @@ DEFAULTS = {"model": None, "blocks": [2, 4, 6, 8], "episodes": 20, "seed": [0], 
 MAX_BLOCKS = 8
 
 
-class UserError(ValueError):
-    """A problem with what the user asked for: one line on stderr, exit code 2."""
-
-
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="daft-control", description=__doc__,
+    parser = Parser(prog="daft-control", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
     st = sub.add_parser("stacking", help="success rate of planners and policies against the number of blocks",
@@ -125,7 +123,10 @@ def _check_model(name: str, blocks: list[int]) -> None:
     if isinstance(checkpoint, dict) and "model_class" in checkpoint:
         raise UserError(f"{name} is a daft-perception checkpoint: pass it as --perception with --mode pixel, and a "
                         f"world model as --model")
-    limit = WorldModelPlanner.load(path).max_objects
+    try:
+        limit = WorldModelPlanner.load(path).max_objects
+    except ValueError as error:  # a model the planner cannot read positions from, or another package's file
+        raise UserError(f"{name}: {error}") from None
     if limit is not None and max(blocks) > limit:
         raise UserError(f"{name} takes at most {limit} objects (an MLP baseline's fixed slots): run it with --blocks "
                         f"up to {limit}")
@@ -153,7 +154,8 @@ def _check_pixel_inputs(args: argparse.Namespace) -> list[Path]:
     return given
 
 
-def settings_from(args: argparse.Namespace) -> BenchmarkSettings:
+def settings_from(args: argparse.Namespace) -> tuple[BenchmarkSettings, list[Path]]:
+    """The run's settings, checked, and its input files."""
     preset = PRESETS.get(args.preset, {})
     value = {k: getattr(args, k) if getattr(args, k) is not None else preset.get(k, DEFAULTS[k]) for k in DEFAULTS}
     if not value["model"]:
@@ -184,23 +186,30 @@ def settings_from(args: argparse.Namespace) -> BenchmarkSettings:
         raise UserError(str(error)) from None
     if args.horizon < 1:
         raise UserError(f"--horizon must be >= 1, got {args.horizon}")
-    outputs = [args.out / "results.json", args.out / "success_vs_blocks.png"] + ([args.rerun] if args.rerun else [])
-    for path in outputs:
-        if any(path.resolve() == p.resolve() for p in inputs):
-            raise UserError(f"{path} is one of the command's inputs; choose another --out or --rerun")
-    if args.rerun is not None and args.rerun.exists() and not args.overwrite:
-        raise UserError(f"{args.rerun} exists; choose another --rerun, or --overwrite to replace it")
-    return settings
+    if args.out.is_file():
+        raise UserError(f"--out {args.out} is a file; give the folder of the run")
+    for path in (args.out / "results.json", args.out / "success_vs_blocks.png"):
+        refuse_inputs(path, inputs)
+    if args.rerun is not None:
+        refuse_inputs(args.rerun, inputs, "--rerun")
+    return settings, inputs
 
 
-def _claim_out(out: Path, settings: BenchmarkSettings, overwrite: bool):
-    """Lock ``out`` for this run and check (or record) its settings; returns the open lock file."""
-    out.mkdir(parents=True, exist_ok=True)
-    lock = open(out / ".lock", "w")  # noqa: SIM115  (held open, and so locked, until the run ends)
+def _claim_out(out: Path, settings: BenchmarkSettings, overwrite: bool) -> OutputLock:
+    """Lock ``out`` for this run and check (or record) its settings; returns the held lock."""
+    lock = OutputLock(out)
+    lock.acquire()
     try:
-        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        raise UserError(f"another daft-control run is writing to {out}; wait for it or choose another --out") from None
+        _check_recorded(out, settings, overwrite)
+    except BaseException:
+        lock.release()
+        raise
+    return lock
+
+
+def _check_recorded(out: Path, settings: BenchmarkSettings, overwrite: bool) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / ".lock").unlink(missing_ok=True)  # the lock of older versions of this command
     recorded = out / "settings.json"
     if recorded.is_file():
         try:
@@ -215,7 +224,6 @@ def _claim_out(out: Path, settings: BenchmarkSettings, overwrite: bool):
             shutil.rmtree(out / "episodes", ignore_errors=True)
             (out / "readout.npz").unlink(missing_ok=True)
     write_json(recorded, settings.to_json())
-    return lock
 
 
 def _readout(settings: BenchmarkSettings, out: Path) -> Path | None:
@@ -233,9 +241,11 @@ def _readout(settings: BenchmarkSettings, out: Path) -> Path | None:
 
 
 def stacking(args: argparse.Namespace) -> None:
-    settings = settings_from(args)
-    lock = _claim_out(args.out, settings, args.overwrite)
-    try:
+    settings, inputs = settings_from(args)
+    with contextlib.ExitStack() as stack:
+        if args.rerun is not None:  # first: a refused recording leaves --out as it was
+            rerun_tmp = stack.enter_context(writing(args.rerun, inputs, args.overwrite, flag="--rerun"))
+        stack.callback(_claim_out(args.out, settings, args.overwrite).release)
         records, jobs = pending_jobs(settings, args.out)
         readout = _readout(settings, args.out)
         recorder = None
@@ -243,16 +253,16 @@ def stacking(args: argparse.Namespace) -> None:
             from control.recording import EpisodeRecorder
 
             records, jobs = [], pending_jobs(settings, args.out, include_done=True)[1]
-            recorder = EpisodeRecorder(args.rerun, [job[:4] for job in jobs])
+            recorder = EpisodeRecorder(rerun_tmp, [job[:4] for job in jobs])
         threads = args.threads or max(1, torch.get_num_threads() // args.workers)
-        bar = tqdm(total=len(records) + len(jobs), initial=len(records), unit="episode", desc="stacking",
-                   dynamic_ncols=True)
-        for record in run_jobs(settings, jobs, args.out, args.workers, threads, recorder, readout):
-            records.append(record)
-            mine = [r["success"] for r in records if (r["model"], r["blocks"]) == (record["model"], record["blocks"])]
-            bar.set_postfix_str(f"{record['model'][-24:]} {record['blocks']} blocks: success {sum(mine)}/{len(mine)}")
-            bar.update()
-        bar.close()
+        with tqdm(total=len(records) + len(jobs), initial=len(records), unit="episode", desc="stacking",
+                  dynamic_ncols=True) as bar:
+            for record in run_jobs(settings, jobs, args.out, args.workers, threads, recorder, readout):
+                records.append(record)
+                mine = [r["success"] for r in records
+                        if (r["model"], r["blocks"]) == (record["model"], record["blocks"])]
+                bar.set_postfix_str(f"{record['model'][-24:]} {record['blocks']} blocks: success {sum(mine)}/{len(mine)}")
+                bar.update()
         rows = summarise(records, settings)
         results = {"settings": settings.to_json(), "rows": rows}
         if readout is not None:
@@ -267,9 +277,9 @@ def stacking(args: argparse.Namespace) -> None:
         print(table(rows))
         print(f"wrote {args.out / 'results.json'} and {args.out / 'success_vs_blocks.png'}")
         if recorder is not None:
-            print(f"wrote {recorder.close()}; open it with: rerun {args.rerun}")
-    finally:
-        lock.close()
+            recorder.close()
+    if args.rerun is not None:  # renamed onto its name as the block closed
+        print(f"wrote {args.rerun}; open it with: rerun {args.rerun}")
 
 
 def print_table(paths: list[Path], by_blocks: bool = False, names: Sequence[str] = ()) -> None:
@@ -291,21 +301,10 @@ def print_table(paths: list[Path], by_blocks: bool = False, names: Sequence[str]
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    try:
-        if args.command == "table":
-            print_table(args.results, args.by_blocks, args.name)
-        else:
-            stacking(args)
-    except (UserError, ValueError) as error:
-        print(f"daft-control: error: {error}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("daft-control: interrupted; run the same command again to continue from the finished episodes",
-              file=sys.stderr)
-        return 130
-    except BrokenPipeError:
-        return 0
-    return 0
+    if args.command == "table":
+        return run_command("daft-control", lambda: print_table(args.results, args.by_blocks, args.name))
+    return run_command("daft-control", lambda: stacking(args),
+                       "run the same command again to continue from the finished episodes")
 
 
 if __name__ == "__main__":

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
-import os
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -29,6 +28,8 @@ from control.cem import CEMConfig
 from control.models import NoChangeModel, SimulatorModel, WorldModelPlanner
 from control.observers import SymbolicObserver
 from data.envs.stacking_goals import goal_errors
+from data.errors import ignore_interrupts
+from data.output import writing
 
 REFERENCE_MODELS = ("random", "scripted")  # policies that read the simulator, no planning model
 RUN_LIST = ("models", "blocks", "episodes", "seeds", "fingerprints")
@@ -184,11 +185,9 @@ def _step_record(decision: Decision, info: dict[str, Any], landing: np.ndarray |
 
 
 def write_json(path: Path, payload: dict[str, Any]) -> None:
-    """Write through a temporary name and a rename, so a kill never leaves half a file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(payload, indent=1, sort_keys=True))
-    os.replace(tmp, path)
+    """Write a file of the run's own folder (locked by the command) through a temporary name and a rename."""
+    with writing(path, overwrite=True) as tmp:
+        tmp.write_text(json.dumps(payload, indent=1, sort_keys=True))
 
 
 # --- parallel, resumable runs ---------------------------------------------------------------------------------
@@ -198,6 +197,7 @@ _WORKER: Runner | None = None
 
 def _init_worker(settings: BenchmarkSettings, threads: int, readout: Path | None) -> None:
     global _WORKER
+    ignore_interrupts()
     torch.set_num_threads(threads)
     _WORKER = Runner(settings, readout=readout)
 

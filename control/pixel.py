@@ -27,6 +27,7 @@ from control.models import POSITION_NAMES
 from control.observers import Observation
 from data.envs.stacking import ATTRIBUTE_NAMES
 from data.envs.stacking_goals import goal_errors
+from data.output import writing
 from perception.checkpoint import model_from_checkpoint, read_checkpoint, training_interpolation
 from perception.datamodule import resize_frames
 from perception.encode import encode_episode, episode_frames
@@ -86,10 +87,9 @@ class SlotReadout:
         return [self.names.index(n) for n in names]
 
     def save(self, path: Path) -> Path:
-        tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
-        np.savez(tmp, names=np.array(self.names), weights=self.weights, position_error=self.position_error,
-                 frames=self.frames)
-        os.replace(tmp, path)
+        with writing(path, overwrite=True) as tmp:  # a file of the run's own folder
+            np.savez(tmp, names=np.array(self.names), weights=self.weights, position_error=self.position_error,
+                     frames=self.frames)
         return path
 
     @classmethod

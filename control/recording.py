@@ -10,7 +10,6 @@ the predicted against the real goal distance after each step.
 from __future__ import annotations
 
 import os
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -21,21 +20,17 @@ from control.agents import Decision
 from control.evaluate import model_key
 from control.observers import Observation
 from data.datasets.rerun_view import SEGMENTATION_PALETTE
+from data.output import close_stream, file_stream
 
 _SCALE = 4.0  # table units -> block widths in the top view, so one grid cell is one block
 _FLIP = np.array([_SCALE, -_SCALE])  # the 2D view's y axis points down; the table's y points away from the camera
 
 
 class EpisodeRecorder:
-    """Writes every logged step to one ``.rrd`` file; ``close`` finishes it under its final name."""
+    """Writes every logged step to one ``.rrd`` file (the command's temporary name of it); ``close`` finishes it."""
 
     def __init__(self, path: str | os.PathLike, entries: list[tuple[str, int, int, int]]) -> None:
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
-        self.rec = rr.RecordingStream("daft-rl-control")
-        bases = [self.base(*entry) for entry in entries]
-        self.rec.save(self._tmp, default_blueprint=_blueprint(bases))
+        self.rec = file_stream("daft-rl-control", path, default_blueprint=_blueprint([self.base(*e) for e in entries]))
         self._started: set[str] = set()
 
     @staticmethod
@@ -103,11 +98,8 @@ class EpisodeRecorder:
     def _top(xy: np.ndarray) -> np.ndarray:
         return np.asarray(xy, dtype=np.float64)[..., :2] * _FLIP
 
-    def close(self) -> Path:
-        self.rec.flush()
-        self.rec.disconnect()
-        os.replace(self._tmp, self.path)
-        return self.path
+    def close(self) -> None:
+        close_stream(self.rec)
 
 
 def _blueprint(bases: list[str]) -> rrb.Blueprint:

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from control.evaluate import REFERENCE_MODELS, BenchmarkSettings
+from data.output import writing
 
 WILSON_Z = 1.959964  # 95% two-sided
 
@@ -115,8 +116,6 @@ def plot(rows: list[dict[str, Any]], path: Path, title: str) -> None:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="best")
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp)
+    with writing(path, overwrite=True) as tmp:  # a file of the run's own folder
+        fig.savefig(tmp)
     plt.close(fig)
-    tmp.replace(path)

@@ -6,6 +6,9 @@ import json
 import pytest
 
 from benchmarks.cli import BENCHMARKS, main, markdown_table
+from data.output import OutputLock
+
+from helpers import assert_refused
 
 
 @pytest.mark.parametrize("module", sorted({module for names in BENCHMARKS.values() for module, _ in names.values()}))
@@ -37,10 +40,24 @@ def test_table_of_a_wrong_file_is_one_line(tmp_path, capsys):
     assert len(err.splitlines()) == 1 and "not a daft-bench results file" in err
 
 
-def test_unknown_benchmark_is_an_argparse_error(capsys):
-    with pytest.raises(SystemExit) as stop:
-        main(["speed", "nothing"])
-    assert stop.value.code == 2 and "invalid choice" in capsys.readouterr().err
+ARGV = ["speed", "stacking", "--blocks", "2", "--steps", "2", "--frames", "2"]
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["speed", "nothing"], "invalid choice: 'nothing'"),
+    ([*ARGV, "--threads", "0"], "--threads must be at least 1"),
+    ([*ARGV, "--out", "{file}"], "is a file; give the folder for results.json"),
+    ([*ARGV, "--stepz", "2"], "unrecognized arguments: --stepz"),
+])
+def test_bad_input_is_one_line(argv, match, tmp_path, capfd):
+    file = tmp_path / "results.json"
+    file.write_text("{}")
+    assert_refused(main, [a.format(file=file) for a in argv], capfd, inputs=[file], match=match)
+
+
+def test_a_folder_in_use_is_refused(tmp_path, capfd):
+    with OutputLock(tmp_path / "results.json"):
+        assert_refused(main, [*ARGV, "--out", str(tmp_path)], capfd, match="is being written by another run")
 
 
 def test_markdown_table_fills_missing_cells():

@@ -15,10 +15,14 @@ from control import CEM, CEMConfig, MPCAgent, ObjectPickPlace, SimulatorModel, S
 from control.actions import BoxPickPlace
 from control.cli import DEMO_MODEL, main
 from control.evaluate import episode_seed
+from control.export import main as export_main
 from control.models import WorldModelPlanner
+from data.output import OutputLock
 from worldmodel.checkpoint import CORE_CLASS_KEY, CORE_KEY
 from worldmodel.nn.baselines import MLPWorldModel
 from worldmodel.nn.model import FactoredWorldModel
+
+from helpers import assert_refused
 
 TIMING = ("seconds_per_action",)
 
@@ -167,6 +171,7 @@ def run(args, capsys):
 
 
 QUICK = ["--blocks", 2, "--episodes", 2, "--samples", 16, "--iterations", 2]
+QUICK_TEXT = [str(a) for a in QUICK]
 
 
 def test_same_seed_same_results_and_a_resumed_run_equals_an_uninterrupted_one(tmp_path, capsys):
@@ -213,37 +218,64 @@ def test_a_recording_holds_the_views_of_every_step(tmp_path, capsys):
         assert f"{base}/{view}" in paths, sorted(paths)
 
 
-def bad_inputs(tmp_path: Path) -> dict[str, list]:
-    corrupt = tmp_path / "corrupt.ckpt"
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory) -> dict[str, Path]:
+    root = tmp_path_factory.mktemp("control_inputs")
+    corrupt = root / "corrupt.ckpt"
     corrupt.write_bytes(b"PK\x03\x04 not a checkpoint")
-    perception = tmp_path / "perception.ckpt"
+    perception = root / "perception.ckpt"
     torch.save({"model_class": "perception.slot_attention.autoencoder.SlotAttentionAutoEncoder", "state_dict": {}}, perception)
-    no_xyz = untrained_checkpoint(tmp_path / "no_xyz.ckpt", ("colour", "mass"))
-    return {
-        "no blocks": ["--model", "random", "--blocks", 0],
-        "too many blocks": ["--model", "random", "--blocks", 9],
-        "unknown model": ["--model", "randum"],
-        "missing checkpoint": ["--model", tmp_path / "missing.ckpt"],
-        "corrupt checkpoint": ["--model", corrupt],
-        "perception checkpoint as model": ["--model", perception],
-        "model without x, y, z": ["--model", no_xyz],
-        "no episodes": ["--model", "random", "--episodes", 0],
-        "an MLP baseline with too few slots": ["--model", untrained_checkpoint(tmp_path / "mlp.ckpt", ("x", "y", "z"), 2),
-                                               "--blocks", 2, 3],
-        "pixel mode without perception": ["--model", "nochange", "--mode", "pixel"],
-        "a world model as perception": ["--model", "nochange", "--mode", "pixel", "--perception", no_xyz,
-                                        "--readout-data", corrupt],
-    }
+    existing = root / "existing.rrd"
+    existing.write_bytes(b"an earlier recording")
+    return {"corrupt": corrupt, "perception": perception, "existing": existing, "results": root / "nowhere.json",
+            "model": untrained_checkpoint(root / "wm.ckpt", ("x", "y", "z")),
+            "no_xyz": untrained_checkpoint(root / "no_xyz.ckpt", ("colour", "mass")),
+            "mlp": untrained_checkpoint(root / "mlp.ckpt", ("x", "y", "z"), 2)}
 
 
-def test_bad_inputs_get_one_line_errors_and_write_nothing(tmp_path, capsys):
-    for name, args in bad_inputs(tmp_path).items():
-        out = tmp_path / f"out_{name.replace(' ', '_')}"
-        code, printed = run([*args, "--out", out], capsys)
-        lines = printed.err.strip().splitlines()
-        assert code == 2 and len(lines) == 1 and lines[0].startswith("daft-control: error: "), (name, printed.err)
-        assert "Traceback" not in printed.err
-        assert not out.exists(), name
+REFUSED = {
+    "no blocks": (["--model", "random", "--blocks", "0"], "the stacking scene holds 1 to 8 blocks"),
+    "too many blocks": (["--model", "random", "--blocks", "9"], "the stacking scene holds 1 to 8 blocks"),
+    "unknown model": (["--model", "randum"], "unknown model 'randum'"),
+    "missing checkpoint": (["--model", "{results}.ckpt"], "no world-model checkpoint at"),
+    "corrupt checkpoint": (["--model", "{corrupt}"], "is the file complete?"),
+    "perception checkpoint as model": (["--model", "{perception}"], "is a daft-perception checkpoint"),
+    "model without x, y, z": (["--model", "{no_xyz}"], "lack x, y, z"),
+    "no episodes": (["--model", "random", "--episodes", "0"], "--episodes must be >= 1"),
+    "an MLP baseline with too few slots": (["--model", "{mlp}", "--blocks", "2", "3"], "takes at most 2 objects"),
+    "pixel mode without perception": (["--model", "nochange", "--mode", "pixel"], "--mode pixel needs --perception"),
+    "a world model as perception": (["--model", "nochange", "--mode", "pixel", "--perception", "{no_xyz}",
+                                     "--readout-data", "{corrupt}"], "--perception:"),
+    "an unknown option": (["--model", "random", "--samplez", "3"], "unrecognized arguments: --samplez"),
+    "--out onto a model": (["--model", "{model}", "--out", "{model}"], "is a file; give the folder of the run"),
+    "--rerun onto a model": (["--model", "{model}", "--rerun", "{model}"], "--rerun {model} is one of the command's inputs"),
+    "--rerun onto an existing file": (["--model", "random", "--rerun", "{existing}"], "exists; choose another --rerun, or pass --overwrite"),
+}
+
+
+@pytest.mark.parametrize("case", REFUSED)
+def test_bad_inputs_get_one_line_errors_and_write_nothing(case, inputs, tmp_path, capfd):
+    args, match = REFUSED[case]
+    args = [a.format(**inputs) for a in args]
+    out = [] if "--out" in args else ["--out", str(tmp_path / "out")]
+    assert_refused(main, ["stacking", *QUICK_TEXT, *args, *out], capfd, inputs=[*inputs.values(), tmp_path / "out"],
+                   match=match.format(**inputs))
+
+
+def test_a_run_folder_in_use_is_refused_naming_the_other_run(inputs, tmp_path, capfd):
+    with OutputLock(tmp_path / "out"):
+        assert_refused(main, ["stacking", "--model", "random", *QUICK_TEXT, "--out", str(tmp_path / "out")], capfd,
+                       inputs=inputs.values(), match="is being written by another run (pid")
+    assert_refused(main, ["table", str(inputs["results"])], capfd, match="not a daft-control results file")
+
+
+def test_the_export_of_a_shipped_model_refuses_to_replace_files(inputs, tmp_path, capfd):
+    source = inputs["model"]
+    assert_refused(export_main, [str(source), str(source)], capfd, inputs=[source], match="one of the command's inputs")
+    assert_refused(export_main, [str(inputs["corrupt"]), str(tmp_path / "x.ckpt")], capfd, inputs=inputs.values())
+    assert export_main([str(source), str(tmp_path / "x.ckpt")]) == 0
+    assert_refused(export_main, [str(source), str(tmp_path / "x.ckpt")], capfd, inputs=[source, tmp_path / "x.ckpt"],
+                   match="exists; choose another target, or pass --overwrite")
 
 
 def test_an_existing_out_with_other_settings_is_refused_unless_overwrite(tmp_path, capsys):
@@ -267,14 +299,6 @@ def test_a_later_run_adds_to_the_episodes_already_there(tmp_path, capsys):
     rows = json.loads((out / "results.json").read_text())["rows"]
     assert [(r["model"], r["blocks"], r["episodes"]) for r in rows] == [
         ("scripted", 2, 2), ("scripted", 3, 2), ("random", 2, 2), ("random", 3, 2)]
-
-
-def test_outputs_never_replace_an_input(tmp_path, capsys):
-    model = untrained_checkpoint(tmp_path / "wm.ckpt", ("x", "y", "z"))
-    before = model.read_bytes()
-    code, printed = run(["--model", model, *QUICK, "--out", tmp_path / "out", "--rerun", model], capsys)
-    assert code == 2 and "inputs" in printed.err
-    assert model.read_bytes() == before
 
 
 def test_the_shipped_demo_model_is_small_loads_and_plans():

@@ -15,7 +15,6 @@ import json
 import multiprocessing as mp
 import os
 import shutil
-import signal
 import zipfile
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
@@ -30,7 +29,7 @@ import data  # noqa: F401  (registers the scene ids in spawned workers)
 from data.datasets.episode import collect_episode, episode_seeds
 from data.datasets.schema import SCHEMA_VERSION
 from data.datasets.store import DatasetError, read_attrs, write_dataset
-from data.errors import UserError
+from data.errors import UserError, ignore_interrupts
 from data.output import OutputError, OutputLock
 
 
@@ -149,10 +148,6 @@ def _check_resumable(out: Path, parts: Path, settings: GenerationSettings, overw
     return False
 
 
-def _ignore_interrupts() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle; a worker would print a traceback
-
-
 def generate_dataset(settings: GenerationSettings, out: str | os.PathLike, workers: int = 1, overwrite: bool = False, progress: bool = True) -> Path:
     """Generate (or finish generating) the dataset ``out`` described by ``settings``; return its path."""
     out = Path(out)
@@ -178,7 +173,7 @@ def _generate(settings: GenerationSettings, out: Path, largest: gym.Env, workers
     with tqdm(total=settings.episodes, initial=settings.episodes - len(todo), unit="episode", desc=out.name,
               disable=not progress) as bar:
         if workers > 1 and len(jobs) > 1:
-            with mp.get_context("spawn").Pool(workers, initializer=_ignore_interrupts) as pool:
+            with mp.get_context("spawn").Pool(workers, initializer=ignore_interrupts) as pool:
                 for _ in pool.imap_unordered(_write_episode, jobs):
                     bar.update()
         else:
