@@ -45,6 +45,7 @@ BENCHMARKS: dict[str, dict[str, tuple[str, str]]] = {
         "interactions": ("benchmarks.worldmodel_interactions", "synthetic step 2.2: edges, patterns, theta"),
         "comparison": ("benchmarks.worldmodel_comparison", "open-loop error of DAFT, ablations and baselines"),
         "scenes": ("benchmarks.worldmodel_scene_interactions", "every model on sprite or stacking scene files"),
+        "landing": ("benchmarks.worldmodel_landing", "stacking: where a model puts the moved block, one step ahead"),
     },
     "control": {
         "planning-cost": ("benchmarks.control_planning_cost", "seconds per planned action against blocks and B"),

@@ -3,6 +3,7 @@
 import importlib
 import json
 
+import numpy as np
 import pytest
 
 from benchmarks.cli import BENCHMARKS, main, markdown_table
@@ -63,3 +64,16 @@ def test_a_folder_in_use_is_refused(tmp_path, capfd):
 def test_markdown_table_fills_missing_cells():
     table = markdown_table([{"a": 1, "b": 0.123456}, {"a": 2, "c": None}])
     assert table.splitlines() == ["| a | b | c |", "|---|---|---|", "| 1 | 0.1235 | - |", "| 2 | - | - |"]
+
+
+def test_landing_scores_the_moved_block_apart_from_the_others(tmp_path):
+    from benchmarks.worldmodel_landing import landing_rows, predicted_after, transitions
+    from data.datasets import GenerationSettings, generate_dataset
+
+    settings = GenerationSettings("daft/Stacking-v0", {"max_steps": 4, "num_blocks": 2, "image_size": 16}, 3, 4, 0)
+    steps = transitions(str(generate_dataset(settings, tmp_path / "stacking.h5", progress=False)))
+    moved = steps["before"][np.arange(len(steps["targets"])), steps["targets"]]
+    assert (steps["targets"] >= 0).all() and len(moved) >= 6
+    rows = landing_rows("nochange", predicted_after(None, steps), steps)
+    assert [row["blocks"] for row in rows] == [2] and rows[0]["transitions"] == len(moved)
+    assert rows[0]["moved_x"] + rows[0]["moved_y"] > 0.5 and rows[0]["others"] < 0.1  # the pick moves one block
