@@ -151,9 +151,9 @@ def prior_f1(ckpt: Path, test: str) -> float:
     module = InteractionLearning.load_from_checkpoint(ckpt, weights_only=True).eval()
     data = SymbolicTrajectoryData(test, window=STEPS, batch_size=1024, val_fraction=0.0, contacts=True, test_path=test)
     batch = next(iter(data.test_dataloader()))
-    states, _ = module.prepare(batch)
+    states, actions = module.prepare(batch)
     with torch.no_grad():
-        encoding = module.core.encode_edges(states, batch.classes, batch.valid)
+        encoding = module.core.encode_edges(states, batch.classes, batch.valid, actions)
     return float(edge_scores(encoding, batch.contacts)["edge_f1_prior"])
 
 

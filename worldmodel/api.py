@@ -127,7 +127,8 @@ class DAFTWorldModel:
 
     @torch.no_grad()
     def infer(
-        self, objects: torch.Tensor, classes: torch.Tensor, valid: torch.Tensor | None = None
+        self, objects: torch.Tensor, classes: torch.Tensor, valid: torch.Tensor | None = None,
+        actions: torch.Tensor | None = None,
     ) -> SceneInference:
         """Step 4, adaptation: latent parameters and interaction graphs of a new scene from a few observed
         trajectories of it, with no optimisation (the encoders are amortised).
@@ -137,6 +138,8 @@ class DAFTWorldModel:
                 every trajectory (its theta is pooled over all of them).
             classes: (K,) int64 class indices, -1 for empty slots.
             valid: (N, T + 1, K) bool (default: ``classes >= 0`` everywhere).
+            actions: (N, T, ...) the actions of the trajectories, needed by a model whose encoders read them
+                (``action_encoders``), else ignored.
         """
         if not self.has_interactions:
             raise ValueError("infer needs a step-2.2 model (interactions and latent parameters)")
@@ -156,14 +159,23 @@ class DAFTWorldModel:
         # transition spans two of them
         gap_states = torch.cat([states, states.new_zeros(N, 1, *states.shape[2:])], 1)
         gap_valid = torch.cat([valid, valid.new_zeros(N, 1, K)], 1)
+        features = None
+        if self.core.action_encoders:
+            if actions is None:
+                raise ValueError("this model's encoders read the actions (action_encoders): pass the trajectories' actions")
+            features = self.spec.action_features(torch.as_tensor(actions, device=self.device))  # (N, T, A)
+            if features.shape[:2] != (N, T1 - 1):
+                raise ValueError(f"actions must be ({N}, {T1 - 1}, ...), got {tuple(features.shape)}")
         if self.core.latent_parameters:
+            gap_actions = None if features is None else rearrange(  # a zero action into each gap frame
+                torch.cat([features, features.new_zeros(N, 1, features.shape[-1])], 1), "n t a -> 1 (n t) a")
             theta, _ = self.core.infer_theta(
-                rearrange(gap_states, "n t k a d -> 1 (n t) k a d"), classes[None], rearrange(gap_valid, "n t k -> 1 (n t) k")
-            )
+                rearrange(gap_states, "n t k a d -> 1 (n t) k a d"), classes[None], rearrange(gap_valid, "n t k -> 1 (n t) k"),
+                actions=gap_actions)
         else:  # the ablation without latent parameters: the prior mean
             theta = states.new_zeros(1, K, self.core.theta_dim)
         batch_classes = classes.expand(N, K)
-        encoding = self.core.encode_edges(states, batch_classes, valid)
+        encoding = self.core.encode_edges(states, batch_classes, valid, features)
         probs = torch.sigmoid(encoding.posterior_logits) * encoding.mask
         return SceneInference(theta[0], (encoding.posterior_logits > 0) & encoding.mask, probs)
 

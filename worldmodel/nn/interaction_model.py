@@ -20,6 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
+import torch.nn.functional as F
 from einops import rearrange, repeat
 from torch import nn
 
@@ -54,22 +55,25 @@ class ThetaEncoder(nn.Module):
     the window's interaction kicks, which then need no edges. (Held out for the Markov predictors, the default:
     with ``recurrent`` ones the memory carries earlier steps' theta, which saw ``o^{t+1}``.)"""
 
-    def __init__(self, object_features: int, class_features: int, theta_dim: int, hidden: int = 64) -> None:
+    def __init__(self, object_features: int, class_features: int, theta_dim: int, hidden: int = 64,
+                 step_features: int = 0) -> None:
         super().__init__()
         self.transition = nn.Sequential(
-            nn.Linear(2 * object_features + class_features, hidden), nn.ELU(), nn.Linear(hidden, hidden), nn.ELU()
+            nn.Linear(2 * object_features + class_features + step_features, hidden), nn.ELU(),
+            nn.Linear(hidden, hidden), nn.ELU()
         )
         self.head = nn.Linear(hidden, 2 * theta_dim)
 
     def forward(
-        self, states: torch.Tensor, onehot: torch.Tensor, valid: torch.Tensor, held_out: bool = False
+        self, states: torch.Tensor, onehot: torch.Tensor, valid: torch.Tensor, held_out: bool = False,
+        step_inputs: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """``states`` (B, T + 1, K, F), ``onehot`` (B, K, k), ``valid`` (B, T + 1, K) -> mean, log-var (B, K, D),
-        or (B, T, K, D) with ``held_out``."""
+        """``states`` (B, T + 1, K, F), ``onehot`` (B, K, k), ``valid`` (B, T + 1, K), ``step_inputs`` (B, T, K, E)
+        per transition (the bound action, with ``action_encoders``) -> mean, log-var (B, K, D), or (B, T, K, D)
+        with ``held_out``."""
         steps = states.shape[1] - 1
-        inputs = torch.cat(
-            [states[:, :-1], states[:, 1:] - states[:, :-1], repeat(onehot, "b k c -> b t k c", t=steps)], dim=-1
-        )
+        parts = [states[:, :-1], states[:, 1:] - states[:, :-1], repeat(onehot, "b k c -> b t k c", t=steps)]
+        inputs = torch.cat(parts if step_inputs is None else [*parts, step_inputs], dim=-1)
         weight = object_transitions(valid).to(states.dtype)[..., None]  # (B, T, K, 1)
         features = self.transition(inputs) * weight  # (B, T, K, H)
         total, count = features.sum(1, keepdim=True), weight.sum(1, keepdim=True)
@@ -95,6 +99,11 @@ class InteractionWorldModel(FactoredWorldModel):
             sees every attribute of an interacting object), and objects have no latent parameters.
         held_out_theta: in training, theta per step from the window's other transitions (``ThetaEncoder``);
             ``False`` pools the whole window, the state each step predicts included.
+        action_encoders: the edge and theta encoders also see each object's bound action (``alpha_i a``, and
+            ``alpha_i``). In the paper they see the states alone, which cannot tell a pick-and-place scene's
+            interactions: the block a placed block lands on is the one beneath the place point, known from the
+            action before the move, and how far short of the place point a block lands (its mass) is known only
+            against the action. ``False`` is the paper's version.
     """
 
     def __init__(
@@ -119,6 +128,7 @@ class InteractionWorldModel(FactoredWorldModel):
         held_out_theta: bool = True,
         residual: bool = False,
         self_edges: bool = False,
+        action_encoders: bool = False,
     ) -> None:
         n, d, k = len(spec["attribute_names"]), spec["attribute_dim"], len(spec["class_names"])
         if theta_dim < 1:
@@ -137,8 +147,26 @@ class InteractionWorldModel(FactoredWorldModel):
             self.patterns.fix(True)
         if not latent_parameters:
             self.masks.theta.fix(False)
-        self.edge_encoder = DynamicGraphEncoder(n * d + k, encoder_hidden, encoder_gru_hidden)
-        self.theta_encoder = ThetaEncoder(n * d, k, theta_dim, theta_hidden)
+        self.action_encoders = action_encoders
+        bound = self.spec.action_size + 1 if action_encoders else 0  # alpha_i a and alpha_i
+        self.edge_encoder = DynamicGraphEncoder(n * d + k + bound, encoder_hidden, encoder_gru_hidden)
+        self.theta_encoder = ThetaEncoder(n * d, k, theta_dim, theta_hidden, step_features=bound)
+
+    def bound_actions(self, states: torch.Tensor, classes: torch.Tensor, valid: torch.Tensor,
+                      actions: torch.Tensor | None) -> torch.Tensor | None:
+        """The encoders' action input of each transition, ``[alpha_i a, alpha_i]`` (B, T, K, A + 1), from states
+        (B, >= T, K, n, d), valid (B, >= T, K) and action features (B, T, A); None without ``action_encoders``.
+        The binding's weights are detached: it learns from the predictions alone, as in step 2.1."""
+        if not self.action_encoders:
+            return None
+        if actions is None:
+            raise ValueError("this model's edge and theta encoders read the actions (action_encoders): pass them")
+        B, T = actions.shape[:2]
+        onehot = repeat(self.onehot(classes, states.dtype), "b k c -> (b t) k c", t=T)
+        alpha, _ = self.bind(rearrange(states[:, :T], "b t k n d -> (b t) k n d"), onehot,
+                             rearrange(valid[:, :T], "b t k -> (b t) k"), rearrange(actions, "b t a -> (b t) a"))
+        alpha = rearrange(alpha.detach(), "(b t) k -> b t k 1", b=B)
+        return torch.cat([alpha * actions[:, :, None, :], alpha], dim=-1)
 
     def object_inputs(self, states: torch.Tensor, classes: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
         """Encoder input of every object: states (..., K, n, d), classes (B, K), valid (..., K) -> (..., K, n d + k)."""
@@ -148,22 +176,32 @@ class InteractionWorldModel(FactoredWorldModel):
         flat = rearrange(states, "... k n d -> ... k (n d)")
         return torch.cat([flat, onehot], dim=-1) * valid[..., None]
 
-    def encode_edges(self, states: torch.Tensor, classes: torch.Tensor, valid: torch.Tensor) -> EdgeEncoding:
-        """Prior and posterior edges of a window: states (B, T + 1, K, n, d), classes (B, K), valid (B, T + 1, K).
-        Without dynamic edges (ablation) every pair that can interact is on, in both."""
+    def encode_edges(self, states: torch.Tensor, classes: torch.Tensor, valid: torch.Tensor,
+                     actions: torch.Tensor | None = None) -> EdgeEncoding:
+        """Prior and posterior edges of a window: states (B, T + 1, K, n, d), classes (B, K), valid (B, T + 1, K),
+        action features (B, T, A) (read with ``action_encoders``). Without dynamic edges (ablation) every pair that
+        can interact is on, in both."""
         if self.dynamic_edges:
-            return self.edge_encoder(self.object_inputs(states, classes, valid), valid)
+            inputs = self.object_inputs(states, classes, valid)  # (B, T + 1, K, F)
+            bound = self.bound_actions(states, classes, valid, actions)
+            if bound is not None:  # the last frame starts no transition: no action
+                inputs = torch.cat([inputs, F.pad(bound, (0, 0, 0, 0, 0, 1))], dim=-1)
+            return self.edge_encoder(inputs, valid)
         mask = transition_pairs(valid)
         on = torch.where(mask, FIXED_LOGIT, -FIXED_LOGIT).to(states.dtype)
         return EdgeEncoding(on, on, mask, states.new_zeros(mask.shape[:3]))
 
     def infer_theta(
-        self, states: torch.Tensor, classes: torch.Tensor, valid: torch.Tensor, held_out: bool = False
+        self, states: torch.Tensor, classes: torch.Tensor, valid: torch.Tensor, held_out: bool = False,
+        actions: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(theta (B, K, D), KL (B, K))`` from a window: a sample in training, the mean in evaluation. With
-        ``held_out``, theta (B, T, K, D) per transition, each from the others (``ThetaEncoder``), and their mean KL."""
+        """``(theta (B, K, D), KL (B, K))`` from a window (action features (B, T, A), read with
+        ``action_encoders``): a sample in training, the mean in evaluation. With ``held_out``, theta (B, T, K, D)
+        per transition, each from the others (``ThetaEncoder``), and their mean KL."""
         onehot = self.onehot(classes, states.dtype)
-        mean, log_var = self.theta_encoder(rearrange(states, "b t k n d -> b t k (n d)"), onehot, valid, held_out)
+        steps = None if actions is None else actions[:, : states.shape[1] - 1]
+        bound = self.bound_actions(states, classes, valid, steps)
+        mean, log_var = self.theta_encoder(rearrange(states, "b t k n d -> b t k (n d)"), onehot, valid, held_out, bound)
         theta = mean + torch.randn_like(mean) * torch.exp(0.5 * log_var) if self.training else mean
         kl = 0.5 * (mean**2 + log_var.exp() - log_var - 1).sum(-1)  # (B, K) or (B, T, K)
         present = valid.any(1)  # (B, K)
@@ -215,12 +253,13 @@ class InteractionWorldModel(FactoredWorldModel):
         theta_kl = states.new_zeros(B, K)
         if theta is None and observed > 1 and self.latent_parameters:
             held_out = self.held_out_theta and self.training and teacher_forcing
-            theta, theta_kl = self.infer_theta(states, classes, valid[:, :observed], held_out)
+            theta, theta_kl = self.infer_theta(states, classes, valid[:, :observed], held_out, actions)
         elif theta is None:
             theta = states.new_zeros(B, K, self.theta_dim)
         elif theta.shape not in ((B, K, self.theta_dim), (B, T, K, self.theta_dim)):
             raise ValueError(f"theta must have shape {(B, K, self.theta_dim)} or {(B, T, K, self.theta_dim)}, got {tuple(theta.shape)}")
-        encoding = self.encode_edges(states[:, : T + 1], classes, valid) if edges is None and teacher_forcing else None
+        encoding = (self.encode_edges(states[:, : T + 1], classes, valid, actions)
+                    if edges is None and teacher_forcing else None)
         if edges is None and not self.dynamic_edges:  # ablation: every pair that can interact does
             edges = transition_pairs(valid).to(states.dtype)
         elif edges is None and encoding is not None:
@@ -231,7 +270,11 @@ class InteractionWorldModel(FactoredWorldModel):
         def context_at(t: int, current: torch.Tensor) -> torch.Tensor:
             nonlocal prior_h
             if edges is None:  # open loop: the prior, on the model's own predictions
-                logits, prior_h = self.edge_encoder.prior_step(self.object_inputs(current, classes, valid[:, t]), valid[:, t], prior_h)
+                inputs = self.object_inputs(current, classes, valid[:, t])  # (B, K, F)
+                bound = self.bound_actions(current[:, None], classes, valid[:, t : t + 1], actions[:, t : t + 1])
+                if bound is not None:
+                    inputs = torch.cat([inputs, bound[:, 0]], dim=-1)
+                logits, prior_h = self.edge_encoder.prior_step(inputs, valid[:, t], prior_h)
                 used.append(sample_edges(logits, transition_pairs(valid[:, t : t + 2])[:, 0], self.training))
             else:
                 used.append(edges[:, t])

@@ -110,6 +110,8 @@ class InteractionLearning(WorldModelModule):
             ``InteractionWorldModel`` (every pair interacts; patterns fixed on; no theta).
         held_out_theta: theta of each step from the window's other transitions (``ThetaEncoder``), so that theta
             cannot carry the window's interaction kicks; ``False`` pools every transition.
+        action_encoders: the edge and theta encoders also read each object's bound action (``InteractionWorldModel``):
+            for scenes whose action chooses the interaction partner (pick-and-place stacking).
     """
 
     def __init__(
@@ -139,6 +141,7 @@ class InteractionLearning(WorldModelModule):
         pattern_factorisation: bool = True,
         latent_parameters: bool = True,
         held_out_theta: bool = True,
+        action_encoders: bool = False,
     ) -> None:
         super().__init__(reward_weight, lr, likelihood)
         self.save_hyperparameters()
@@ -164,7 +167,7 @@ class InteractionLearning(WorldModelModule):
             **previous, "theta_dim": theta_dim, "encoder_hidden": encoder_hidden,
             "encoder_gru_hidden": encoder_gru_hidden, "theta_hidden": theta_hidden, "dynamic_edges": dynamic_edges,
             "pattern_factorisation": pattern_factorisation, "latent_parameters": latent_parameters,
-            "held_out_theta": held_out_theta,
+            "held_out_theta": held_out_theta, "action_encoders": action_encoders,
         }
         self.core = InteractionWorldModel(**self.core_config)
         self.core.spec.compatible_with(DataSpec.from_dict(data_spec))
@@ -213,6 +216,9 @@ class InteractionLearning(WorldModelModule):
         stand in for the window's interactions."""
         if batch.context_objects is None or not self.core.latent_parameters:
             return {}
+        if self.core.action_encoders:
+            raise ValueError("theta_context: the context episode carries no actions, which the theta encoder of an "
+                             "action_encoders model reads; drop data.init_args.theta_context")
         theta, kl = self.core.infer_theta(self.core.standardize(batch.context_objects), batch.classes, batch.context_valid)
         return {"theta": theta, "theta_kl": kl}
 
@@ -221,8 +227,8 @@ class InteractionLearning(WorldModelModule):
         given = {"theta": context["theta"]} if context else {}
         replaced = {"theta_kl": context["theta_kl"]} if context else {}
         if self.counterfactual:
-            states, _ = self.prepare(batch)
-            encoding = self.core.encode_edges(states, batch.classes, batch.valid)
+            states, actions = self.prepare(batch)
+            encoding = self.core.encode_edges(states, batch.classes, batch.valid, actions)
             odds = torch.sigmoid(encoding.posterior_logits.detach()) if self.global_step >= self.edge_warmup else 0.5
             edges = (torch.rand_like(encoding.posterior_logits) < odds) & encoding.mask  # (B, T, K, K)
             given["edges"] = edges.to(states.dtype)
