@@ -38,8 +38,12 @@ class DivergenceGuard(pl.Callback):
         raise DivergenceError(f"training diverged at step {trainer.global_step}: {what}; lower the learning rate "
                               f"(the last checkpoint is kept as it was, from before this step)")
 
+    def on_before_backward(self, trainer: pl.Trainer, pl_module: pl.LightningModule, loss: torch.Tensor) -> None:
+        if not torch.isfinite(loss).all():  # the first sign, and the clearest to report
+            self._stop(trainer, f"the loss is {float(loss.detach().float().sum())}")
+
     def on_before_optimizer_step(self, trainer: pl.Trainer, pl_module: pl.LightningModule, optimizer) -> None:
-        if "16" in str(trainer.precision):  # mixed precision: the grad scaler itself skips non-finite steps
+        if trainer.precision == "16-mixed":  # its grad scaler itself skips the steps of non-finite gradients
             return
         grads = [p.grad for p in pl_module.parameters() if p.grad is not None]
         if grads and not torch.isfinite(torch.nn.utils.get_total_norm(grads)):

@@ -7,17 +7,23 @@ recorded, and no run ends normally after its loss ran away.
   checkpoint's is refused: Lightning would otherwise replace the explicit value by the checkpoint's, or record the
   new value while the restored optimizer keeps running at the old one.
 - Every ``fit`` carries the :class:`~data.divergence.DivergenceGuard` (``--divergence.factor``, ...).
+- Ctrl-C during a run ends in the caller's ``KeyboardInterrupt`` (Lightning's own ending is exit code 1).
+- :func:`info_to_stdout` keeps Lightning's information lines off stderr.
 """
 
 from __future__ import annotations
 
 import json
+import logging
+import signal
+import sys
 from pathlib import Path
 from typing import Any
 
 import torch
 from jsonargparse import ArgumentError
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
+from lightning.pytorch.trainer.states import TrainerStatus
 
 from data.divergence import DivergenceGuard
 from data.errors import UserError, one_line
@@ -36,8 +42,9 @@ def read_ckpt(path: str | Path, flag: str = "--ckpt_path") -> dict[str, Any]:
     try:
         checkpoint = torch.load(path, weights_only=True, map_location="cpu")
     except Exception as error:  # torch raises many types for a truncated or foreign file
+        # past its first sentence torch advises turning weights_only off
         raise UserError(f"{flag} {path}: not a readable checkpoint (truncated or corrupt?): "
-                        f"{one_line(error)[:200]}") from None
+                        f"{one_line(error).split('. ')[0][:200]}") from None
     if not isinstance(checkpoint, dict):
         raise UserError(f"{flag} {path}: not a Lightning checkpoint")
     return checkpoint
@@ -50,6 +57,27 @@ def changed_settings(saved: dict[str, Any], given: dict[str, Any]) -> list[str]:
 
     return [f"{name}: checkpoint {saved[name]!r}, given {given[name]!r}" for name in sorted(set(saved) & set(given))
             if name not in _BOOKKEEPING and not same(saved[name], given[name])]
+
+
+class _SplitStream(logging.StreamHandler):
+    """Information on stdout, warnings and errors on stderr (both read at each record: tests replace them)."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.stream = sys.stdout if record.levelno < logging.WARNING else sys.stderr
+        super().emit(record)
+
+
+def info_to_stdout() -> None:
+    """Send Lightning's information lines (devices, model summary, "Seed set to") to stdout, so that stderr holds
+    only problems: a refused or stopped run's one line is all it shows."""
+    for name in ("lightning", "lightning.pytorch", "lightning.fabric"):
+        logger = logging.getLogger(name)
+        for handler in [h for h in logger.handlers if type(h) is logging.StreamHandler]:  # Lightning's own
+            split = _SplitStream()
+            split.setLevel(handler.level)
+            split.setFormatter(handler.formatter)
+            logger.removeHandler(handler)
+            logger.addHandler(split)
 
 
 def _essentials(error: ArgumentError) -> str:
@@ -86,6 +114,7 @@ class CheckedCLI(LightningCLI):
         ckpt_path = self.config[subcommand].get("ckpt_path") if subcommand else None
         path = self.checkpoint_file(str(ckpt_path)) if ckpt_path is not None else None
         if path is not None:
+            self.config[subcommand].ckpt_path = str(path)  # what is checked is what Lightning loads
             checkpoint = read_ckpt(path)
             self.check_checkpoint(checkpoint, path)
             model = self.config[subcommand].get("model")
@@ -97,3 +126,16 @@ class CheckedCLI(LightningCLI):
                                 f"{'; ...' if len(changed) > 3 else ''}); a resumed or scored model runs as it was "
                                 f"trained: drop the changed settings, or train a new model without --ckpt_path")
         super()._parse_ckpt_path()
+
+    def _run_subcommand(self, subcommand: str) -> None:
+        # Lightning ends a run stopped by Ctrl-C with sys.exit(1), after a clean shutdown, and leaves Ctrl-C
+        # ignored: give the caller back its KeyboardInterrupt (run_command's one line) and its handler
+        handler = signal.getsignal(signal.SIGINT)
+        try:
+            super()._run_subcommand(subcommand)
+        except SystemExit:
+            if self.trainer.state.status != TrainerStatus.INTERRUPTED:
+                raise
+            raise KeyboardInterrupt from None
+        finally:
+            signal.signal(signal.SIGINT, handler)

@@ -122,6 +122,18 @@ def writing(out: str | os.PathLike, inputs: Iterable[str | os.PathLike | None] =
             tmp.unlink(missing_ok=True)
 
 
+@contextmanager
+def _rerun_on() -> Iterator[None]:
+    """``RERUN`` unset for the block: the SDK reads it whenever it makes a stream, a recording or the one a
+    blueprint is sent through, and makes a stream that drops everything under ``RERUN=off``."""
+    masked = os.environ.pop("RERUN", None)
+    try:
+        yield
+    finally:
+        if masked is not None:
+            os.environ["RERUN"] = masked
+
+
 def file_stream(application_id: str, path: str | os.PathLike, recording_id: str | None = None,
                 default_blueprint=None) -> rerun.RecordingStream:
     """A Rerun stream saving to ``path`` (call :func:`close_stream` when done), also under ``RERUN=off``.
@@ -131,14 +143,16 @@ def file_stream(application_id: str, path: str | os.PathLike, recording_id: str 
     """
     import rerun as rr  # here: most commands that write a file write no recording
 
-    masked = os.environ.pop("RERUN", None)  # the SDK reads it when a stream is made
-    try:
+    with _rerun_on():
         rec = rr.RecordingStream(application_id, recording_id=recording_id)
-    finally:
-        if masked is not None:
-            os.environ["RERUN"] = masked
-    rec.save(path, default_blueprint=default_blueprint)  # before any log: a stream without a sink buffers in memory
+        rec.save(path, default_blueprint=default_blueprint)  # before any log: a stream without a sink buffers in memory
     return rec
+
+
+def send_blueprint(rec: rerun.RecordingStream, blueprint) -> None:
+    """``rec.send_blueprint(blueprint)`` that reaches a :func:`file_stream` file also under ``RERUN=off``."""
+    with _rerun_on():
+        rec.send_blueprint(blueprint)
 
 
 def close_stream(rec: rerun.RecordingStream) -> None:

@@ -15,18 +15,26 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import torch
+from jsonargparse import ArgumentError
 from jsonargparse._deprecated import JsonargparseDeprecationWarning
-from lightning.pytorch import Callback
+from lightning.pytorch import Callback, Trainer
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 from tqdm import tqdm
 
 from data import TrajectoryDataset
-from data.errors import UserError, run_command
-from data.lightning_cli import CheckedCLI
+from data.errors import Parser, UserError, run_command
+from data.lightning_cli import LIGHTNING_CKPT_NAMES, CheckedCLI, info_to_stdout
+from data.output import OutputError, refuse_inputs, writing
 from data.ranges import chosen_episodes, episode_slice
-from perception.checkpoint import model_from_checkpoint, read_checkpoint, training_interpolation
-from perception.datamodule import IMAGE_KEYS, TrajectoryFramesDataModule
+from perception.checkpoint import (
+    CheckpointError,
+    model_from_checkpoint,
+    read_checkpoint,
+    training_interpolation,
+    training_kind,
+)
+from perception.datamodule import TrajectoryFramesDataModule, check_kind, read_frames
 from perception.encode import encode_file
 from perception.object_centric import ObjectCentricModule
 from perception.rerun_views import RerunCallback, show_episodes
@@ -34,7 +42,8 @@ from perception.rerun_views import RerunCallback, show_episodes
 TOOLS = ("encode", "show")
 LIGHTNING_COMMANDS = ("fit", "validate", "test")
 BASE_CONFIG = Path(__file__).parent / "configs" / "base.yaml"
-LIGHTNING_CKPT_NAMES = ("last", "best", "hpc", "registry")  # ckpt_path values Lightning resolves itself
+#: the data file each subcommand reads its frames from (``validate`` falls back to the training file)
+STAGE_DATA = {"fit": "train_path", "validate": "val_path", "test": "test_path"}
 HELP = """usage: daft-perception {fit,validate,test,encode,show} ...
 
 Train, score and use object-centric perception models (Slot Attention, AIR).
@@ -51,7 +60,9 @@ subcommands:
 
 
 def quiet_lightning() -> None:
-    """Drop Lightning's advertising tips and a deprecation warning it raises itself, which the user cannot act on."""
+    """Drop Lightning's advertising tips and a deprecation warning it raises itself, which the user cannot act on,
+    and keep its information lines off stderr."""
+    info_to_stdout()
     warnings.filterwarnings("ignore", message=r".*isinstance\(treespec, LeafSpec\)")
     for name in ("lightning.pytorch.utilities.rank_zero", "lightning.fabric.utilities.rank_zero"):
         logging.getLogger(name).addFilter(lambda record: "Tip:" not in record.getMessage())
@@ -85,6 +96,9 @@ class PerceptionCLI(CheckedCLI):
     """LightningCLI with a last checkpoint at every validation, a switchable Rerun callback, a validation line,
     ``--threads``, and bad input (files, settings) raised as :class:`UserError` before training starts."""
 
+    #: the training-data kind of ``--ckpt_path`` (None where it records none) and its path
+    checkpoint_kind: tuple[dict | None, Path | None] = (None, None)
+
     @staticmethod
     def subcommands() -> dict[str, set[str]]:
         # no predict: the data module has no predict loader, encode is the inference command
@@ -99,20 +113,67 @@ class PerceptionCLI(CheckedCLI):
         # the frames are resized to the model's input size, so the two cannot disagree
         parser.link_arguments("model.init_args.resolution", "data.resolution", apply_on="parse")
 
+    def parse_arguments(self, parser: LightningArgumentParser, args) -> None:
+        try:
+            super().parse_arguments(parser, args)
+        except ArgumentError as error:
+            if "--> data.resolution" not in str(error):
+                raise
+            raise UserError("data.resolution is model.init_args.resolution (the frames are resized to the model's "
+                            "input size): set that instead") from None
+
+    def checkpoint_file(self, ckpt_path: str) -> Path:
+        # `last` as Lightning resolves it (the newest last*.ckpt of checkpoint.dirpath), but none is an error, not
+        # a silent start from scratch
+        if ckpt_path in LIGHTNING_CKPT_NAMES:
+            if ckpt_path != "last":
+                raise UserError(f"--ckpt_path {ckpt_path}: pass the checkpoint file, or `last` for the latest under "
+                                f"checkpoint.dirpath")
+            dirpath = self.config[self.config.subcommand].checkpoint.dirpath
+            if dirpath is None:
+                raise UserError("--ckpt_path last looks in checkpoint.dirpath, which is not set: set it to the folder "
+                                "of the run, or pass the checkpoint file")
+            found = [path for path in Path(dirpath).glob("last*.ckpt") if path.is_file()]
+            if not found:
+                raise UserError(f"--ckpt_path last: no last checkpoint in {dirpath}; run `daft-perception fit` "
+                                f"without --ckpt_path to start, or set checkpoint.dirpath to an earlier run's folder")
+            return max(found, key=lambda path: path.stat().st_mtime)
+        if not Path(ckpt_path).is_file():
+            raise UserError(f"--ckpt_path {ckpt_path}: no such checkpoint; pass a checkpoint that `daft-perception "
+                            f"fit` wrote (under checkpoint.dirpath), or `last` to resume the latest")
+        return Path(ckpt_path)
+
+    def check_checkpoint(self, checkpoint: dict, path: Path) -> None:
+        saved = (checkpoint.get("hyper_parameters") or {}).get("_class_path") or checkpoint.get("model_class")
+        if saved is None or "state_dict" not in checkpoint:
+            raise UserError(f"--ckpt_path {path} is not a checkpoint of `daft-perception fit`")
+        built = self.config[self.config.subcommand].model.class_path
+        if saved.rpartition(".")[2] != built.rpartition(".")[2]:
+            raise UserError(f"--ckpt_path {path} holds a {saved.rpartition('.')[2]} but the config builds a "
+                            f"{built.rpartition('.')[2]}; pass the config it was trained with")
+        self.checkpoint_kind = (training_kind(checkpoint), path)
+
     def before_instantiate_classes(self) -> None:
         threads = self._get(self.config, "threads")
         if threads is not None:
             if threads < 1:
                 raise UserError(f"--threads must be at least 1, got {threads}")
             torch.set_num_threads(threads)
+        self.check_outputs()
 
-    def _parse_ckpt_path(self) -> None:
-        # Lightning reads the checkpoint here, before any hook: check it first
-        subcommand = self.config.get("subcommand")
-        ckpt_path = self.config[subcommand].get("ckpt_path") if subcommand else None
-        if ckpt_path is not None and str(ckpt_path) not in LIGHTNING_CKPT_NAMES:
-            check_checkpoint(str(ckpt_path), self.config[subcommand].model.class_path)
-        super()._parse_ckpt_path()
+    def check_outputs(self) -> None:
+        """Refuse a checkpoint folder that is a file and a Rerun file that is one of the run's inputs."""
+        dirpath = self._get(self.config, "checkpoint").dirpath
+        if dirpath is not None and Path(dirpath).exists() and not Path(dirpath).is_dir():
+            raise OutputError(f"checkpoint.dirpath {dirpath} is a file; give the folder to write checkpoints to")
+        rerun_path = self._get(self.config, "rerun").path
+        if rerun_path is not None:
+            data = self._get(self.config, "data")
+            inputs = [data.train_path, data.val_path, data.test_path, self._get(self.config, "ckpt_path"),
+                      *map(str, self._get(self.config, "config") or [])]
+            refuse_inputs(rerun_path, inputs, "--rerun.path")
+            if Path(rerun_path).is_dir():
+                raise OutputError(f"--rerun.path {rerun_path} is a folder; give the .rrd file to write")
 
     def instantiate_classes(self) -> None:
         try:
@@ -124,22 +185,19 @@ class PerceptionCLI(CheckedCLI):
             raise UserError(str(err)) from None
         self.trainer.callbacks.append(ValidationReport())
 
-
-def check_checkpoint(path: str, class_path: str) -> None:
-    """Raise UserError unless ``path`` is a readable perception checkpoint of the configured model class."""
-    try:
-        checkpoint = read_checkpoint(path)
-    except FileNotFoundError as err:
-        raise UserError(f"--ckpt_path: {err}; pass a checkpoint that `daft-perception fit` wrote (under "
-                        f"checkpoint.dirpath), or `last` to resume the latest") from None
-    except ValueError as err:
-        raise UserError(f"--ckpt_path: {err}; pass a complete checkpoint of `daft-perception fit`") from None
-    saved = checkpoint.get("hyper_parameters", {}).get("_class_path") or checkpoint.get("model_class")
-    if saved is None or "state_dict" not in checkpoint:
-        raise UserError(f"--ckpt_path: {path} is not a checkpoint of `daft-perception fit`")
-    if saved.rpartition(".")[2] != class_path.rpartition(".")[2]:
-        raise UserError(f"--ckpt_path: {path} holds a {saved.rpartition('.')[2]} but the config builds a "
-                        f"{class_path.rpartition('.')[2]}; pass the config it was trained with")
+    def instantiate_trainer(self, **kwargs) -> Trainer:
+        # the model, data and checkpoint checked against each other before the Trainer prints its first line
+        self.model.check_data(self.datamodule)
+        if self.subcommand is not None:
+            kind, ckpt = self.checkpoint_kind
+            name = STAGE_DATA[self.subcommand]
+            if self.subcommand == "validate" and self.datamodule.val_path is None:
+                name = "train_path"  # its held-out episodes
+            path = getattr(self.datamodule, name)
+            if kind is not None and path is not None:
+                check_kind(f"data.{name}", read_frames(f"data.{name}", path), kind, f"the checkpoint {ckpt}")
+            self.datamodule.check(self.subcommand)
+        return super().instantiate_trainer(**kwargs)
 
 
 def cli_main(args: Sequence[str] | None = None, run: bool = True) -> PerceptionCLI:
@@ -169,26 +227,40 @@ def base_config(subcommands: Sequence[str]) -> dict:
     return {command: base for command in subcommands} if subcommands else base
 
 
+def device(name: str) -> torch.device:
+    """A ``--device`` value as a torch device, refused when unknown or not here."""
+    try:
+        chosen = torch.device(name)
+    except RuntimeError:
+        raise argparse.ArgumentTypeError(f"unknown device {name!r}; e.g. cpu or cuda") from None
+    if chosen.type == "cuda" and not torch.cuda.is_available():
+        raise argparse.ArgumentTypeError(f"{name}: no CUDA device here; use --device cpu")
+    return chosen
+
+
 def tool_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="daft-perception", description="use a trained perception model")
+    parser = Parser(prog="daft-perception", description="use a trained perception model")
     sub = parser.add_subparsers(dest="tool", required=True)
     for name, help_text in (("encode", "write per-frame slot features of a dataset"), ("show", "record slot decompositions in Rerun")):
         p = sub.add_parser(name, help=help_text, description=help_text)
         p.add_argument("--ckpt", required=True, help="checkpoint of a trained perception model")
         p.add_argument("--data", required=True, help="HDF5 trajectory file")
         p.add_argument("--out", required=True, help="output file (.h5 for encode, .rrd for show)")
+        p.add_argument("--overwrite", action="store_true", help="replace --out if it exists (default: refuse)")
         p.add_argument("--resize", action=argparse.BooleanOptionalAction, default=True,
                        help="resize frames of another size to the model's resolution, as in training (default: on)")
-        p.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda")
+        p.add_argument("--device", type=device, default="cpu", help="torch device, e.g. cpu or cuda")
         p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
         if name == "show":
             p.add_argument("--episodes", type=episode_slice, default=slice(0, 1), help="episodes, e.g. 0:2 (default 0)")
     return parser
 
 
-def resize_mode(opts: argparse.Namespace, model: ObjectCentricModule, checkpoint: dict) -> str | None:
-    """The image interpolation to resize ``opts.data``'s frames with (None: same size), saying so when it resizes."""
-    data_size = tuple(TrajectoryDataset(opts.data, keys=IMAGE_KEYS).image_shape)
+def resize_mode(opts: argparse.Namespace, frames: TrajectoryDataset, model: ObjectCentricModule,
+                checkpoint: dict) -> str | None:
+    """The image interpolation to resize ``frames`` (of ``opts.data``) with (None: same size), saying so when it
+    resizes."""
+    data_size = tuple(frames.image_shape)
     _, h, w = model.image_shape
     if data_size == (h, w):
         return None
@@ -201,24 +273,33 @@ def resize_mode(opts: argparse.Namespace, model: ObjectCentricModule, checkpoint
     return interpolation
 
 
+def load_tool_model(opts: argparse.Namespace) -> tuple[dict, ObjectCentricModule]:
+    """``--ckpt``'s checkpoint and its model, on ``--device``; a one-line error for anything else."""
+    try:
+        checkpoint = read_checkpoint(opts.ckpt, map_location=opts.device)
+        return checkpoint, model_from_checkpoint(checkpoint, opts.ckpt).to(opts.device)
+    except CheckpointError as err:
+        raise UserError(f"--ckpt {err}; pass a checkpoint that `daft-perception fit` wrote") from None
+
+
 def run_tool(args: Sequence[str]) -> None:
-    """``encode`` or ``show``: load a checkpoint (weights only) and apply it to a trajectory file."""
+    """``encode`` or ``show``: load a checkpoint (weights only) and apply it to a trajectory file of its kind."""
     opts = tool_parser().parse_args(args)
     if opts.threads is not None:
         if opts.threads < 1:
             raise UserError(f"--threads must be at least 1, got {opts.threads}")
         torch.set_num_threads(opts.threads)
-    checkpoint = read_checkpoint(opts.ckpt, map_location=opts.device)
-    model: ObjectCentricModule = model_from_checkpoint(checkpoint, opts.ckpt).to(torch.device(opts.device))
-    resize = resize_mode(opts, model, checkpoint)
-    if opts.tool == "encode":
-        path = encode_file(model, opts.data, opts.out, checkpoint=opts.ckpt, resize=resize)
-        print(f"wrote {path}")
-    else:
-        frames = TrajectoryDataset(opts.data, keys=IMAGE_KEYS)
-        episodes = chosen_episodes(opts.episodes, frames.num_episodes, opts.data)
-        show_episodes(model, opts.data, episodes, opts.out, frames.class_names, resize=resize)
-        print(f"wrote {opts.out}")
+    with writing(opts.out, inputs=[opts.data, opts.ckpt], overwrite=opts.overwrite) as tmp:
+        checkpoint, model = load_tool_model(opts)
+        frames = read_frames("--data", opts.data)
+        check_kind("--data", frames, training_kind(checkpoint), f"--ckpt {opts.ckpt}")
+        resize = resize_mode(opts, frames, model, checkpoint)
+        if opts.tool == "encode":
+            encode_file(model, opts.data, tmp, checkpoint=opts.ckpt, resize=resize)
+        else:
+            episodes = chosen_episodes(opts.episodes, frames.num_episodes, opts.data)
+            show_episodes(model, opts.data, episodes, tmp, frames.class_names, resize=resize)
+    print(f"wrote {opts.out}")
 
 
 def main(args: Sequence[str] | None = None) -> int:

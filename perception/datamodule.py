@@ -11,13 +11,56 @@ import torch
 from torch.nn import functional as F
 from torch.utils.data import DataLoader, Dataset, Subset
 
-from data.datasets import TrajectoryDataset, holdout_episodes, open_checked
+from data.datasets import DatasetError, TrajectoryDataset, holdout_episodes, open_checked
 from data.errors import UserError
 
 #: File datasets perception reads; ground truth is optional for scoring.
 IMAGE_KEYS = ("images",)
 TRUTH_KEYS = ("masks", "valid", "classes")
 IMAGE_INTERPOLATIONS = ("area", "nearest-exact")  # the F.interpolate modes frames may be resized with
+#: What a model trained on a file's frames depends on, beyond their size: the scene and its objects' names.
+KIND_KEYS = ("env_id", "class_names", "attribute_names")
+
+
+def require_file(name: str, path: str | os.PathLike) -> None:
+    """Raise UserError, naming the command that makes one, unless ``path`` (given as ``name``) is a file."""
+    if not Path(path).is_file():
+        raise UserError(f"{name}: no such trajectory file {path}; make it with `daft-data generate` "
+                        f"(perception/README.md gives the command for each config)")
+
+
+def read_frames(name: str, path: str | os.PathLike) -> TrajectoryDataset:
+    """The frames of the trajectory file ``path``; a missing or bad file is a one-line error naming ``name``, the
+    option that gave it."""
+    require_file(name, path)
+    try:
+        return TrajectoryDataset(path, keys=IMAGE_KEYS)
+    except DatasetError as err:
+        raise DatasetError(f"{name} {err}") from None
+
+
+def data_kind(dataset: TrajectoryDataset) -> dict[str, str | list[str]]:
+    """The kind of a trajectory file's frames (``KIND_KEYS``), as a checkpoint records it."""
+    return {"env_id": dataset.env_id, "class_names": list(dataset.class_names),
+            "attribute_names": list(dataset.attribute_names)}
+
+
+def check_kind(name: str, dataset: TrajectoryDataset, expected: dict | None, reference: str) -> None:
+    """Raise UserError when ``dataset`` (given as ``name``) is of another kind than ``expected``, the kind of
+    ``reference`` (None: nothing to compare with, as for a checkpoint that does not record it)."""
+    if expected is None:
+        return
+    found = data_kind(dataset)
+    labels = {"env_id": "scene", "class_names": "classes", "attribute_names": "attributes"}
+    differences = [f"{labels[key]} {_shown(found[key])}, not {_shown(expected[key])}" for key in KIND_KEYS
+                   if key in expected and found[key] != expected[key]]
+    if differences:
+        raise UserError(f"{name} {dataset.path} does not hold the data of {reference} ({'; '.join(differences)}); "
+                        f"pass a file of that scene")
+
+
+def _shown(value: str | list[str]) -> str:
+    return value if isinstance(value, str) else f"({', '.join(value)})"
 
 
 def check_interpolation(interpolation: str) -> None:
@@ -77,6 +120,8 @@ class TrajectoryFramesDataModule(pl.LightningDataModule):
         num_workers: DataLoader workers.
     """
 
+    channels = 3  # trajectory files hold RGB frames
+
     def __init__(
         self,
         train_path: str,
@@ -97,16 +142,18 @@ class TrajectoryFramesDataModule(pl.LightningDataModule):
         if batch_size < 1 or sequence_length < 0 or sequences_per_episode < 1:
             raise ValueError(f"need batch_size >= 1, sequence_length >= 0, sequences_per_episode >= 1; got "
                              f"{batch_size}, {sequence_length}, {sequences_per_episode}")
-        for name, path in (("train_path", train_path), ("val_path", val_path), ("test_path", test_path)):
-            if path is not None and not Path(path).is_file():
-                raise UserError(f"data.{name}: no such trajectory file {path}; make it with `daft-data generate` "
-                                f"(perception/README.md gives the command for each config)")
+        files = {"data.train_path": train_path, "data.val_path": val_path, "data.test_path": test_path}
+        for name, path in files.items():
+            if path is not None:
+                require_file(name, path)
         self.save_hyperparameters()
         self.train_path, self.val_path, self.test_path = train_path, val_path, test_path
         self.val_fraction, self.batch_size, self.num_workers = val_fraction, batch_size, num_workers
         self.sequence_length, self.sequences_per_episode = sequence_length, sequences_per_episode
         self.max_val_frames = max_val_frames
-        self.info = TrajectoryDataset(train_path, keys=IMAGE_KEYS)
+        self.info = read_frames("data.train_path", train_path)
+        #: the kind of the training file (``data_kind``), which a checkpoint of this data records
+        self.kind = data_kind(self.info)
         self.resolution = tuple(resolution) if resolution is not None else tuple(self.info.image_shape)
         check_interpolation(image_interpolation)
         self.image_interpolation = image_interpolation
@@ -143,16 +190,30 @@ class TrajectoryFramesDataModule(pl.LightningDataModule):
                 sets.append(windows)
         return sets
 
-    def setup(self, stage: str) -> None:
-        train_episodes, val_episodes = self._split()
-        if stage == "fit":
-            self.train_set = self._dataset(self.train_path, train_episodes)
+    def check(self, stage: str) -> None:
+        """Raise UserError if the files cannot serve ``stage`` ("fit", "validate", "test"): too few episodes to
+        hold some out, no test file, or a held-out or test file of another kind than the training file."""
         if stage in ("fit", "validate"):
-            self.val_sets = self._eval_sets(self.val_path or self.train_path, val_episodes)
-        if stage == "test":
+            self._split()
+            name, path = "data.val_path", self.val_path
+        elif stage == "test":
             if self.test_path is None:
                 raise UserError("`test` needs data.test_path (e.g. the test split file)")
+            name, path = "data.test_path", self.test_path
+        else:
+            return
+        if path is not None:
+            check_kind(name, read_frames(name, path), self.kind, f"data.train_path {self.train_path}")
+
+    def setup(self, stage: str) -> None:
+        self.check(stage)
+        if stage == "test":
             self.test_sets = self._eval_sets(self.test_path, None)
+        elif stage in ("fit", "validate"):
+            train_episodes, val_episodes = self._split()
+            if stage == "fit":
+                self.train_set = self._dataset(self.train_path, train_episodes)
+            self.val_sets = self._eval_sets(self.val_path or self.train_path, val_episodes)
 
     def _loader(self, dataset: Dataset, shuffle: bool) -> DataLoader:
         return DataLoader(

@@ -46,12 +46,20 @@ class ObjectCentricModule(pl.LightningModule):
             )
 
     def setup(self, stage: str) -> None:
-        # fail before the first step when data and model disagree, with the fix in the message
-        datamodule = getattr(self.trainer, "datamodule", None) if self._trainer is not None else None
+        if self._trainer is not None and getattr(self.trainer, "datamodule", None) is not None:
+            self.check_data(self.trainer.datamodule)
+
+    def check_data(self, datamodule: pl.LightningDataModule) -> None:
+        """Raise UserError, with the fix, when ``datamodule``'s frames (``channels``, resized to its ``resolution``)
+        or classes (``class_names``) do not fit the model; attributes a data module lacks are not checked."""
         resolution = getattr(datamodule, "resolution", None)
         if resolution is not None and tuple(resolution) != self.image_shape[1:]:
             raise UserError(f"the data is {resolution[0]}x{resolution[1]} but the model expects {self.image_shape[1]}x"
                             f"{self.image_shape[2]}: resize the data to the model's resolution")
+        channels = getattr(datamodule, "channels", None)
+        if channels is not None and channels != self.image_shape[0]:
+            raise UserError(f"the data's frames have {channels} channels but the model's in_channels is "
+                            f"{self.image_shape[0]}: set model.init_args.in_channels to {channels}")
         class_names = getattr(datamodule, "class_names", None)
         num_classes = self.hparams.get("num_classes")
         if class_names is not None and num_classes is not None and len(class_names) != num_classes:
@@ -59,8 +67,12 @@ class ObjectCentricModule(pl.LightningModule):
                             f"{num_classes}: set model.init_args.num_classes to {len(class_names)}")
 
     def on_save_checkpoint(self, checkpoint: dict) -> None:
-        # lets `daft-perception encode/show` rebuild any model class from a bare checkpoint
+        # lets `daft-perception encode/show` rebuild any model class from a bare checkpoint, and every later use
+        # check its data against the training data
         checkpoint["model_class"] = f"{type(self).__module__}.{type(self).__qualname__}"
+        kind = getattr(getattr(self._trainer, "datamodule", None), "kind", None)
+        if kind is not None:
+            checkpoint["data_kind"] = dict(kind)
 
     #: per-slot Rerun entities that ``log_extra_views`` adds (``slot_<k>/<name>`` -> the name of their tab)
     slot_views: ClassVar[dict[str, str]] = {}
@@ -170,9 +182,3 @@ class ObjectCentricModule(pl.LightningModule):
 
     def test_step(self, batch: dict[str, Tensor], batch_idx: int, dataloader_idx: int = 0) -> None:
         self._evaluate(batch, "test", dataloader_idx)
-
-    @staticmethod
-    def check_finite(loss: Tensor, step: int) -> None:
-        """Raise FloatingPointError on a NaN or infinite loss instead of training on garbage."""
-        if not torch.isfinite(loss):
-            raise FloatingPointError(f"non-finite loss {loss.item()} at step {step}; lower the learning rate or clip gradients")

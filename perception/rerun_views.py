@@ -23,6 +23,7 @@ import torch
 from torch.nn import functional as F
 from tqdm import tqdm
 
+from data.output import close_stream, file_stream, send_blueprint
 from data.recording import RecordingCallback
 from perception.encode import encode_episode, episode_frames
 from perception.object_centric import ObjectCentricModule
@@ -164,7 +165,7 @@ class RerunCallback(RecordingCallback):
             rest = ["metrics/**", *(f"- {s}" for s in scores)]
             curves = rrb.Horizontal(rrb.TimeSeriesView(origin="metrics", contents=scores, name="validation scores"),
                                     rrb.TimeSeriesView(origin="metrics", contents=rest, name="losses and errors"), name="metrics")
-            self.rec.send_blueprint(layout("step", *frames, curves))
+            send_blueprint(self.rec, layout("step", *frames, curves))
             self.laid_out = True
         class_names = getattr(getattr(trainer, "datamodule", None), "class_names", None)
         for i in range(out.slots.shape[0]):
@@ -181,18 +182,17 @@ def slot_views(model: ObjectCentricModule, out: ObjectsOutput) -> dict[str, str]
 
 def show_episodes(model: ObjectCentricModule, data_path: str | os.PathLike, episodes: Sequence[int], out_path: str | os.PathLike,
                   class_names: Sequence[str], resize: str | None = None) -> None:
-    """Record the slot decomposition of whole episodes over time (timeline ``frame``), slots labelled by class."""
-    rec = rr.RecordingStream(APPLICATION_ID)
+    """Record the slot decomposition of whole episodes over time (timeline ``frame``), slots labelled by class
+    (written also under ``RERUN=off``)."""
     with torch.no_grad():
         probe = model(torch.zeros(1, *model.image_shape, device=next(model.parameters()).device))
     size = model.image_shape[1:]
     views = [frame_views(f"episode_{e}", probe.slots.shape[1], slot_views(model, probe), f"episode {e}", size) for e in episodes]
-    rec.save(str(out_path), default_blueprint=layout("frame", *views))
+    rec = file_stream(APPLICATION_ID, out_path, default_blueprint=layout("frame", *views))
     for e, _, _, batch in tqdm(episode_frames(data_path, model, resize, episodes), total=len(episodes), desc="show",
                                unit="episode", disable=None):  # None: shown on a terminal only
         out, _ = encode_episode(model, batch)
         for t in range(out.slots.shape[0]):
             rec.set_time("frame", sequence=t)
             log_decomposition(rec, f"episode_{e}", batch["image"][t], _unbatch(out, t), model, class_names)
-    rec.flush()
-    rec.disconnect()
+    close_stream(rec)

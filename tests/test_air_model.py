@@ -80,10 +80,6 @@ def test_bad_input_and_options_are_clear_errors():
         AIR(**{**TINY, "background_init": "mean"})
     with pytest.raises(ValueError, match="NaN or infinite"):
         model(torch.full((2, 3, 24, 24), float("nan")))
-    with torch.no_grad():
-        model.inference.decoder.net[-1].weight.fill_(float("nan"))
-    with pytest.raises(FloatingPointError, match="non-finite loss"):
-        model.training_step({"image": white_squares(2, seed=0)[0]}, 0)
 
 
 @pytest.mark.filterwarnings("ignore:You are trying to `self.log\\(\\)`")  # a step outside a Trainer

@@ -13,7 +13,7 @@ import torch
 
 from data.divergence import DivergenceError, DivergenceGuard
 from data.errors import Parser, UserError, run_command
-from data.output import OutputError, OutputLock, close_stream, file_stream, writing
+from data.output import OutputError, OutputLock, close_stream, file_stream, send_blueprint, writing
 
 
 def test_writing_renames_onto_the_output_only_when_complete(tmp_path):
@@ -57,12 +57,18 @@ def test_a_second_writer_is_refused_with_the_first_named(tmp_path):
 
 def test_a_recording_is_written_under_rerun_off(tmp_path, monkeypatch):
     import rerun as rr
+    import rerun.blueprint as rrb
+    from rerun.chunk import RrdReader
 
     monkeypatch.setenv("RERUN", "off")
-    rec = file_stream("daft-rl-test", tmp_path / "a.rrd")
+    rec = file_stream("daft-rl-test", tmp_path / "a.rrd", default_blueprint=rrb.Spatial2DView(origin="points"))
     rec.log("points", rr.Points2D([[0.0, 0.0]]))
+    send_blueprint(rec, rrb.TimeSeriesView(origin="points"))
     close_stream(rec)
     assert (tmp_path / "a.rrd").stat().st_size > 0 and os.environ["RERUN"] == "off"
+    reader = RrdReader(str(tmp_path / "a.rrd"))
+    assert "/points" in {chunk.entity_path for chunk in reader.stream()}
+    assert len(reader.blueprints()) == 2  # the default layout and the one sent later
 
 
 def test_commands_end_in_one_line(capsys):

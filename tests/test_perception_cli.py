@@ -1,4 +1,5 @@
-"""``daft-perception``: fit, resume from ``last``, validate/test, encode and show, and the CLI's errors."""
+"""``daft-perception``: fit, resume from ``last``, validate/test, encode and show (its refusals are in
+test_refusals_perception.py)."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from rerun.chunk import RrdReader
 from data.datasets.features import FEATURES_FORMAT as FORMAT
 from perception import load_model
 from perception.checkpoint import read_checkpoint, training_interpolation
-from perception.cli import main
+from perception.cli import cli_main, main
 from worldmodel.training import SymbolicTrajectoryData
 
 from helpers import SLOT_ATTENTION_MODEL, tiny_fit, write_squares
@@ -22,9 +23,12 @@ from helpers import SLOT_ATTENTION_MODEL, tiny_fit, write_squares
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
-    """A 6-step fit with Rerun views on; returns (config path, data path, work dir)."""
+    """A 6-step fit with Rerun views on (under ``RERUN=off``, which a file still honours); returns (config path,
+    data path, work dir)."""
     root = tmp_path_factory.mktemp("cli")
-    return tiny_fit(root, SLOT_ATTENTION_MODEL, "--rerun.path", str(root / "train.rrd"))
+    with pytest.MonkeyPatch.context() as env:
+        env.setenv("RERUN", "off")
+        return tiny_fit(root, SLOT_ATTENTION_MODEL, "--rerun.path", str(root / "train.rrd"))
 
 
 def entities(path) -> dict[str, int]:
@@ -101,25 +105,25 @@ def test_encode_writes_the_promised_file(run):
     np.testing.assert_array_equal(pixels.arrays["valid"].numpy(), slot_classes >= 0)  # a slot is present where it has a class
 
 
-def test_show_records_whole_episodes(run):
+def test_show_records_whole_episodes(run, monkeypatch, capsys):
     _, data, root = run
     out = root / "slots.rrd"
-    main(["show", "--ckpt", str(root / "ckpt" / "last.ckpt"), "--data", data, "--episodes", "0:2", "--out", str(out)])
+    monkeypatch.setenv("RERUN", "off")  # no viewer, but the file asked for
+    assert main(["show", "--ckpt", str(root / "ckpt" / "last.ckpt"), "--data", data, "--episodes", "0:2", "--out",
+                 str(out)]) == 0
+    assert capsys.readouterr().out.endswith(f"wrote {out}\n")
     counts = entities(out)
     assert counts["/episode_0/image"] == 9 and counts["/episode_1/slots"] == 9  # every frame of both episodes
     assert "/episode_2/image" not in counts
     assert counts["/episode_0"] == 9 and counts["/episode_0/labels"] == 9  # the per-frame class labels
     assert [entry.kind for entry in RrdReader(str(out)).blueprints()] == ["blueprint"]
-    with pytest.raises(SystemExit, match="episodes 5:8 ask for episodes past the 6"):
-        main(["show", "--ckpt", str(root / "ckpt" / "last.ckpt"), "--data", data, "--episodes", "5:8", "--out", str(out)])
+    assert sorted(p.name for p in root.iterdir() if p.name.startswith(".")) == []  # no temporary or lock file left
 
 
 def test_encode_resizes_to_the_model_unless_told_not_to(run, tmp_path, capsys):
     _, _, root = run
     bigger = write_squares(tmp_path / "big.h5", episodes=3, size=20)
     ckpt = str(root / "ckpt" / "last.ckpt")
-    with pytest.raises(SystemExit, match="16x16 images but .* holds 20x20; drop --no-resize"):
-        main(["encode", "--ckpt", ckpt, "--data", bigger, "--out", str(tmp_path / "f.h5"), "--no-resize"])
     main(["encode", "--ckpt", ckpt, "--data", bigger, "--out", str(tmp_path / "f.h5")])
     assert "20x20 frames to the model's 16x16 (area, as in training)" in capsys.readouterr().out
     assert h5py.File(tmp_path / "f.h5", "r")["slot_masks"].shape[-2:] == (16, 16)
@@ -128,16 +132,46 @@ def test_encode_resizes_to_the_model_unless_told_not_to(run, tmp_path, capsys):
     checkpoint["datamodule_hyper_parameters"]["image_interpolation"] = "nearest-exact"
     torch.save(checkpoint, tmp_path / "nearest.ckpt")
     assert training_interpolation(read_checkpoint(tmp_path / "nearest.ckpt")) == "nearest-exact"  # resized as in training
-    with pytest.raises(SystemExit, match="no such checkpoint"):
-        main(["encode", "--ckpt", str(tmp_path / "none.ckpt"), "--data", bigger, "--out", str(tmp_path / "g.h5")])
     assert load_model(ckpt).image_shape == (3, 16, 16)
 
 
-def test_unknown_config_key_and_print_config(run, capsys):
+def test_encode_replaces_an_output_only_when_told(run, tmp_path):
+    _, data, root = run
+    out = tmp_path / "features.h5"
+    out.write_bytes(b"an earlier result")
+    argv = ["encode", "--ckpt", str(root / "ckpt" / "last.ckpt"), "--data", data, "--out", str(out)]
+    assert main(argv) == 2 and out.read_bytes() == b"an earlier result"
+    assert main([*argv, "--overwrite"]) == 0
+    assert h5py.File(out, "r")["slots"].shape[1:] == (3, 16)
+
+
+def test_a_checkpoint_records_its_data_and_one_without_it_still_works(run, tmp_path):
+    config, data, root = run
+    checkpoint = torch.load(root / "ckpt" / "last.ckpt", weights_only=True)
+    assert checkpoint["data_kind"] == {"env_id": "test/Squares-v0", "class_names": ["red", "green", "blue"],
+                                       "attribute_names": ["x", "y"]}
+    del checkpoint["data_kind"]  # as a checkpoint written before it was recorded
+    torch.save(checkpoint, tmp_path / "older.ckpt")
+    assert main(["test", "--config", str(config), "--ckpt_path", str(tmp_path / "older.ckpt")]) == 0
+    assert main(["encode", "--ckpt", str(tmp_path / "older.ckpt"), "--data", data, "--out", str(tmp_path / "f.h5")]) == 0
+
+
+def test_frames_follow_the_models_resolution(run, tmp_path):
     config, _, _ = run
-    with pytest.raises(SystemExit):
-        main(["fit", "--config", str(config), "--model.init_args.num_slotz", "4"])
-    assert "num_slotz" in capsys.readouterr().err
+    bigger = write_squares(tmp_path / "big.h5", episodes=3, size=20)
+    cli = cli_main(["--config", str(config), "--data.train_path", bigger], run=False)
+    assert cli.datamodule.resolution == (16, 16) == cli.model.image_shape[1:]
+
+
+def test_help_lists_every_subcommand(capsys):
+    assert main(["--help"]) == 0
+    printed = capsys.readouterr().out
+    for name in ("fit", "validate", "test", "encode", "show"):
+        assert f"\n  {name} " in printed
+
+
+def test_print_config(run, capsys):
+    config, _, _ = run
     with pytest.raises(SystemExit) as exit_info:
         main(["fit", "--config", str(config), "--print_config"])
     assert exit_info.value.code in (0, None)

@@ -7,6 +7,7 @@ import pytest
 import torch
 from torch.utils.data import DataLoader
 
+from data.divergence import DivergenceError, DivergenceGuard
 from perception import ObjectClassifier, SlotAttention, SlotAttentionAutoEncoder, SlotAttentionOutput
 from perception.networks import BroadcastDecoder
 from perception.slot_attention.autoencoder import warmup_decay
@@ -248,12 +249,12 @@ def test_negative_classifier_joint_start_is_a_clear_error():
 
 
 @pytest.mark.filterwarnings("ignore:train data has no ground-truth masks")  # image-only batches on purpose
-def test_nan_loss_is_a_clear_error():
+def test_a_nan_loss_stops_training_through_the_guard():
     model = tiny()
     with torch.no_grad():
         model.decoder.convs[-1].bias.fill_(float("nan"))
-    with pytest.raises(FloatingPointError, match="non-finite loss"):
-        fit_steps(model, 1, {"image": torch.rand(4, 3, 12, 16)})
+    with pytest.raises(DivergenceError, match="training diverged at step 0: the loss is nan"):
+        fit_steps(model, 1, {"image": torch.rand(4, 3, 12, 16)}, [DivergenceGuard()])
 
 
 def test_validation_without_masks_warns_and_scores_what_it_can():

@@ -232,7 +232,6 @@ class AIR(ObjectCentricModule):
             class_loss = self.classification_loss(out, labels)
             loss = loss + self.hparams.classifier_weight * class_loss
             self.log("train/class_loss", class_loss)
-        self.check_finite(loss, self.global_step)
         self.log_dict({"train/loss": loss, "train/elbo": terms.elbo, "train/count": s.z_pres.sum(1).mean()}, prog_bar=True)
         self.log_dict({"train/log_likelihood": terms.log_likelihood, "train/kl_pres": terms.kl_pres,
                        "train/kl_where": terms.kl_where, "train/kl_what": terms.kl_what,

@@ -192,7 +192,6 @@ class SlotAttentionAutoEncoder(ObjectCentricModule):
             class_loss = self.classification_loss(out, labels)
             loss = loss + self.hparams.classifier_weight * class_loss
             self.log("train/class_loss", class_loss)
-        self.check_finite(loss, self.global_step)
         self.log_dict({"train/loss": loss, "train/mse": mse}, prog_bar=True)
         return loss
 
