@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from data.divergence import DivergenceError
 from perception.air.inference import residual_peak
 from perception.air.metrics import count_accuracy, position_errors
 from perception.air.model import AIR, presence_prior
@@ -80,6 +81,11 @@ def test_bad_input_and_options_are_clear_errors():
         AIR(**{**TINY, "background_init": "mean"})
     with pytest.raises(ValueError, match="NaN or infinite"):
         model(torch.full((2, 3, 24, 24), float("nan")))
+    with torch.no_grad():
+        for p in model.inference.core.parameters():
+            p.fill_(float("nan"))
+    with pytest.raises(DivergenceError, match="the z_pres probabilities are NaN"):  # a one-line error, as the guard's
+        model.infer(white_squares(2, seed=0)[0], sample=True)
 
 
 @pytest.mark.filterwarnings("ignore:You are trying to `self.log\\(\\)`")  # a step outside a Trainer

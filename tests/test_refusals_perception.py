@@ -86,7 +86,7 @@ ROWS = [
     ("fit-rerun-onto-data", "fit --config {config} --rerun.path {data}", "--rerun.path {data} is one of the command's"),
     ("fit-rerun-onto-ckpt", "fit --config {config} --ckpt_path {ckpt} --rerun.path {ckpt}", "is one of the command's"),
     ("fit-rerun-onto-config", "fit --config {config} --rerun.path {config}", "is one of the command's inputs"),
-    # a learning rate far too high: stopped, and the earlier run's last.ckpt (in the same folder) kept as it was
+    # a learning rate far too high: stopped before its first checkpoint, the earlier run's (same folder) kept
     ("fit-diverges", "fit --config {config} --model.init_args.lr 1e6", "training diverged at step"),
 ]
 
@@ -139,3 +139,23 @@ def test_ctrl_c_during_fit_says_how_to_resume(files, capfd, monkeypatch, tmp_pat
     line = assert_refused(main, argv, capfd, inputs=given(files), match="interrupted", code=130)
     assert "--ckpt_path last" in line
     assert signal.getsignal(signal.SIGINT) is handler  # Lightning leaves Ctrl-C ignored; the command restores it
+
+
+def test_a_runaway_loss_stops_fit_and_keeps_the_last_checkpoint(files, capfd, monkeypatch, tmp_path):
+    # the loss runs away after the validation at step 3, which wrote last.ckpt: that file must stay as it was
+    last = tmp_path / "ckpt" / "last.ckpt"
+    train = SlotAttentionAutoEncoder.training_step
+    written: dict[str, bytes] = {}
+
+    def runaway(self, batch, batch_idx):
+        loss = train(self, batch, batch_idx)
+        if self.global_step < 4:
+            return loss
+        written.setdefault("last", last.read_bytes())
+        return loss * 1e9
+
+    monkeypatch.setattr(SlotAttentionAutoEncoder, "training_step", runaway)
+    argv = ["fit", "--config", files["config"], "--checkpoint.dirpath", str(last.parent), "--divergence.warmup_steps", "2"]
+    assert_refused(main, argv, capfd, inputs=given(files), match="training diverged at step 5: the loss is")
+    assert last.read_bytes() == written["last"]
+    assert {torch.load(path, weights_only=True)["global_step"] for path in last.parent.iterdir()} == {3}  # none later

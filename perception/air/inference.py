@@ -21,6 +21,7 @@ import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
 
+from data.divergence import DivergenceError
 from perception.air.networks import GlimpseDecoder, GlimpseEncoder, ImageEncoder, InferenceCore
 from perception.air.transform import extract, render
 
@@ -168,8 +169,8 @@ class AIRInference(nn.Module):
                 where_mean = torch.cat([where_mean[:, :1], where_mean[:, 1:] + shift], dim=-1)
             pres_prob = torch.sigmoid(logit)
             if sample and not torch.isfinite(pres_prob).all():  # torch.bernoulli would fail obscurely
-                raise FloatingPointError("non-finite loss: the z_pres probabilities are NaN; lower the learning rate or "
-                                         "clip gradients")
+                raise DivergenceError("training diverged: the z_pres probabilities are NaN; lower the learning rate or "
+                                      "clip gradients")
             where_noise = torch.randn_like(where_mean) if sample else torch.zeros_like(where_mean)
             z_where = where_mean + where_std * where_noise
             z_where = self.window(z_where)
