@@ -2,15 +2,15 @@
 
 A run whose learning rate is far too high does not always reach a non-finite loss: it can end normally with a
 loss of 1e34 and save that model. The guard stops such a run with a one-line error at the first training step
-whose loss is ``factor`` times its early level beyond it (the median of the first ``warmup_steps`` losses), or
-whose gradients are not finite, before the optimizer applies them. The run stops inside that step, before any
-later checkpoint is written, so the last checkpoint is the last good state, as it was.
+whose loss is ``factor`` times its early level beyond it (the lowest of the first ``warmup_steps`` losses, so a rate
+that throws the loss up at the first step is caught at the second), or whose gradients are not finite, before the
+optimizer applies them. The run stops inside that step, before any later checkpoint is written, so the last
+checkpoint is the last good state, as it was.
 """
 
 from __future__ import annotations
 
 import math
-import statistics
 from typing import Any
 
 import lightning.pytorch as pl
@@ -53,14 +53,14 @@ class DivergenceGuard(pl.Callback):
         value = float(loss.detach())
         if not math.isfinite(value):
             self._stop(trainer, f"the loss is {value}")
+        if self.early:
+            early = min(self.early)
+            # a floor on the scale: an early loss near 0 would make every small rise look like a runaway
+            limit = early + self.factor * max(abs(early), 1e-2)
+            if value > limit:
+                self._stop(trainer, f"the loss is {value:.3g}, {self.factor:g} times beyond its early level {early:.3g}")
         if len(self.early) < self.warmup_steps:
             self.early.append(value)
-            return
-        early = statistics.median(self.early)
-        # a floor on the scale: an early loss near 0 would make every small rise look like a runaway
-        limit = early + self.factor * max(abs(early), 1e-2)
-        if value > limit:
-            self._stop(trainer, f"the loss is {value:.3g}, {self.factor:g} times beyond its early level {early:.3g}")
 
     def state_dict(self) -> dict[str, Any]:
         return {"early": list(self.early)}

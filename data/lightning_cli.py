@@ -7,14 +7,23 @@ recorded, and no run ends normally after its loss ran away.
   checkpoint's is refused: Lightning would otherwise replace the explicit value by the checkpoint's, or record the
   new value while the restored optimizer keeps running at the old one.
 - Every ``fit`` carries the :class:`~data.divergence.DivergenceGuard` (``--divergence.factor``, ...).
+- Ctrl-C during a run reaches :func:`data.errors.run_command` as a ``KeyboardInterrupt`` (:func:`interruptible`).
+- Lightning's notes (seed, devices, restored states) go to stdout with the run's progress: stderr holds only what
+  went wrong, one line for a refusal.
 """
 
 from __future__ import annotations
 
 import json
+import logging
+import signal
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+import lightning.pytorch as pl
 import torch
 from jsonargparse import ArgumentError
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
@@ -52,6 +61,46 @@ def changed_settings(saved: dict[str, Any], given: dict[str, Any]) -> list[str]:
             if name not in _BOOKKEEPING and not same(saved[name], given[name])]
 
 
+@contextmanager
+def interruptible(trainer: pl.Trainer) -> Iterator[None]:
+    """Run a ``trainer`` call in the block so that Ctrl-C raises ``KeyboardInterrupt``: Lightning ends a run it
+    stopped for Ctrl-C with ``sys.exit(1)`` after its shutdown, and ignores Ctrl-C from then on."""
+    handler = signal.getsignal(signal.SIGINT)
+    try:
+        yield
+    except SystemExit:
+        if not trainer.interrupted:
+            raise
+        raise KeyboardInterrupt from None
+    finally:
+        signal.signal(signal.SIGINT, handler)
+
+
+class _Stdout(logging.StreamHandler):
+    """A console handler writing to ``sys.stdout`` as it is at each message (tests and notebooks replace it)."""
+
+    @property
+    def stream(self):
+        return sys.stdout
+
+    @stream.setter
+    def stream(self, value) -> None:
+        pass
+
+
+def notes_to_stdout() -> None:
+    """Send the messages of Lightning's own console handlers to stdout."""
+    for name in ("lightning", "lightning.pytorch", "lightning.fabric"):
+        logger = logging.getLogger(name)
+        for handler in list(logger.handlers):
+            if type(handler) is logging.StreamHandler:  # not a file handler a user added, nor one replaced already
+                replacement = _Stdout()
+                replacement.setLevel(handler.level)
+                replacement.setFormatter(handler.formatter)
+                logger.removeHandler(handler)
+                logger.addHandler(replacement)
+
+
 def _essentials(error: ArgumentError) -> str:
     """jsonargparse's many-line message of a bad value, on one line and without the types it also tried."""
     noise = ("Subtypes:", "Errors:", "Given value type:", "Given value:", "- Expected a <class 'NoneType'>")
@@ -61,7 +110,12 @@ def _essentials(error: ArgumentError) -> str:
 class CheckedCLI(LightningCLI):
     """``LightningCLI`` with one-line parse errors, checked ``--ckpt_path`` and the divergence guard."""
 
+    #: Model settings the CLI fills in itself at instantiation (``link_arguments`` targets): not compared with
+    #: the checkpoint's (a subclass checks them on its own)
+    linked_settings: tuple[str, ...] = ()
+
     def __init__(self, *args: Any, parser_kwargs: dict[str, Any] | None = None, **kwargs: Any) -> None:
+        notes_to_stdout()
         parser_kwargs = dict(parser_kwargs or {})
         parser_kwargs["exit_on_error"] = False
         for command in self.subcommands():
@@ -81,6 +135,10 @@ class CheckedCLI(LightningCLI):
     def check_checkpoint(self, checkpoint: dict[str, Any], path: Path) -> None:
         """Raise :class:`UserError` unless ``checkpoint`` fits the configured model (a subclass adds its checks)."""
 
+    def _run_subcommand(self, subcommand: str) -> None:
+        with interruptible(self.trainer):
+            super()._run_subcommand(subcommand)
+
     def _parse_ckpt_path(self) -> None:
         subcommand = self.config.get("subcommand")
         ckpt_path = self.config[subcommand].get("ckpt_path") if subcommand else None
@@ -91,6 +149,7 @@ class CheckedCLI(LightningCLI):
             model = self.config[subcommand].get("model")
             init_args = model.get("init_args", model) if model is not None else None  # subclass mode or not
             given = init_args.as_dict() if init_args is not None else {}
+            given = {name: value for name, value in given.items() if name not in self.linked_settings}
             changed = changed_settings(checkpoint.get("hyper_parameters") or {}, given)
             if changed:
                 raise UserError(f"--ckpt_path {path} was trained with other model settings ({'; '.join(changed[:3])}"

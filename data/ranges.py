@@ -1,5 +1,5 @@
 """The one parser of ``i`` / ``a:b`` arguments: episode selections (``--episodes`` of every ``show``) and counts
-(``--objects`` of ``daft-worldmodel synthetic``)."""
+(``--objects`` of ``daft-worldmodel synthetic``), and :func:`count`, the argparse type of a count with a least value."""
 
 from __future__ import annotations
 
@@ -22,6 +22,19 @@ def parse_range(text: str) -> int | tuple[int | None, int | None]:
         return (int(start) if start else None, int(stop) if stop else None)
     except ValueError:
         raise RangeError(f"expected a number or a range like 0:2, got {text!r}") from None
+
+
+def count(least: int):
+    """An argparse type: a whole number of at least ``least`` (``count(1)`` for episodes, steps, sizes)."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise RangeError(f"expected a whole number, got {text!r}") from None
+        if value < least:
+            raise RangeError(f"must be at least {least}, got {value}")
+        return value
+    return parse
 
 
 def episode_slice(text: str) -> slice:
