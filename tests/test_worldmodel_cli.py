@@ -13,6 +13,8 @@ from worldmodel import DAFTWorldModel, SyntheticWorld
 from worldmodel.cli import main
 from worldmodel.synthetic import write_hdf5
 
+from helpers import assert_refused
+
 
 def config(tmp_path, name, model, data, max_steps):
     path = tmp_path / f"{name}.yaml"
@@ -73,14 +75,14 @@ def test_fit_resume_bind_load_and_test(tmp_path, files):
     assert states.shape == (5, 4, 3, 3) and torch.isfinite(rewards).all()
 
 
-def test_step2_rejects_a_bad_start(tmp_path, files):
+def test_step2_rejects_a_bad_start(tmp_path, files, capfd):
     single, multi = files
     bogus = tmp_path / "bogus.ckpt"
     torch.save({"state_dict": {}}, bogus)
     step2 = config(tmp_path, "bad", {"class_path": "worldmodel.training.modules.ActionBindingLearning", "init_args": {"init_from": str(bogus)}},
                    {"train_path": str(multi)}, max_steps=1)
-    with pytest.raises(SystemExit, match="not a world-model checkpoint.*make it first with the earlier step"):
-        main(["fit", "--config", step2])
+    assert_refused(main, ["fit", "--config", step2], capfd, inputs=[bogus, multi],
+                   match="not a world-model checkpoint (no 'daft_core' entry); make it first with the earlier step")
     with pytest.raises(ValueError, match="no world-model checkpoint at .*train one with"):
         DAFTWorldModel.load(tmp_path / "missing.ckpt")
 
@@ -92,16 +94,15 @@ def test_rerun_training_log_rejects_a_bad_interval():
         RerunTraining("x.rrd", every_n_steps=0)
 
 
-def test_synthetic_writes_scenes_of_several_episodes_and_rejects_a_bad_count(tmp_path, capsys):
+def test_synthetic_writes_scenes_of_several_episodes_and_rejects_a_bad_count(tmp_path, capfd):
     out = tmp_path / "datasets" / "few.h5"  # a folder that does not exist yet
     main(["synthetic", "--out", str(out), "--objects", "2:3", "--episodes", "4", "--steps", "3", "--theta",
           "--interactions", "--episodes-per-scene", "2"])
     with h5py.File(out, "r") as f:
         theta = f["theta"][()][::4]  # (4, K) each episode's first frame
     assert np.array_equal(theta[0], theta[1]) and np.array_equal(theta[2], theta[3]) and not np.array_equal(theta[0], theta[2])
-    with pytest.raises(SystemExit):
-        main(["synthetic", "--out", str(tmp_path / "bad.h5"), "--episodes", "5", "--episodes-per-scene", "2"])
-    assert "multiple of episodes_per_scene" in capsys.readouterr().err and not (tmp_path / "bad.h5").exists()
+    assert_refused(main, ["synthetic", "--out", str(tmp_path / "bad.h5"), "--episodes", "5", "--episodes-per-scene", "2"],
+                   capfd, inputs=[tmp_path / "bad.h5"], match="multiple of episodes_per_scene")
 
 
 @pytest.mark.parametrize("path", sorted(p for p in Path(__file__).parents[1].glob("worldmodel/configs/*.yaml") if p.name != "base.yaml"),

@@ -1,5 +1,5 @@
-"""The training chain of ``worldmodel.training.pipeline`` and ``daft-worldmodel chain``, and the one-line errors and
-help of ``daft-worldmodel``."""
+"""The training chain of ``worldmodel.training.pipeline`` and ``daft-worldmodel chain``, and the help of
+``daft-worldmodel`` (its refusals are in test_refusals_worldmodel.py)."""
 
 import json
 import subprocess
@@ -15,6 +15,8 @@ from worldmodel.synthetic import write_hdf5
 from worldmodel.training.interactions import InteractionLearning
 from worldmodel.training.modules import ActionBindingLearning, ClassLearning
 from worldmodel.training.pipeline import CONFIGS, StepRecipe
+
+from helpers import assert_refused
 
 CONFIG_NAMES = sorted(path.name for path in CONFIGS.glob("*.yaml") if path.name != "base.yaml")  # base: shared, partial
 
@@ -50,59 +52,22 @@ def test_the_code_defaults_are_the_shipped_recipe():
     assert (step1.steps, step21.steps, step22.steps) == (3500, 3000, 3000)
 
 
-def test_chain_resumes_and_refuses_other_settings(tmp_path, files, capsys):
+def test_chain_resumes_and_refuses_other_settings(tmp_path, files, capfd):
     out = tmp_path / "chain"
     args = ["chain", "--single", str(files["single"]), "--multi", str(files["multi"]), "--test", str(files["test"]),
             "--out", str(out), "--steps1", "3", "--steps2", "2", "--eval-window", "5", "--threads", "1"]
     main(args)
-    capsys.readouterr()
+    capfd.readouterr()
     step2 = out / "step2" / "last.ckpt"
     assert torch.load(step2, weights_only=True)["global_step"] == 2
     main([*args, "--resume", "--steps2", "4"])  # continues step 2.1, reuses step 1
-    printed = capsys.readouterr().out
+    printed = capfd.readouterr().out
     result = json.loads(printed[printed.rindex("{\n"):])
     assert Path(result["checkpoint"]) == step2 and 0 <= result["binding_acc"] <= 1
     assert torch.load(step2, weights_only=True)["global_step"] == 4
     assert torch.load(out / "step1" / "last.ckpt", weights_only=True)["global_step"] == 3
-    with pytest.raises(SystemExit, match="trained with other settings .*residual"):
-        main([*args, "--resume", "--no-residual"])
-
-
-def test_chain_names_a_missing_file(tmp_path, files, capsys):
-    missing = tmp_path / "nowhere.h5"
-    with pytest.raises(SystemExit):
-        main(["chain", "--single", str(missing), "--multi", str(files["multi"]), "--test", str(files["test"]),
-              "--out", str(tmp_path / "chain")])
-    error = capsys.readouterr().err.strip().splitlines()[-1]
-    assert str(missing) in error and "daft-worldmodel synthetic" in error
-    assert not (tmp_path / "chain").exists()
-
-
-def test_fit_names_a_missing_data_file_and_the_command_that_makes_it(tmp_path):
-    missing = tmp_path / "nowhere.h5"
-    with pytest.raises(SystemExit) as error:
-        main(["fit", "--config", str(CONFIGS / "synthetic_step1.yaml"), "--data.train_path", str(missing)])
-    message = str(error.value)
-    assert "\n" not in message and str(missing) in message
-    assert "make it first: daft-worldmodel synthetic --out datasets/synthetic_single.h5" in message
-
-
-def test_fit_names_a_wrong_data_file(tmp_path):
-    wrong = tmp_path / "wrong.h5"
-    wrong.write_text("not hdf5")
-    with pytest.raises(SystemExit, match=f"{wrong}: not a readable HDF5 file.*make it first") as error:
-        main(["fit", "--config", str(CONFIGS / "synthetic_step1.yaml"), "--data.train_path", str(wrong)])
-    assert "\n" not in str(error.value)
-
-
-def test_fit_names_a_missing_earlier_step_and_its_config(tmp_path, files):
-    start = tmp_path / "outputs/worldmodel/synthetic_step1/checkpoints/last.ckpt"
-    with pytest.raises(SystemExit) as error:
-        main(["fit", "--config", str(CONFIGS / "synthetic_step21.yaml"), "--data.train_path", str(files["multi"]),
-              "--model.init_args.init_from", str(start)])
-    message = str(error.value)
-    assert "\n" not in message and str(start) in message
-    assert message.endswith("make it first: daft-worldmodel fit --config worldmodel/configs/synthetic_step1.yaml")
+    assert_refused(main, [*args, "--resume", "--no-residual"], capfd, inputs=[out, *files.values()],
+                   match="trained with other settings (residual)")
 
 
 def test_help_lists_every_subcommand(capsys):
@@ -110,14 +75,6 @@ def test_help_lists_every_subcommand(capsys):
     shown = capsys.readouterr().out
     for command in ("fit", "validate", "test", "chain", "synthetic", "show", "--threads"):
         assert command in shown
-
-
-def test_bad_thread_count_and_objects_range_are_one_line_errors(tmp_path):
-    with pytest.raises(SystemExit, match="--threads must be at least 1"):
-        main(["--threads", "0", "--help"])
-    with pytest.raises(SystemExit):
-        main(["synthetic", "--out", str(tmp_path / "x.h5"), "--objects", "2:"])
-    assert not (tmp_path / "x.h5").exists()
 
 
 def test_the_inference_facade_loads_without_lightning():

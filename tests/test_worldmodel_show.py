@@ -3,7 +3,6 @@ and theta to a Rerun recording."""
 
 import h5py
 import numpy as np
-import pytest
 import torch
 from rerun.chunk import RrdReader
 
@@ -15,8 +14,11 @@ from worldmodel.synthetic import write_hdf5
 from worldmodel.training import ClassLearning, SymbolicTrajectoryData
 from worldmodel.views.show import changing_attributes
 
+from helpers import assert_refused
 
-def test_show_writes_graphs_frames_and_binding(tmp_path):
+
+def test_show_writes_graphs_frames_and_binding(tmp_path, monkeypatch):
+    monkeypatch.setenv("RERUN", "off")  # for not spawning a viewer: the file asked for is written anyway
     world = SyntheticWorld.sample(0, num_classes=2, num_attributes=3)
     data = tmp_path / "multi.h5"
     write_hdf5(data, world, world.generate(3, 6, (2, 3), seed=0), 0)
@@ -34,10 +36,6 @@ def test_show_writes_graphs_frames_and_binding(tmp_path):
         assert "step" in paths[f"/episodes/{e}/attributes/px/object0"]  # the true values and the 1-step predictions
         assert "step" in paths[f"/episodes/{e}/attributes/px/object0_predicted"]
     assert not any(path.startswith("/episodes/2") for path in paths)
-    with pytest.raises(ValueError, match="select no episode"):
-        main(["show", "--ckpt", str(ckpt), "--data", str(data), "--episodes", "5:7", "--out", str(out)])
-    with pytest.raises(ValueError, match="symbolic attributes; drop --features-key"):
-        main(["show", "--ckpt", str(ckpt), "--data", str(data), "--out", str(out), "--features-key", "slots"])
 
 
 def test_attributes_constant_for_every_object_get_no_plot():
@@ -69,7 +67,7 @@ def test_show_adds_patterns_interactions_and_theta_of_a_step22_model(tmp_path):
     assert "step" in paths["/episodes/1/interactions"]
 
 
-def test_show_in_pixel_mode_adds_the_slot_masks(tmp_path):
+def test_show_in_pixel_mode_adds_the_slot_masks(tmp_path, capfd):
     world = SyntheticWorld.sample(0, num_classes=2, num_attributes=3)
     data = tmp_path / "slots.h5"
     write_hdf5(data, world, world.generate(2, 5, (2, 3), seed=0), 0)
@@ -85,8 +83,8 @@ def test_show_in_pixel_mode_adds_the_slot_masks(tmp_path):
     ckpt = tmp_path / "model.ckpt"
     torch.save({CORE_KEY: module.core_config, "state_dict": module.state_dict()}, ckpt)
     out = tmp_path / "pixels.rrd"
-    with pytest.raises(ValueError, match="--features-key"):
-        main(["show", "--ckpt", str(ckpt), "--data", str(data), "--out", str(out)])
+    assert_refused(main, ["show", "--ckpt", str(ckpt), "--data", str(data), "--out", str(out)], capfd,
+                   inputs=[ckpt, data, out], match="trained on per-object features; name them with --features-key")
     main(["show", "--ckpt", str(ckpt), "--data", str(data), "--out", str(out), "--features-key", "slots"])
     paths = {}
     for chunk in RrdReader(str(out)).stream():

@@ -8,7 +8,7 @@ from pathlib import Path
 import torch
 from einops import rearrange
 
-from worldmodel.checkpoint import load_core
+from worldmodel.checkpoint import CheckpointError, load_core
 from worldmodel.graphs import DAFTGraphs
 from worldmodel.nn.interaction_model import InteractionWorldModel
 from worldmodel.nn.model import WorldModelCore
@@ -44,8 +44,8 @@ class DAFTWorldModel:
         """Load a checkpoint of ``daft-worldmodel fit`` (read with ``weights_only=True``)."""
         try:
             return cls(load_core(ckpt, map_location))
-        except ValueError as error:
-            raise ValueError(f"{error}; train one with `daft-worldmodel fit`") from None
+        except CheckpointError as error:
+            raise CheckpointError(f"{error}; train one with `daft-worldmodel fit`") from None
 
     @property
     def spec(self) -> DataSpec:

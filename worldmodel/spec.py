@@ -7,6 +7,8 @@ from typing import Any
 
 import torch
 
+from data.errors import UserError
+
 ACTION_KINDS = ("discrete", "continuous")
 SPREAD_WARNING = 20.0  # std ratio (new data / training data) above which an attribute is flagged
 
@@ -64,10 +66,11 @@ class DataSpec:
         return cls(**data)
 
     def compatible_with(self, other: DataSpec) -> None:
-        """Raise ValueError if ``other`` names different attributes, classes or actions (standardisation may differ)."""
+        """Raise UserError if ``other`` names different attributes, classes or actions (standardisation may differ)."""
         for key in ("attribute_names", "class_names", "attribute_dim", "action_kind", "action_size"):
             if getattr(self, key) != getattr(other, key):
-                raise ValueError(f"data do not match the model: {key} {getattr(other, key)} vs {getattr(self, key)}")
+                raise UserError(f"data do not match the model: {key} {getattr(other, key)} in the data, "
+                                f"{getattr(self, key)} in the model")
 
     def outgrown_by(self, other: DataSpec, factor: float = SPREAD_WARNING) -> list[str]:
         """Names of the attributes whose spread in ``other`` exceeds ``factor`` times their spread here.

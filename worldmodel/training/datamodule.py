@@ -22,6 +22,7 @@ from torch.utils.data import DataLoader, Dataset
 from data.datasets import TrajectoryDataset, holdout_episodes, open_checked, read_attrs
 from data.datasets.features import SLOT_KEYS, SLOTS, feature_layout
 from data.datasets.schema import CONTACTS_KEY, OBJECT_KEYS, TRANSITION_KEYS
+from data.errors import UserError
 from worldmodel.graphs import DAFTGraphs
 from worldmodel.spec import DataSpec
 
@@ -69,11 +70,11 @@ class SceneContext:
             first = e - e % per_scene
             others = [o for o in range(first, min(E, first + per_scene)) if o != e and o in chosen]
             if not others:
-                raise ValueError(f"{path}: episode {e} has no other episode of its scene in the split (theta_context); "
+                raise UserError(f"{path}: episode {e} has no other episode of its scene in the split (theta_context); "
                                  "hold out whole scenes (a val_path, or a val_fraction that leaves whole scenes)")
             if any(not torch.equal(arrays["valid"][bounds[o]], arrays["valid"][bounds[e]])
                    or not torch.equal(arrays["classes"][bounds[o]], arrays["classes"][bounds[e]]) for o in others):
-                raise ValueError(f"{path}: episodes {e} and {others} of one scene hold different objects (theta_context)")
+                raise UserError(f"{path}: episodes {e} and {others} of one scene hold different objects (theta_context)")
             partners[e, : len(others)], counts[e] = torch.tensor(others), len(others)
         lengths = np.diff(bounds)
         return cls(torch.as_tensor(bounds[:-1]), torch.as_tensor(lengths), partners, counts,
@@ -125,7 +126,7 @@ def feature_names(count: int) -> tuple[str, ...]:
 def read_arrays(
     path: str | Path, attributes: list[str] | None, features_key: str | None, attribute_dim: int | None, contacts: bool = False
 ) -> tuple[dict[str, torch.Tensor], tuple[str, ...], tuple[str, ...]]:
-    """The per-row arrays of a file: ``(arrays, attribute names, class names)``; errors name the problem.
+    """The per-row arrays of a file: ``(arrays, attribute names, class names)``; a UserError names a problem.
 
     ``attribute_dim`` None: the one a ``daft-perception encode`` file records for its slots, else 1. With
     ``contacts`` the ground-truth ``contacts`` (N, K, K) are read too."""
@@ -134,23 +135,23 @@ def read_arrays(
         names, class_names = meta.attribute_names, meta.class_names
         if features_key is None:
             if attribute_dim not in (None, 1):
-                raise ValueError(f"symbolic attributes have one number each; attribute_dim must be 1, got {attribute_dim}")
+                raise UserError(f"symbolic attributes have one number each; attribute_dim must be 1, got {attribute_dim}")
             chosen = list(names) if attributes is None else list(attributes)
             unknown = [a for a in chosen if a not in names]
             if unknown or not chosen:
-                raise ValueError(f"{path}: unknown attributes {unknown or chosen}; valid choices: {list(names)}")
+                raise UserError(f"{path}: unknown attributes {unknown or chosen}; valid choices: {list(names)}")
             objects = f["objects"][()][..., [names.index(a) for a in chosen]]
             names = tuple(chosen)
         else:
             if features_key not in f:
-                raise ValueError(f"{path}: no feature dataset {features_key!r}; it has {sorted(f)}")
+                raise UserError(f"{path}: no feature dataset {features_key!r}; it has {sorted(f)}")
             if attributes is not None:
-                raise ValueError("attributes selects symbolic columns; it cannot be combined with features_key")
+                raise UserError("attributes selects symbolic columns; it cannot be combined with features_key")
             layout = feature_layout(f) if features_key == SLOTS else None
             attribute_dim = attribute_dim or (layout.attribute_dim if layout else 1)
             objects = f[features_key][()]
             if objects.ndim != 3 or objects.shape[-1] % attribute_dim:
-                raise ValueError(
+                raise UserError(
                     f"{path}: feature size {objects.shape[-1:]} is not divisible into attributes of {attribute_dim} numbers"
                 )
             names = feature_names(objects.shape[-1] // attribute_dim)
@@ -160,12 +161,12 @@ def read_arrays(
         if features_key is not None and set(SLOT_KEYS) <= set(f):
             slot_classes, matched = (torch.from_numpy(f[key][()]) for key in SLOT_KEYS)
             if matched.numel() and int(matched.max()) >= arrays["valid"].shape[-1]:
-                raise ValueError(f"{path}: matched_objects names object {int(matched.max())}, but the file has "
+                raise UserError(f"{path}: matched_objects names object {int(matched.max())}, but the file has "
                                  f"{arrays['valid'].shape[-1]} object columns")
             arrays = slot_space(arrays, slot_classes, matched)
     bad = arrays["classes"][arrays["valid"]]
     if bad.numel() and (bad.min() < 0 or bad.max() >= len(class_names)):
-        raise ValueError(
+        raise UserError(
             f"{path}: class id out of range ({int(bad.min())}..{int(bad.max())}) for class_names {list(class_names)}"
         )
     return arrays, names, class_names
@@ -243,7 +244,7 @@ class SymbolicTrajectoryData(L.LightningDataModule):
     ) -> None:
         super().__init__()
         if window < 1 or stride < 1 or batch_size < 1 or not 0 <= val_fraction < 1:
-            raise ValueError(
+            raise UserError(
                 f"need window >= 1, stride >= 1, batch_size >= 1, 0 <= val_fraction < 1; "
                 f"got {window}, {stride}, {batch_size}, {val_fraction}"
             )
@@ -261,7 +262,7 @@ class SymbolicTrajectoryData(L.LightningDataModule):
         if theta_context:
             per_scene = int(json.loads(attrs.get("generator", "{}")).get("episodes_per_scene", 1))
             if per_scene < 2:
-                raise ValueError(f"{train_path}: theta_context needs scenes of at least 2 episodes, the file has {per_scene} "
+                raise UserError(f"{train_path}: theta_context needs scenes of at least 2 episodes, the file has {per_scene} "
                                  "(write one with daft-worldmodel synthetic --episodes-per-scene 2)")
             self.context = SceneContext.build(self.arrays, index.episode_ends, train_episodes, self.train_starts,
                                               per_scene, train_path)
@@ -272,7 +273,7 @@ class SymbolicTrajectoryData(L.LightningDataModule):
             if path:
                 arrays, other_names, other_classes = read_arrays(path, **self.options)
                 if (other_names, other_classes) != (names, class_names):
-                    raise ValueError(f"{path} has other attributes or classes than {train_path}")
+                    raise UserError(f"{path} has other attributes or classes than {train_path}")
                 self.splits[stage] = (arrays, self._starts(path, None, self.eval_window))
         self.spec = self._make_spec(names, class_names, num_actions, standardize)
         symbolic_all = features_key is None and attributes is None
@@ -282,7 +283,7 @@ class SymbolicTrajectoryData(L.LightningDataModule):
     def _starts(self, path: str, episodes: np.ndarray | None, window: int, stride: int = 1) -> np.ndarray:
         starts = TrajectoryDataset(path, window=window, keys=OBJECT_KEYS, episodes=episodes, stride=stride).index
         if len(starts) == 0:
-            raise ValueError(f"{path}: no window of {window} steps in the chosen episodes")
+            raise UserError(f"{path}: no window of {window} steps in the chosen episodes")
         return starts
 
     def _make_spec(
@@ -325,10 +326,10 @@ class SymbolicTrajectoryData(L.LightningDataModule):
 
     def val_dataloader(self) -> DataLoader:
         if "val" not in self.splits:
-            raise ValueError("no validation data: give val_path or a val_fraction > 0")
+            raise UserError("no validation data: give val_path or a val_fraction > 0")
         return self._loader(*self.splits["val"], self.eval_window, shuffle=False)
 
     def test_dataloader(self) -> DataLoader:
         if "test" not in self.splits:
-            raise ValueError("no test data: give test_path")
+            raise UserError("no test data: give test_path")
         return self._loader(*self.splits["test"], self.eval_window, shuffle=False)

@@ -91,8 +91,6 @@ class WorldModelModule(L.LightningModule):
         state_loss, reward_loss, _, out = self.training_unroll(batch)
         extra, logs = self.extra_loss(batch, out)
         loss = state_loss + self.reward_weight * reward_loss + extra
-        if not torch.isfinite(loss):
-            raise FloatingPointError(f"training loss is {loss.item()} at step {self.global_step}; lower the learning rate")
         self.log_dict({"train/loss": loss, "train/state_loss": state_loss, "train/reward_loss": reward_loss, **logs})
         return loss
 

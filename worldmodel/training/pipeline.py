@@ -20,6 +20,10 @@ import lightning as L
 import torch
 import yaml
 
+from data.divergence import DivergenceGuard
+from data.errors import UserError
+from data.lightning_cli import interruptible
+from data.ranges import count
 from worldmodel.metrics import open_loop_error
 from worldmodel.nn.model import object_transitions
 from worldmodel.training.datamodule import SymbolicTrajectoryData
@@ -80,17 +84,19 @@ class StepRecipe:
 def fit(module: L.LightningModule, data: SymbolicTrajectoryData, steps: int, ckpt_dir: Path, seed: int,
         ckpt_path: Path | None = None) -> Path:
     """Train for ``steps`` optimiser steps (no validation), continuing from ``ckpt_path`` when given; keep the
-    last checkpoint and return its path."""
+    last checkpoint and return its path. A diverging run stops with a ``DivergenceError``, its last checkpoint
+    kept as it was; Ctrl-C raises ``KeyboardInterrupt``."""
     L.seed_everything(seed, verbose=False)
     # Lightning writes save_last only beside a top-k save, so the one kept "top-k" file (no monitor: the latest,
     # at every epoch end) is last.ckpt itself, what resuming looks for; no version counter: a fresh fit replaces it
     checkpoint = L.pytorch.callbacks.ModelCheckpoint(dirpath=ckpt_dir, filename="last", save_top_k=1, enable_version_counter=False)
     trainer = L.Trainer(
-        max_steps=steps, logger=False, callbacks=[checkpoint, ProgressLines(every_n_steps=500)], enable_progress_bar=False,
-        enable_model_summary=False, gradient_clip_val=1.0, limit_val_batches=0,
+        max_steps=steps, logger=False, callbacks=[checkpoint, ProgressLines(every_n_steps=500), DivergenceGuard()],
+        enable_progress_bar=False, enable_model_summary=False, gradient_clip_val=1.0, limit_val_batches=0,
     )
     print(f"{ckpt_dir}: {type(module).__name__}, {steps} steps", flush=True)
-    trainer.fit(module, data, ckpt_path=ckpt_path, weights_only=True if ckpt_path else None)
+    with interruptible(trainer):
+        trainer.fit(module, data, ckpt_path=ckpt_path, weights_only=True if ckpt_path else None)
     return Path(checkpoint.best_model_path)
 
 
@@ -104,7 +110,7 @@ def trained(make_module: Callable[[], L.LightningModule], data, steps: int, ckpt
         saved = torch.load(last, map_location="cpu", weights_only=True)
         done, saved_hparams = saved["global_step"], saved["hyper_parameters"]
     except (RuntimeError, EOFError, KeyError) as error:
-        raise SystemExit(f"{last}: unreadable checkpoint ({type(error).__name__}); delete it to fit that step again") from error
+        raise UserError(f"{last}: unreadable checkpoint ({type(error).__name__}); delete it to fit that step again") from None
     # init_from names the previous step's file, which moves when a run's folder is copied; the rest must match,
     # a setting the checkpoint predates counting as its default
     module = make_module()
@@ -112,7 +118,7 @@ def trained(make_module: Callable[[], L.LightningModule], data, steps: int, ckpt
     asked = {key: value for key, value in module.hparams.items() if key != "init_from"}
     changed = sorted(key for key, value in asked.items() if saved_hparams.get(key, defaults.get(key)) != value)
     if changed:
-        raise SystemExit(f"{last}: trained with other settings ({', '.join(changed)}); use another --out or delete it")
+        raise UserError(f"{last}: trained with other settings ({', '.join(changed)}); use another --out or delete it")
     if done > steps:
         print(f"{last}: reusing a fit of {done} steps, more than the {steps} asked for", flush=True)
     if done >= steps:
@@ -120,12 +126,22 @@ def trained(make_module: Callable[[], L.LightningModule], data, steps: int, ckpt
     return fit(module, data, steps, ckpt_dir, seed, ckpt_path=last)
 
 
-def held_out(ckpt: Path, test_path: str, data_options: dict, window: int) -> dict[str, float]:
-    """Binding accuracy and 1-step / ``window``-step errors of a checkpoint on a held-out file, and those of
-    predicting no change (``copy_1``, ``copy_open_loop``: the scale of the errors, in the same units)."""
-    data = SymbolicTrajectoryData(test_path, window=window, batch_size=256, val_fraction=0.0, test_path=test_path,
+def held_out_data(test_path: str, data_options: dict, window: int) -> SymbolicTrajectoryData:
+    """The windows of ``window`` steps of a held-out file that ``held_out`` scores."""
+    return SymbolicTrajectoryData(test_path, window=window, batch_size=256, val_fraction=0.0, test_path=test_path,
                                   **data_options)
+
+
+def held_out(ckpt: Path, test_path: str, data: SymbolicTrajectoryData, window: int) -> dict[str, float]:
+    """Binding accuracy and 1-step / ``window``-step errors of a checkpoint on the held-out file ``test_path`` (its
+    ``held_out_data``), and those of predicting no change (``copy_1``, ``copy_open_loop``: the scale of the errors,
+    in the same units)."""
     module = ActionBindingLearning.load_from_checkpoint(ckpt, weights_only=True)
+    try:
+        module.core.spec.compatible_with(data.spec)
+    except UserError as error:
+        raise UserError(f"the held-out file {test_path} does not fit {ckpt}: {error}; hold out a file of the "
+                        f"training files' kind") from None
     trainer = L.Trainer(logger=False, enable_progress_bar=False, enable_model_summary=False)
     metrics = trainer.test(module, data, verbose=False)[0]
     no_change, windows = torch.zeros(window), 0  # (window,) the error of predicting the first state, per step ahead
@@ -167,8 +183,9 @@ def chain(
     data_options: dict | None = None, window: int = 10, resume: bool = False,
 ) -> tuple[Path, dict[str, float]]:
     """``steps_1_21``, then the step-2.1 checkpoint and its ``held_out`` scores on ``test``."""
+    data = held_out_data(test, data_options or {}, window)  # first: a missing or wrong file is refused before training
     _, ckpt2 = steps_1_21(single, multi, out, seed, step1, step21, data_options, resume)
-    return ckpt2, held_out(ckpt2, test, data_options or {}, window)
+    return ckpt2, held_out(ckpt2, test, data, window)
 
 
 OVERRIDES = {"sparsity": "sparsity_weight", "warmup": "sparsity_warmup", "residual": "residual", "self_edges": "self_edges"}
@@ -176,10 +193,10 @@ OVERRIDES = {"sparsity": "sparsity_weight", "warmup": "sparsity_warmup", "residu
 
 def add_chain_arguments(parser: argparse.ArgumentParser) -> None:
     """Options that override the step-1 and step-2.1 configs (``chain_recipes``); left out, the config's value."""
-    parser.add_argument("--steps1", type=int, default=None, help="optimiser steps of step 1 (default: the config's)")
-    parser.add_argument("--steps2", type=int, default=None, help="optimiser steps of step 2.1 (default: the config's)")
+    parser.add_argument("--steps1", type=count(1), default=None, help="optimiser steps of step 1 (default: the config's)")
+    parser.add_argument("--steps2", type=count(1), default=None, help="optimiser steps of step 2.1 (default: the config's)")
     parser.add_argument("--sparsity", type=float, default=None, help="step-1 mask sparsity weight")
-    parser.add_argument("--warmup", type=int, default=None, help="sparsity warm-up steps of step 1")
+    parser.add_argument("--warmup", type=count(0), default=None, help="sparsity warm-up steps of step 1")
     parser.add_argument("--residual", action=argparse.BooleanOptionalAction, default=None,
                         help="predictors output each attribute's change (kept by the later steps)")
     parser.add_argument("--self-edges", action=argparse.BooleanOptionalAction, default=None,

@@ -5,7 +5,6 @@ file) the objects are slots, and each frame's slot masks are shown beside it."""
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +12,10 @@ import rerun as rr
 import rerun.blueprint as rrb
 import torch
 
-from data.datasets import open_checked
+from data.datasets import TrajectoryDataset, open_checked
+from data.datasets.schema import OBJECT_KEYS
+from data.errors import Parser, UserError
+from data.output import close_stream, file_stream, writing
 from data.ranges import chosen_episodes, episode_slice
 from worldmodel.api import DAFTWorldModel
 from worldmodel.graphs import ClassTemplateGraph, DAFTGraphs, InteractionPatternGraph
@@ -166,26 +168,36 @@ def blueprint(graphs: DAFTGraphs, chosen: list[int], plotted: dict[int, list[str
     )
 
 
-def record(ckpt: str, data: str, episodes: str, out: str, features_key: str | None = None) -> Path:
-    """Write the recording and return its path; ``features_key`` names the per-object features a pixel-mode model
-    was trained on."""
+def record(ckpt: str, data: str, episodes: slice, out: str | Path, features_key: str | None = None) -> Path:
+    """Write the recording of ``episodes`` to ``out`` and return its path; ``features_key`` names the per-object
+    features a pixel-mode model was trained on. Data that do not fit the model are a one-line UserError."""
+    if not Path(data).is_file():
+        raise UserError(f"{data}: no such dataset file; make it with `daft-worldmodel synthetic` or `daft-data generate`")
     model = DAFTWorldModel.load(ckpt)
     spec = model.spec
     pixel_model = spec.attribute_names == feature_names(spec.num_attributes)
     if features_key is None and pixel_model:
-        raise ValueError("this model was trained on per-object features; name them with --features-key (e.g. slots)")
+        raise UserError(f"{ckpt} was trained on per-object features; name them with --features-key (e.g. slots)")
     if features_key is not None and not pixel_model:
-        raise ValueError("this model was trained on symbolic attributes; drop --features-key")
+        raise UserError(f"{ckpt} was trained on symbolic attributes; drop --features-key")
     if features_key is None:
+        present = TrajectoryDataset(data, window=None, keys=OBJECT_KEYS).attribute_names
+        missing = [name for name in spec.attribute_names if name not in present]
+        if missing:
+            raise UserError(f"{data} lacks the attributes {missing} that {ckpt} was trained on; show it with data "
+                            f"of its kind")
         arrays, names, class_names = read_arrays(data, list(spec.attribute_names), None, 1)
     else:
         arrays, names, class_names = read_arrays(data, None, features_key, spec.attribute_dim)
     if (names, class_names) != (spec.attribute_names, spec.class_names):
-        raise ValueError(f"{data} has attributes {names} and classes {class_names}, the model {spec.attribute_names} "
-                         f"and {spec.class_names}")
+        raise UserError(f"{data} has attributes {list(names)} and classes {list(class_names)}, {ckpt} was trained on "
+                        f"{list(spec.attribute_names)} and {list(spec.class_names)}; show it with data of its kind")
+    slots = getattr(model.core, "max_objects", None)
+    if slots is not None and arrays["valid"].shape[-1] > slots:
+        raise UserError(f"{data} has {arrays['valid'].shape[-1]} object columns, {ckpt} has {slots} object slots")
     with open_checked(data) as f:
         ends = f["episode_ends"][()]
-        chosen = chosen_episodes(episode_slice(episodes), len(ends), data)
+        chosen = chosen_episodes(episodes, len(ends), data)
         starts = np.concatenate([[0], ends[:-1]])
         images = {e: f["images"][starts[e] : ends[e]] for e in chosen}
         slot_masks = {e: f["slot_masks"][starts[e] : ends[e]] for e in chosen} if features_key and "slot_masks" in f else {}
@@ -196,8 +208,8 @@ def record(ckpt: str, data: str, episodes: str, out: str, features_key: str | No
         episode[e] = (arrays["objects"][rows], arrays["valid"][rows], arrays["classes"][rows.start],
                       arrays["actions"][rows][:-1], arrays["action_targets"][rows].numpy())
     plotted = {e: [spec.attribute_names[a] for a in changing_attributes(v[0], v[1], spec.attribute_names)] for e, v in episode.items()}
-    stream = rr.RecordingStream(APP_ID)
-    stream.save(Path(out), default_blueprint=blueprint(graphs, chosen, plotted, bool(slot_masks), model.has_interactions))
+    stream = file_stream(APP_ID, out, default_blueprint=blueprint(graphs, chosen, plotted, bool(slot_masks),
+                                                                  model.has_interactions))
     log_class_graphs(stream, graphs, static=True)
     log_pattern_graphs(stream, graphs)
     for e, (objects, valid, classes, actions, targets) in episode.items():
@@ -224,18 +236,21 @@ def record(ckpt: str, data: str, episodes: str, out: str, features_key: str | No
                 stream.log(f"episodes/{e}/alpha/object{k}", rr.Scalars(float(alpha[t, k])))
             if targets[t] >= 0:  # on the alpha scale: the line runs on top of the others where the binding is right
                 stream.log(f"episodes/{e}/alpha/moved_object", rr.Scalars(float(alpha[t, targets[t]])))
-    stream.flush()
+    close_stream(stream)
     return Path(out)
 
 
 def main(argv: list[str]) -> None:
     """Entry of ``daft-worldmodel show``."""
-    parser = argparse.ArgumentParser(prog="daft-worldmodel show", description=__doc__)
+    parser = Parser(prog="daft-worldmodel show", description=__doc__)
     parser.add_argument("--ckpt", required=True, help="world-model checkpoint")
     parser.add_argument("--data", required=True, help="trajectory file (HDF5)")
-    parser.add_argument("--episodes", default="0:1", help="episodes to show, e.g. 0:2 (default 0:1)")
+    parser.add_argument("--episodes", type=episode_slice, default=slice(0, 1), help="episodes to show, e.g. 0:2 (default 0)")
     parser.add_argument("--out", default="worldmodel.rrd", help="recording to write")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     parser.add_argument("--features-key", default=None,
                         help="pixel mode: the per-object features the model was trained on (e.g. slots)")
     args = parser.parse_args(argv)
-    print(record(args.ckpt, args.data, args.episodes, args.out, args.features_key))
+    with writing(args.out, inputs=[args.ckpt, args.data], overwrite=args.overwrite) as tmp:
+        record(args.ckpt, args.data, args.episodes, tmp, args.features_key)
+    print(f"wrote {args.out}")
