@@ -71,7 +71,7 @@ class SceneContext:
             others = [o for o in range(first, min(E, first + per_scene)) if o != e and o in chosen]
             if not others:
                 raise UserError(f"{path}: episode {e} has no other episode of its scene in the split (theta_context); "
-                                 "hold out whole scenes (a val_path, or a val_fraction that leaves whole scenes)")
+                                "hold out whole scenes (a val_path, or a val_fraction that leaves whole scenes)")
             if any(not torch.equal(arrays["valid"][bounds[o]], arrays["valid"][bounds[e]])
                    or not torch.equal(arrays["classes"][bounds[o]], arrays["classes"][bounds[e]]) for o in others):
                 raise UserError(f"{path}: episodes {e} and {others} of one scene hold different objects (theta_context)")
@@ -162,7 +162,7 @@ def read_arrays(
             slot_classes, matched = (torch.from_numpy(f[key][()]) for key in SLOT_KEYS)
             if matched.numel() and int(matched.max()) >= arrays["valid"].shape[-1]:
                 raise UserError(f"{path}: matched_objects names object {int(matched.max())}, but the file has "
-                                 f"{arrays['valid'].shape[-1]} object columns")
+                                f"{arrays['valid'].shape[-1]} object columns")
             arrays = slot_space(arrays, slot_classes, matched)
     bad = arrays["classes"][arrays["valid"]]
     if bad.numel() and (bad.min() < 0 or bad.max() >= len(class_names)):
@@ -263,7 +263,7 @@ class SymbolicTrajectoryData(L.LightningDataModule):
             per_scene = int(json.loads(attrs.get("generator", "{}")).get("episodes_per_scene", 1))
             if per_scene < 2:
                 raise UserError(f"{train_path}: theta_context needs scenes of at least 2 episodes, the file has {per_scene} "
-                                 "(write one with daft-worldmodel synthetic --episodes-per-scene 2)")
+                                "(write one with daft-worldmodel synthetic --episodes-per-scene 2)")
             self.context = SceneContext.build(self.arrays, index.episode_ends, train_episodes, self.train_starts,
                                               per_scene, train_path)
         self.splits: dict[str, tuple[dict[str, torch.Tensor], np.ndarray]] = {}
