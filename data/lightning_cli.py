@@ -26,6 +26,7 @@ from typing import Any
 import lightning.pytorch as pl
 import torch
 from jsonargparse import ArgumentError
+from lightning.fabric.utilities.exceptions import MisconfigurationException
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 
 from data.divergence import DivergenceGuard
@@ -134,6 +135,12 @@ class CheckedCLI(LightningCLI):
 
     def check_checkpoint(self, checkpoint: dict[str, Any], path: Path) -> None:
         """Raise :class:`UserError` unless ``checkpoint`` fits the configured model (a subclass adds its checks)."""
+
+    def instantiate_trainer(self, **kwargs: Any) -> pl.Trainer:
+        try:
+            return super().instantiate_trainer(**kwargs)
+        except MisconfigurationException as error:  # Lightning's refusal of a trainer setting
+            raise UserError(one_line(error)) from None
 
     def _run_subcommand(self, subcommand: str) -> None:
         with interruptible(self.trainer):

@@ -249,15 +249,15 @@ def synthetic_main(argv: list[str]) -> None:
     most = args.objects if isinstance(args.objects, int) else args.objects[1]
     if args.max_objects is not None and args.max_objects < most:
         parser.error(f"--max-objects {args.max_objects} is below the largest object count {most}")
-    world = SyntheticWorld.sample(
-        args.world_seed, args.classes, args.attributes, theta=args.theta, interactions=args.interactions
-    )
-    try:
-        arrays = world.generate(args.episodes, args.steps, args.objects, args.seed, args.max_objects, args.theta_range,
-                                args.episodes_per_scene)
-    except ValueError as error:
-        parser.error(str(error))
-    with writing(args.out, overwrite=args.overwrite) as tmp:
+    with writing(args.out, overwrite=args.overwrite) as tmp:  # an existing --out is refused before the work
+        world = SyntheticWorld.sample(
+            args.world_seed, args.classes, args.attributes, theta=args.theta, interactions=args.interactions
+        )
+        try:
+            arrays = world.generate(args.episodes, args.steps, args.objects, args.seed, args.max_objects,
+                                    args.theta_range, args.episodes_per_scene)
+        except ValueError as error:
+            parser.error(str(error))
         write_hdf5(tmp, world, arrays, args.seed)
     print(args.out)
 
@@ -292,14 +292,14 @@ def chain_main(argv: list[str]) -> None:
     refuse_inputs(args.out, [args.single, args.multi, args.test])
     if args.out.exists() and not args.out.is_dir():
         raise UserError(f"--out {args.out} is a file; the chain writes a folder of checkpoints: choose another --out")
-    earlier = [path for path in (args.out / "step1" / "last.ckpt", args.out / "step2" / "last.ckpt") if path.exists()]
-    if earlier and not args.resume:
-        raise UserError(f"--out {args.out} holds the checkpoints of an earlier chain ({earlier[0]}); pass --resume to "
-                        f"reuse or continue them, or choose another --out")
     data_options = ({"attributes": args.attributes} if args.features_key is None
                     else {"features_key": args.features_key, "attribute_dim": args.attribute_dim})
     notes_to_stdout()
     with OutputLock(args.out):  # two chains on one folder would mix their steps
+        earlier = [path for path in (args.out / "step1" / "last.ckpt", args.out / "step2" / "last.ckpt") if path.exists()]
+        if earlier and not args.resume:
+            raise UserError(f"--out {args.out} holds the checkpoints of an earlier chain ({earlier[0]}); pass --resume "
+                            f"to reuse or continue them, or choose another --out")
         try:
             ckpt, scores = chain(args.single, args.multi, args.test, args.out, args.seed, *chain_recipes(args, *recipes),
                                  data_options, args.eval_window, args.resume)

@@ -243,10 +243,10 @@ class SymbolicTrajectoryData(L.LightningDataModule):
         theta_context: bool = False,
     ) -> None:
         super().__init__()
-        if window < 1 or stride < 1 or batch_size < 1 or not 0 <= val_fraction < 1:
+        if window < 1 or stride < 1 or batch_size < 1 or not 0 <= val_fraction < 1 or num_workers < 0:
             raise UserError(
-                f"need window >= 1, stride >= 1, batch_size >= 1, 0 <= val_fraction < 1; "
-                f"got {window}, {stride}, {batch_size}, {val_fraction}"
+                f"need window >= 1, stride >= 1, batch_size >= 1, 0 <= val_fraction < 1, num_workers >= 0; "
+                f"got {window}, {stride}, {batch_size}, {val_fraction}, {num_workers}"
             )
         self.window, self.batch_size, self.num_workers = window, batch_size, num_workers
         self.eval_window = eval_window or window

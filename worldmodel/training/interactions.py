@@ -17,7 +17,7 @@ from worldmodel.nn.masks import expected_masks
 from worldmodel.nn.model import object_transitions
 from worldmodel.spec import DataSpec
 from worldmodel.training.datamodule import TrajectoryBatch
-from worldmodel.training.modules import WorldModelModule
+from worldmodel.training.modules import WorldModelModule, check_positive
 
 FIRST_DYNAMICS_LAYER = "dynamics.encode.0.weight"  # (n, inputs, hidden): grows by the context inputs
 NEW_MODULES = ("patterns.", "edge_encoder.", "theta_encoder.")
@@ -142,6 +142,8 @@ class InteractionLearning(WorldModelModule):
     ) -> None:
         super().__init__(reward_weight, lr, likelihood)
         self.save_hyperparameters()
+        check_positive(mask_lr=mask_lr, theta_dim=theta_dim, encoder_hidden=encoder_hidden,
+                       encoder_gru_hidden=encoder_gru_hidden, theta_hidden=theta_hidden)
         if min(kl_weight, theta_kl_weight, edge_weight, sparsity_weight) < 0:
             raise ValueError(
                 f"loss weights must be non-negative, got {kl_weight}, {theta_kl_weight}, {edge_weight}, {sparsity_weight}"

@@ -8,6 +8,7 @@ from typing import Any
 import lightning as L
 import torch
 
+from data.errors import UserError
 from worldmodel.checkpoint import CORE_CLASS_KEY, CORE_KEY, core_weights, read_core_checkpoint
 from worldmodel.graphs import DAFTGraphs
 from worldmodel.metrics import binding_accuracy, graphs_recovery, open_loop_error
@@ -26,6 +27,14 @@ def gaussian_nll(error2: torch.Tensor, log_var: torch.Tensor) -> torch.Tensor:
     return 0.5 * (error2 * torch.exp(-log_var) + log_var)
 
 
+def check_positive(**settings: float | None) -> None:
+    """Raise UserError naming every given setting that is not positive: a width of 0 builds an empty network
+    that trains without an error, a rate of 0 one that never learns."""
+    bad = [f"{name} {value}" for name, value in settings.items() if value is not None and not value > 0]
+    if bad:
+        raise UserError(f"{', '.join(bad)}: must be positive")
+
+
 class WorldModelModule(L.LightningModule):
     """Shared loss, evaluation and logging of the training steps; subclasses build ``self.core``."""
 
@@ -35,6 +44,7 @@ class WorldModelModule(L.LightningModule):
 
     def __init__(self, reward_weight: float, lr: float, likelihood: str) -> None:
         super().__init__()
+        check_positive(lr=lr)
         if likelihood not in LIKELIHOODS:
             raise ValueError(f"likelihood must be one of {LIKELIHOODS}, got {likelihood!r}")
         self.reward_weight, self.lr, self.likelihood = reward_weight, lr, likelihood
@@ -196,6 +206,7 @@ class ClassLearning(WorldModelModule):
     ) -> None:
         super().__init__(reward_weight, lr, likelihood)
         self.save_hyperparameters()
+        check_positive(mask_lr=mask_lr, mlp_hidden=mlp_hidden, gru_hidden=gru_hidden, tau=tau)
         self.sparsity_weight, self.sparsity_warmup, self.mask_lr = sparsity_weight, sparsity_warmup, mask_lr
         self.core_config = {
             "spec": data_spec, "mlp_hidden": mlp_hidden, "gru_hidden": gru_hidden,
@@ -242,6 +253,7 @@ class ActionBindingLearning(WorldModelModule):
     ) -> None:
         super().__init__(reward_weight, lr, likelihood)
         self.save_hyperparameters()
+        check_positive(binding_hidden=binding_hidden, key_dim=key_dim)
         checkpoint = read_core_checkpoint(init_from, "step-1")
         self.core_config = {**checkpoint[CORE_KEY], "binding_hidden": binding_hidden, "key_dim": key_dim}
         self.core = FactoredWorldModel(**self.core_config)
@@ -289,6 +301,7 @@ class BaselineLearning(WorldModelModule):
     ) -> None:
         super().__init__(reward_weight, lr, likelihood)
         self.save_hyperparameters()
+        check_positive(hidden=hidden, max_objects=max_objects)
         if architecture not in ARCHITECTURES:
             raise ValueError(f"architecture must be one of {ARCHITECTURES}, got {architecture!r}")
         self.core_config: dict[str, Any] = {"spec": data_spec, **({} if hidden is None else {"hidden": hidden})}
