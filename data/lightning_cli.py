@@ -7,8 +7,9 @@ recorded, and no run ends normally after its loss ran away.
   checkpoint's is refused: Lightning would otherwise replace the explicit value by the checkpoint's, or record the
   new value while the restored optimizer keeps running at the old one.
 - Every ``fit`` carries the :class:`~data.divergence.DivergenceGuard` (``--divergence.factor``, ...).
-- Ctrl-C during a run ends in the caller's ``KeyboardInterrupt`` (Lightning's own ending is exit code 1).
-- :func:`info_to_stdout` keeps Lightning's information lines off stderr.
+- Ctrl-C during a run reaches :func:`data.errors.run_command` as a ``KeyboardInterrupt`` (:func:`interruptible`).
+- Lightning's information lines (seed, devices, restored states) go to stdout with the run's progress
+  (:func:`info_to_stdout`): stderr holds only what went wrong, one line for a refusal.
 """
 
 from __future__ import annotations
@@ -17,13 +18,16 @@ import json
 import logging
 import signal
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+import lightning.pytorch as pl
 import torch
 from jsonargparse import ArgumentError
+from lightning.fabric.utilities.exceptions import MisconfigurationException
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
-from lightning.pytorch.trainer.states import TrainerStatus
 
 from data.divergence import DivergenceGuard
 from data.errors import UserError, one_line
@@ -59,6 +63,21 @@ def changed_settings(saved: dict[str, Any], given: dict[str, Any]) -> list[str]:
             if name not in _BOOKKEEPING and not same(saved[name], given[name])]
 
 
+@contextmanager
+def interruptible(trainer: pl.Trainer) -> Iterator[None]:
+    """Run a ``trainer`` call in the block so that Ctrl-C raises ``KeyboardInterrupt``: Lightning ends a run it
+    stopped for Ctrl-C with ``sys.exit(1)`` after its shutdown, and ignores Ctrl-C from then on."""
+    handler = signal.getsignal(signal.SIGINT)
+    try:
+        yield
+    except SystemExit:
+        if not trainer.interrupted:
+            raise
+        raise KeyboardInterrupt from None
+    finally:
+        signal.signal(signal.SIGINT, handler)
+
+
 class _SplitStream(logging.StreamHandler):
     """Information on stdout, warnings and errors on stderr (both read at each record: tests replace them)."""
 
@@ -89,7 +108,12 @@ def _essentials(error: ArgumentError) -> str:
 class CheckedCLI(LightningCLI):
     """``LightningCLI`` with one-line parse errors, checked ``--ckpt_path`` and the divergence guard."""
 
+    #: Model settings the CLI fills in itself at instantiation (``link_arguments`` targets): not compared with
+    #: the checkpoint's (a subclass checks them on its own)
+    linked_settings: tuple[str, ...] = ()
+
     def __init__(self, *args: Any, parser_kwargs: dict[str, Any] | None = None, **kwargs: Any) -> None:
+        info_to_stdout()
         parser_kwargs = dict(parser_kwargs or {})
         parser_kwargs["exit_on_error"] = False
         for command in self.subcommands():
@@ -109,6 +133,16 @@ class CheckedCLI(LightningCLI):
     def check_checkpoint(self, checkpoint: dict[str, Any], path: Path) -> None:
         """Raise :class:`UserError` unless ``checkpoint`` fits the configured model (a subclass adds its checks)."""
 
+    def instantiate_trainer(self, **kwargs: Any) -> pl.Trainer:
+        try:
+            return super().instantiate_trainer(**kwargs)
+        except MisconfigurationException as error:  # Lightning's refusal of a trainer setting
+            raise UserError(one_line(error)) from None
+
+    def _run_subcommand(self, subcommand: str) -> None:
+        with interruptible(self.trainer):
+            super()._run_subcommand(subcommand)
+
     def _parse_ckpt_path(self) -> None:
         subcommand = self.config.get("subcommand")
         ckpt_path = self.config[subcommand].get("ckpt_path") if subcommand else None
@@ -120,22 +154,10 @@ class CheckedCLI(LightningCLI):
             model = self.config[subcommand].get("model")
             init_args = model.get("init_args", model) if model is not None else None  # subclass mode or not
             given = init_args.as_dict() if init_args is not None else {}
+            given = {name: value for name, value in given.items() if name not in self.linked_settings}
             changed = changed_settings(checkpoint.get("hyper_parameters") or {}, given)
             if changed:
                 raise UserError(f"--ckpt_path {path} was trained with other model settings ({'; '.join(changed[:3])}"
                                 f"{'; ...' if len(changed) > 3 else ''}); a resumed or scored model runs as it was "
                                 f"trained: drop the changed settings, or train a new model without --ckpt_path")
         super()._parse_ckpt_path()
-
-    def _run_subcommand(self, subcommand: str) -> None:
-        # Lightning ends a run stopped by Ctrl-C with sys.exit(1), after a clean shutdown, and leaves Ctrl-C
-        # ignored: give the caller back its KeyboardInterrupt (run_command's one line) and its handler
-        handler = signal.getsignal(signal.SIGINT)
-        try:
-            super()._run_subcommand(subcommand)
-        except SystemExit:
-            if self.trainer.state.status != TrainerStatus.INTERRUPTED:
-                raise
-            raise KeyboardInterrupt from None
-        finally:
-            signal.signal(signal.SIGINT, handler)
