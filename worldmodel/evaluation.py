@@ -97,8 +97,8 @@ def scene_theta(model: DAFTWorldModel, ep: dict[str, torch.Tensor], context: int
     if not (model.has_interactions and model.core.latent_parameters):
         return None
     classes = ep["classes"][:, context]
-    return torch.stack([model.infer(ep["objects"][e, None, : context + 1], classes[e], ep["valid"][e, None, : context + 1]).theta
-                        for e in range(len(classes))])
+    return torch.stack([model.infer(ep["objects"][e, None, : context + 1], classes[e], ep["valid"][e, None, : context + 1],
+                                    ep["actions"][e, None, :context]).theta for e in range(len(classes))])
 
 
 def attribute_errors(predicted: torch.Tensor, ep: dict[str, torch.Tensor], context: int, horizon: int, spec: DataSpec) -> torch.Tensor:

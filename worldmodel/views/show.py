@@ -80,11 +80,11 @@ def ring(k: int) -> np.ndarray:
 
 
 def log_interactions(
-    stream: rr.RecordingStream, base: str, model: DAFTWorldModel, objects, classes, valid, class_names
+    stream: rr.RecordingStream, base: str, model: DAFTWorldModel, objects, classes, valid, actions, class_names
 ) -> torch.Tensor:
     """Infer the episode's interaction graph and theta; log the graph at every step (each object slot at its
     place on a ring) and the first latent parameter of every object as a bar chart. Returns theta (K, D)."""
-    found = model.infer(objects[None], classes, valid[None])
+    found = model.infer(objects[None], classes, valid[None], actions[None])
     edges = found.edges[0].cpu().numpy()  # (T, K, K)
     stream.log(f"{base}/theta", rr.BarChart(found.theta[:, 0].cpu().numpy()), static=True)
     places = ring(objects.shape[1])
@@ -218,7 +218,7 @@ def record(ckpt: str, data: str, episodes: slice, out: str | Path, features_key:
             stream.log(f"episodes/{e}/slots", rr.AnnotationContext([(k + 1, f"slot {k}") for k in range(slots)]), static=True)
         theta = None
         if model.has_interactions:
-            theta = log_interactions(stream, f"episodes/{e}", model, objects, classes, valid, spec.class_names)
+            theta = log_interactions(stream, f"episodes/{e}", model, objects, classes, valid, actions, spec.class_names)
         log_attributes(stream, f"episodes/{e}", model, objects, classes, valid, actions, theta)
         alpha = model.action_binding(objects, classes, actions, valid).cpu().numpy()
         for k in np.flatnonzero(valid.numpy().any(0)):
