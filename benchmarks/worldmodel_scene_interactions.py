@@ -153,7 +153,8 @@ def train_models(
     """Checkpoints by model name (``DAFT`` and step 2.1 always), the step-2.1 model's binding accuracy and errors,
     and the multi-object data's spec (the one scale of every model's errors). ``max_objects``: the MLP baseline's
     fixed slot count, the most objects (pixel mode: slots) of any file."""
-    recipe = StepRecipe.read("synthetic_step22.yaml").replace(args.steps3, theta_dim=args.theta_dim, effect_masks=args.effect_masks)
+    recipe = StepRecipe.read("synthetic_step22.yaml").replace(args.steps3, theta_dim=args.theta_dim, effect_masks=args.effect_masks,
+                                                              action_encoders=args.action_encoders)
     data3 = recipe.datamodule(args.multi, window=args.window, theta_context=False, **data_options)
     step1, step21_recipe = chain_recipes(args, *read_chain(f"{args.configs}_step1.yaml", f"{args.configs}_step21.yaml"))
 
@@ -248,6 +249,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--context", type=int, default=10, help="observed steps before the open-loop prediction")
     parser.add_argument("--horizon", type=int, default=10)
     parser.add_argument("--theta-dim", type=int, default=1)
+    parser.add_argument("--action-encoders", action="store_true",
+                        help="step 2.2's edge and theta encoders also read the bound action (InteractionWorldModel)")
     parser.add_argument("--resume", action="store_true", help="reuse the checkpoints already in --out, continuing those a kill left unfinished")
 
 

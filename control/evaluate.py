@@ -28,7 +28,7 @@ from control.cem import CEMConfig
 from control.models import NoChangeModel, SimulatorModel, WorldModelPlanner
 from control.observers import SymbolicObserver
 from data.envs.stacking_goals import goal_errors
-from data.errors import ignore_interrupts
+from data.errors import workers_leave_interrupts
 from data.output import writing
 
 REFERENCE_MODELS = ("random", "scripted")  # policies that read the simulator, no planning model
@@ -197,7 +197,6 @@ _WORKER: Runner | None = None
 
 def _init_worker(settings: BenchmarkSettings, threads: int, readout: Path | None) -> None:
     global _WORKER
-    ignore_interrupts()
     torch.set_num_threads(threads)
     _WORKER = Runner(settings, readout=readout)
 
@@ -237,6 +236,8 @@ def run_jobs(settings: BenchmarkSettings, jobs: list, out: Path, workers: int, t
             write_json(episode_path(out, settings, model, seed, blocks, index), record)
             yield record
         return
-    with mp.get_context("spawn").Pool(workers, _init_worker, (settings, threads, readout)) as pool:
+    with workers_leave_interrupts():
+        pool = mp.get_context("spawn").Pool(workers, _init_worker, (settings, threads, readout))
+    with pool:
         yield from pool.imap_unordered(_run_one, jobs)
 

@@ -12,7 +12,8 @@ import argparse
 import os
 import signal
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import NoReturn
 
 EXIT_USER_ERROR = 2
@@ -48,9 +49,15 @@ def run_command(prog: str, body: Callable[[], object], interrupted: str = "nothi
     return 0
 
 
-def ignore_interrupts() -> None:
-    """In a worker process: leave Ctrl-C to the parent, which ends the pool (the worker would print a traceback)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+@contextmanager
+def workers_leave_interrupts() -> Iterator[None]:
+    """Start worker processes in this block: they leave Ctrl-C to the parent, which ends the pool (a worker would
+    print a traceback). An ignored signal stays ignored through the workers' start, from their first instruction."""
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 class Parser(argparse.ArgumentParser):
