@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import logging
+import re
 import signal
 import sys
 from collections.abc import Iterator
@@ -52,6 +53,14 @@ def read_ckpt(path: str | Path, flag: str = "--ckpt_path") -> dict[str, Any]:
     if not isinstance(checkpoint, dict):
         raise UserError(f"{flag} {path}: not a Lightning checkpoint")
     return checkpoint
+
+
+def newest_last(folders: list[Path]) -> Path | None:
+    """The checkpoint ``--ckpt_path last`` means, as Lightning picks it: the newest ``last.ckpt`` or ``last-vN.ckpt``
+    in ``folders``; None when there is none."""
+    found = [path for folder in folders for path in Path(folder).glob("last*.ckpt")
+             if re.fullmatch(r"last(-v\d+)?", path.stem) and path.is_file()]
+    return max(found, key=lambda path: path.stat().st_mtime) if found else None
 
 
 def changed_settings(saved: dict[str, Any], given: dict[str, Any]) -> list[str]:

@@ -24,7 +24,7 @@ from tqdm import tqdm
 
 from data import TrajectoryDataset
 from data.errors import Parser, UserError, run_command
-from data.lightning_cli import LIGHTNING_CKPT_NAMES, CheckedCLI, info_to_stdout
+from data.lightning_cli import LIGHTNING_CKPT_NAMES, CheckedCLI, info_to_stdout, newest_last
 from data.output import OutputError, refuse_inputs, writing
 from data.ranges import chosen_episodes, episode_slice
 from perception.checkpoint import (
@@ -133,11 +133,11 @@ class PerceptionCLI(CheckedCLI):
             if dirpath is None:
                 raise UserError("--ckpt_path last looks in checkpoint.dirpath, which is not set: set it to the folder "
                                 "of the run, or pass the checkpoint file")
-            found = [path for path in Path(dirpath).glob("last*.ckpt") if path.is_file()]
-            if not found:
+            found = newest_last([Path(dirpath)])
+            if found is None:
                 raise UserError(f"--ckpt_path last: no last checkpoint in {dirpath}; run `daft-perception fit` "
                                 f"without --ckpt_path to start, or set checkpoint.dirpath to an earlier run's folder")
-            return max(found, key=lambda path: path.stat().st_mtime)
+            return found
         if not Path(ckpt_path).is_file():
             raise UserError(f"--ckpt_path {ckpt_path}: no such checkpoint; pass a checkpoint that `daft-perception "
                             f"fit` wrote (under checkpoint.dirpath), or `last` to resume the latest")

@@ -28,7 +28,7 @@ from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 
 from data.errors import Parser, UserError, run_command
-from data.lightning_cli import CheckedCLI, info_to_stdout
+from data.lightning_cli import CheckedCLI, info_to_stdout, newest_last
 from data.output import OutputLock, refuse_inputs, writing
 from data.ranges import count, parse_range
 from worldmodel.checkpoint import CORE_KEY, CheckpointError
@@ -98,11 +98,11 @@ class WorldModelCLI(CheckedCLI):
         if not folders:
             raise UserError("--ckpt_path last: the config has no ModelCheckpoint with a dirpath to find it in; "
                             "pass the checkpoint file")
-        found = [path for folder in folders for path in folder.glob("last*.ckpt") if re.fullmatch(r"last(-\d+)?", path.stem)]
-        if not found:
+        found = newest_last(folders)
+        if found is None:
             raise UserError(f"--ckpt_path last: no last checkpoint in {', '.join(map(str, folders))} (nothing to "
                             f"resume or score); train first with `daft-worldmodel fit` without --ckpt_path")
-        return max(found, key=lambda path: path.stat().st_mtime)
+        return found
 
     def check_checkpoint(self, checkpoint: dict[str, Any], path: Path) -> None:
         if CORE_KEY not in checkpoint or "state_dict" not in checkpoint:
