@@ -209,7 +209,6 @@ def _claim_out(out: Path, settings: BenchmarkSettings, overwrite: bool) -> Outpu
 
 def _check_recorded(out: Path, settings: BenchmarkSettings, overwrite: bool) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    (out / ".lock").unlink(missing_ok=True)  # the lock of older versions of this command
     recorded = out / "settings.json"
     if recorded.is_file():
         try:

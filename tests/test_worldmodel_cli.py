@@ -45,6 +45,15 @@ def files(tmp_path_factory):
     return single, multi
 
 
+def test_the_training_recording_keeps_its_layout_under_rerun_off(tmp_path, files, monkeypatch):
+    monkeypatch.setenv("RERUN", "off")
+    step1 = config(tmp_path, "step1", {"class_path": "worldmodel.training.modules.ClassLearning", "init_args": {"mlp_hidden": 8, "gru_hidden": 8}},
+                   {"train_path": str(files[0])}, max_steps=2)
+    recording = tmp_path / "step1.rrd"
+    assert main(["fit", "--config", step1, "--rerun.path", str(recording), "--rerun.every_n_steps", "1"]) == 0
+    assert [entry.kind for entry in RrdReader(str(recording)).blueprints()] == ["blueprint"]
+
+
 def test_fit_resume_bind_load_and_test(tmp_path, files):
     single, multi = files
     step1 = config(tmp_path, "step1", {"class_path": "worldmodel.training.modules.ClassLearning", "init_args": {"mlp_hidden": 8, "gru_hidden": 8}},

@@ -8,6 +8,7 @@ from __future__ import annotations
 import lightning.pytorch as pl
 import rerun.blueprint as rrb
 
+from data.output import send_blueprint
 from data.recording import RecordingCallback
 from worldmodel.graphs import DAFTGraphs
 from worldmodel.training.modules import WorldModelModule
@@ -59,6 +60,6 @@ class RerunTraining(RecordingCallback):
         graphs = pl_module.graphs()
         log_class_graphs(self.rec, graphs)
         if not self.laid_out:
-            self.rec.send_blueprint(self.layout(trainer, graphs))
+            send_blueprint(self.rec, self.layout(trainer, graphs))  # reaches the file also under RERUN=off
             self.laid_out = True
         self.rec.flush()
