@@ -122,7 +122,8 @@ def recovery(model: DAFTWorldModel, eps: list[dict[str, torch.Tensor]], train: l
     thetas, edges, contacts, masks = [], [], [], []
     for e in eps:
         first = e["valid"].to(torch.int64).argmax(0)  # (K,) a slot's first present frame (pixel mode: slots come and go)
-        found = model.infer(e["objects"][None], e["classes"].gather(0, first[None])[0], e["valid"][None])
+        found = model.infer(e["objects"][None], e["classes"].gather(0, first[None])[0], e["valid"][None],
+                            e["actions"][None, :-1])  # an episode's last row starts no step
         thetas.append(found.theta[known(e)].numpy())
         edges.append(found.edges[0].flatten())
         contacts.append(e["contacts"][:-1].flatten())
@@ -154,7 +155,9 @@ def train_models(
     and the multi-object data's spec (the one scale of every model's errors). ``max_objects``: the MLP baseline's
     fixed slot count, the most objects (pixel mode: slots) of any file."""
     recipe = StepRecipe.read("synthetic_step22.yaml").replace(args.steps3, theta_dim=args.theta_dim, effect_masks=args.effect_masks,
-                                                              action_encoders=args.action_encoders)
+                                                              action_encoders=args.action_encoders,
+                                                              pair_messages=args.pair_messages,
+                                                              refine_templates=args.refine_templates)
     data3 = recipe.datamodule(args.multi, window=args.window, theta_context=False, **data_options)
     step1, step21_recipe = chain_recipes(args, *read_chain(f"{args.configs}_step1.yaml", f"{args.configs}_step21.yaml"))
 
@@ -251,6 +254,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--theta-dim", type=int, default=1)
     parser.add_argument("--action-encoders", action="store_true",
                         help="step 2.2's edge and theta encoders also read the bound action (InteractionWorldModel)")
+    parser.add_argument("--pair-messages", action="store_true",
+                        help="step 2.2's messages are learned functions of each pair (InteractionWorldModel)")
+    parser.add_argument("--refine-templates", action="store_true",
+                        help="step 2.2 learns the class templates' state and action masks again (InteractionLearning)")
     parser.add_argument("--resume", action="store_true", help="reuse the checkpoints already in --out, continuing those a kill left unfinished")
 
 

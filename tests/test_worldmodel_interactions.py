@@ -426,3 +426,49 @@ def test_edges_over_time_picture_marks_hits_extras_and_misses(tmp_path):
         assert found == {tuple(COLOURS[kind])}, (t, found)
     save_edges_over_time(positions, inferred, contacts, valid, tmp_path / "edges.png", per_row=5)
     assert cv2.imread(str(tmp_path / "edges.png")).shape == (30 + 3 * 160 + 28, 5 * 160, 3)  # title, 3 rows, legend
+
+
+def test_pair_messages_start_as_the_linear_ones_and_read_the_receivers_action_behind_its_mask():
+    torch.manual_seed(0)
+    options = dict(mlp_hidden=8, gru_hidden=8, encoder_hidden=8, encoder_gru_hidden=8, theta_hidden=8)
+    linear = InteractionWorldModel(make_spec(), **options).eval()
+    paired = InteractionWorldModel(make_spec(), pair_messages=True, message_hidden=8, **options).eval()
+    paired.load_state_dict(linear.state_dict(), strict=False)  # the same weights but the message MLP's
+    classes, valid = torch.tensor([[0, 1, 1]]), torch.ones(1, 3, dtype=torch.bool)
+    states, actions = torch.randn(1, 2, 3, N_ATTR, 1), torch.randn(1, 1, 2)
+    edges, theta = torch.ones(1, 1, 3, 3) - torch.eye(3), torch.zeros(1, 3, 1)
+
+    def predict(core, actions):
+        with torch.no_grad():
+            return core.unroll(states, classes, valid, actions, theta=theta, edges=edges).states
+
+    assert torch.allclose(predict(linear, actions), predict(paired, actions))  # the MLP's last layer starts at zero
+    with torch.no_grad():
+        for p in paired.pair_messages.parameters():
+            p.copy_(torch.randn_like(p))
+    other = actions + 1.0
+
+    def messages(actions):
+        seen = []
+        handle = paired.pair_messages.register_forward_hook(lambda module, inputs, out: seen.append(out))
+        predict(paired, actions)
+        handle.remove()
+        return seen[0]  # (B, K receiver, K sender, n, n d)
+
+    assert not torch.allclose(messages(actions), messages(other))
+    with torch.no_grad():
+        paired.masks.action.logits.fill_(-5.0)  # no attribute has the action as a parent: nor do its messages
+    assert torch.allclose(messages(actions), messages(other))
+
+
+def test_refine_templates_learns_the_state_and_action_masks_again_in_step22(tmp_path):
+    multi, path2, step2 = untrained_step21(tmp_path)
+    spec = SymbolicTrajectoryData(str(multi), window=4, val_fraction=0.0).data_spec
+    kept = InteractionLearning(spec, str(path2))
+    refined = InteractionLearning(spec, str(path2), refine_templates=True)
+    assert bool(kept.core.masks.state.frozen) and bool(kept.core.masks.action.frozen)
+    assert torch.equal(kept.core.masks.state.logits, step2.core.masks.state.logits)
+    learned = {id(p) for p in refined.mask_parameters()}
+    for mask in (refined.core.masks.state, refined.core.masks.action):
+        assert not bool(mask.frozen) and id(mask.logits) in learned and bool((mask.logits > 0).all())
+    assert id(refined.core.masks.reward_state.logits) not in learned  # the reward's parents stay as step 1 left them

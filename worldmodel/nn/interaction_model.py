@@ -25,7 +25,9 @@ from einops import rearrange, repeat
 from torch import nn
 
 from worldmodel.graphs import DAFTGraphs, InteractionPatternGraph
+from worldmodel.nn.class_graphs import TemplateSample
 from worldmodel.nn.interactions import DynamicGraphEncoder, EdgeEncoding, sample_edges, transition_pairs
+from worldmodel.nn.layers import mlp
 from worldmodel.nn.masks import FIXED_LOGIT, BernoulliMask
 from worldmodel.nn.model import FactoredWorldModel, Unroll, object_transitions
 
@@ -86,6 +88,37 @@ class ThetaEncoder(nn.Module):
         return mean * evidence, log_var * evidence
 
 
+class PairMessages(nn.Module):
+    """dNRI-style messages: for every pair (sender ``j``, receiver ``i``) and target attribute ``l``, an MLP on
+    ``G_{C(i),C(j)}[l, :] * o_j``, ``C(i).G_{a -> s_l} * [alpha_i a, alpha_i]``, ``l`` and both classes, of the
+    size of the linear message (``n d``), so the rest of the model is the same with either. The MLP adds to the
+    linear message and starts at zero: a random message is noise to the receiver, so its edges would switch off
+    before the MLP learned anything (on line stacking every edge did), while the linear one starts as in step 2.2
+    without pair messages."""
+
+    def __init__(self, num_attributes: int, attribute_dim: int, num_classes: int, bound_size: int, hidden: int) -> None:
+        super().__init__()
+        n, d, k = num_attributes, attribute_dim, num_classes
+        self.net = mlp(n * d + bound_size + n + 2 * k, hidden, hidden, n * d, activation=nn.ELU)
+        nn.init.zeros_(self.net[-1].weight)
+        nn.init.zeros_(self.net[-1].bias)
+
+    def forward(
+        self,
+        states: torch.Tensor,  # (B, K, n, d)
+        onehot: torch.Tensor,  # (B, K, k) class one-hots
+        pattern: torch.Tensor,  # (B, K receiver, K sender, n, n) each pair's pattern mask
+        bound: torch.Tensor,  # (B, K, n, A + 1) each receiver's bound action behind its action mask
+    ) -> torch.Tensor:
+        """(B, K receiver, K sender, n, n d) the message of every pair into every attribute."""
+        B, K, n = states.shape[:3]
+        sender = rearrange(torch.einsum("bijls,bjsd->bijlsd", pattern, states), "b i j l s d -> b i j l (s d)")
+        target = torch.eye(n, dtype=states.dtype, device=states.device).expand(B, K, K, n, n)
+        inputs = [sender, repeat(bound, "b i l a -> b i j l a", j=K), target,
+                  repeat(onehot, "b j c -> b i j l c", i=K, l=n), repeat(onehot, "b i c -> b i j l c", j=K, l=n)]
+        return sender + self.net(torch.cat(inputs, dim=-1))
+
+
 class InteractionWorldModel(FactoredWorldModel):
     """``FactoredWorldModel`` with dynamic interactions, interaction patterns and latent parameters.
 
@@ -104,6 +137,12 @@ class InteractionWorldModel(FactoredWorldModel):
             interactions: the block a placed block lands on is the one beneath the place point, known from the
             action before the move, and how far short of the place point a block lands (its mass) is known only
             against the action. ``False`` is the paper's version.
+        pair_messages: each message is a learned function of the pair, as in dNRI's decoder: an MLP on the
+            sender's attributes behind the pattern mask, the receiver's bound action behind its class template's
+            action mask, and the classes (``PairMessages``). With ``False`` (the paper's decoder input, the default)
+            a message is the sender's masked attributes themselves, summed over the senders of a class, and a
+            receiver cannot tell from that sum which sender lies where its action puts it: a placed block lands
+            at the height of the blocks under the place point, a comparison of each sender with the action.
     """
 
     def __init__(
@@ -129,6 +168,8 @@ class InteractionWorldModel(FactoredWorldModel):
         residual: bool = False,
         self_edges: bool = False,
         action_encoders: bool = False,
+        pair_messages: bool = False,
+        message_hidden: int = 64,
     ) -> None:
         n, d, k = len(spec["attribute_names"]), spec["attribute_dim"], len(spec["class_names"])
         if theta_dim < 1:
@@ -151,13 +192,15 @@ class InteractionWorldModel(FactoredWorldModel):
         bound = self.spec.action_size + 1 if action_encoders else 0  # alpha_i a and alpha_i
         self.edge_encoder = DynamicGraphEncoder(n * d + k + bound, encoder_hidden, encoder_gru_hidden)
         self.theta_encoder = ThetaEncoder(n * d, k, theta_dim, theta_hidden, step_features=bound)
+        self.pair_messages = PairMessages(n, d, k, self.spec.action_size + 1, message_hidden) if pair_messages else None
 
     def bound_actions(self, states: torch.Tensor, classes: torch.Tensor, valid: torch.Tensor,
-                      actions: torch.Tensor | None) -> torch.Tensor | None:
+                      actions: torch.Tensor | None, needed: bool = False) -> torch.Tensor | None:
         """The encoders' action input of each transition, ``[alpha_i a, alpha_i]`` (B, T, K, A + 1), from states
-        (B, >= T, K, n, d), valid (B, >= T, K) and action features (B, T, A); None without ``action_encoders``.
-        The binding's weights are detached: it learns from the predictions alone, as in step 2.1."""
-        if not self.action_encoders:
+        (B, >= T, K, n, d), valid (B, >= T, K) and action features (B, T, A); None without ``action_encoders``
+        unless ``needed``. The binding's weights are detached: it learns from the predictions alone, as in
+        step 2.1."""
+        if not (self.action_encoders or needed):
             return None
         if actions is None:
             raise ValueError("this model's edge and theta encoders read the actions (action_encoders): pass them")
@@ -218,16 +261,22 @@ class InteractionWorldModel(FactoredWorldModel):
         edges: torch.Tensor,  # (B, K, K) [sender, receiver]
         theta: torch.Tensor,  # (B, K, D)
         patterns: torch.Tensor,  # (B, k, k, n, n) sampled pattern masks
-        theta_mask: torch.Tensor,  # (B, K, n) theta mask of each object's class
+        masks: TemplateSample,  # each object's class template masks (theta; action with pair messages)
+        bound: torch.Tensor | None = None,  # (B, K, A + 1) each object's bound action, with pair messages
     ) -> torch.Tensor:
         """The ``context`` input of ``step``: interaction messages per sender class and gated theta, (B, K, n, k n d + D)."""
         c = classes.clamp_min(0)
         rows = torch.arange(c.shape[0], device=c.device)[:, None, None]
         pattern = patterns[rows, c[:, :, None], c[:, None, :]]  # (B, K receiver, K sender, n, n)
         senders = self.onehot(classes, states.dtype)  # (B, K, k)
-        messages = torch.einsum("bji,bijls,bjsd,bjc->bilcsd", edges, pattern, states, senders)  # (B, K, n, k, n, d)
-        gated_theta = theta_mask[..., None] * theta[:, :, None, :]  # (B, K, n, D)
-        return torch.cat([rearrange(messages, "b i l c s d -> b i l (c s d)"), gated_theta], dim=-1)
+        if self.pair_messages is None:
+            messages = torch.einsum("bji,bijls,bjsd,bjc->bilcsd", edges, pattern, states, senders)  # (B, K, n, k, n, d)
+            messages = rearrange(messages, "b i l c s d -> b i l (c s d)")
+        else:
+            pairs = self.pair_messages(states, senders, pattern, masks.action[..., None] * bound[:, :, None, :])
+            messages = rearrange(torch.einsum("bji,bijlm,bjc->bilcm", edges, pairs, senders), "b i l c m -> b i l (c m)")
+        gated_theta = masks.theta[..., None] * theta[:, :, None, :]  # (B, K, n, D)
+        return torch.cat([messages, gated_theta], dim=-1)
 
     def unroll(
         self,
@@ -269,16 +318,18 @@ class InteractionWorldModel(FactoredWorldModel):
 
         def context_at(t: int, current: torch.Tensor) -> torch.Tensor:
             nonlocal prior_h
+            bound = self.bound_actions(current[:, None], classes, valid[:, t : t + 1], actions[:, t : t + 1],
+                                       needed=self.pair_messages is not None)
+            bound = None if bound is None else bound[:, 0]  # (B, K, A + 1)
             if edges is None:  # open loop: the prior, on the model's own predictions
                 inputs = self.object_inputs(current, classes, valid[:, t])  # (B, K, F)
-                bound = self.bound_actions(current[:, None], classes, valid[:, t : t + 1], actions[:, t : t + 1])
-                if bound is not None:
-                    inputs = torch.cat([inputs, bound[:, 0]], dim=-1)
+                if self.action_encoders:
+                    inputs = torch.cat([inputs, bound], dim=-1)
                 logits, prior_h = self.edge_encoder.prior_step(inputs, valid[:, t], prior_h)
                 used.append(sample_edges(logits, transition_pairs(valid[:, t : t + 2])[:, 0], self.training))
             else:
                 used.append(edges[:, t])
-            return self.context(current, classes, used[-1], theta[:, t] if theta.dim() == 4 else theta, patterns, masks.theta)
+            return self.context(current, classes, used[-1], theta[:, t] if theta.dim() == 4 else theta, patterns, masks, bound)
 
         predicted = self.roll(states, classes, valid, actions, teacher_forcing, masks, context_at)
         edge_kl = states.new_zeros(B, T, K) if encoding is None else encoding.kl

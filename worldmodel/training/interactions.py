@@ -13,14 +13,14 @@ from worldmodel.checkpoint import CORE_KEY, core_weights, read_core_checkpoint
 from worldmodel.metrics import interaction_f1
 from worldmodel.nn.interaction_model import InteractionUnroll, InteractionWorldModel
 from worldmodel.nn.interactions import EdgeEncoding, bernoulli_kl
-from worldmodel.nn.masks import expected_masks
+from worldmodel.nn.masks import BernoulliMask, expected_masks
 from worldmodel.nn.model import object_transitions
 from worldmodel.spec import DataSpec
 from worldmodel.training.datamodule import TrajectoryBatch
 from worldmodel.training.modules import WorldModelModule, check_positive
 
 FIRST_DYNAMICS_LAYER = "dynamics.encode.0.weight"  # (n, inputs, hidden): grows by the context inputs
-NEW_MODULES = ("patterns.", "edge_encoder.", "theta_encoder.")
+NEW_MODULES = ("patterns.", "edge_encoder.", "theta_encoder.", "pair_messages.")
 EDGE_ESTIMATORS = ("counterfactual", "relaxed")
 PRIOR_FITS = ("regression", "posterior")
 EFFECT_MASKS = ("hard", "expected")
@@ -112,6 +112,14 @@ class InteractionLearning(WorldModelModule):
             cannot carry the window's interaction kicks; ``False`` pools every transition.
         action_encoders: the edge and theta encoders also read each object's bound action (``InteractionWorldModel``):
             for scenes whose action chooses the interaction partner (pick-and-place stacking).
+        pair_messages, message_hidden: learned messages of every pair (``InteractionWorldModel``) and their width.
+        refine_templates: learn the class templates' state and action masks again here, from every edge on and
+            outside the sparsity penalty. Single objects cannot show an edge whose effect needs another object: a
+            lone stacking block always rests on the table, so in step 1 its height needs neither its own value
+            nor the action, while a placed block lands at the height of the blocks under the place point and a
+            block beneath another stays at its height. Under the penalty the height's action edge closed before
+            the predictor had learned to read the action. ``False`` is the paper's (the templates stay as step 1
+            left them).
     """
 
     def __init__(
@@ -142,6 +150,9 @@ class InteractionLearning(WorldModelModule):
         latent_parameters: bool = True,
         held_out_theta: bool = True,
         action_encoders: bool = False,
+        pair_messages: bool = False,
+        message_hidden: int = 64,
+        refine_templates: bool = False,
     ) -> None:
         super().__init__(reward_weight, lr, likelihood)
         self.save_hyperparameters()
@@ -169,7 +180,8 @@ class InteractionLearning(WorldModelModule):
             **previous, "theta_dim": theta_dim, "encoder_hidden": encoder_hidden,
             "encoder_gru_hidden": encoder_gru_hidden, "theta_hidden": theta_hidden, "dynamic_edges": dynamic_edges,
             "pattern_factorisation": pattern_factorisation, "latent_parameters": latent_parameters,
-            "held_out_theta": held_out_theta, "action_encoders": action_encoders,
+            "held_out_theta": held_out_theta, "action_encoders": action_encoders, "pair_messages": pair_messages,
+            "message_hidden": message_hidden,
         }
         self.core = InteractionWorldModel(**self.core_config)
         self.core.spec.compatible_with(DataSpec.from_dict(data_spec))
@@ -178,14 +190,23 @@ class InteractionLearning(WorldModelModule):
         for parameter in self.core.binding.parameters():
             parameter.requires_grad_(False)
         self.freeze_idle()
-        if latent_parameters and not previous.get("template_factorisation", True):
+        templates = previous.get("template_factorisation", True)
+        self.refine_templates = refine_templates and templates  # without class templates every edge is on
+        if self.refine_templates:
+            for mask in (self.core.masks.state, self.core.masks.action):
+                self.relearn(mask, previous.get("init_logit", 2.0))
+        if latent_parameters and not templates:
             self.core.masks.theta.fix(True)  # the ablation without class templates: theta reaches every attribute
         elif latent_parameters:
-            theta = self.core.masks.theta  # learned in this step, from a dense start
-            theta.frozen.fill_(False)
-            with torch.no_grad():
-                theta.logits.fill_(previous.get("init_logit", 2.0))
-            theta.logits.requires_grad_(True)
+            self.relearn(self.core.masks.theta, previous.get("init_logit", 2.0))  # learned in this step
+
+    @staticmethod
+    def relearn(mask: BernoulliMask, init_logit: float) -> None:
+        """Learn ``mask`` in this step, from a dense start."""
+        mask.frozen.fill_(False)
+        with torch.no_grad():
+            mask.logits.fill_(init_logit)
+        mask.logits.requires_grad_(True)
 
     def _load_previous(self, state_dict: dict[str, torch.Tensor], path: str) -> None:
         """Step-2.1 weights; the first dynamics layer keeps its step-2.1 weights for the old inputs and its fresh
@@ -204,7 +225,8 @@ class InteractionLearning(WorldModelModule):
             raise ValueError(f"init_from: {path} does not match the model (missing {missing}, unexpected {unexpected})")
 
     def mask_parameters(self) -> tuple[torch.nn.Parameter, ...]:
-        return self.core.patterns.logits, self.core.masks.theta.logits
+        refined = (self.core.masks.state, self.core.masks.action) if self.refine_templates else ()
+        return tuple(mask.logits for mask in (self.core.patterns, self.core.masks.theta, *refined))
 
     @property
     def counterfactual(self) -> bool:
