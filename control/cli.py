@@ -268,8 +268,10 @@ def stacking(args: argparse.Namespace) -> None:
             from control.pixel import SlotReadout
 
             fitted = SlotReadout.load(readout)
-            results["readout"] = {"position_error": fitted.position_error, "frames": fitted.frames}
-            print(f"slot read-out: position error {fitted.position_error:.2f} block widths on held-out frames")
+            results["readout"] = {"position_error": fitted.position_error, "frames": fitted.frames,
+                                  "identity_accuracy": fitted.identity_accuracy}
+            print(f"slot read-out: position error {fitted.position_error:.2f} block widths on held-out frames; "
+                  f"goal matching {fitted.identity_accuracy:.2f} of the objects right")
         write_json(args.out / "results.json", results)
         plot(rows, args.out / "success_vs_blocks.png",
              f"stacking, {settings.split} split, {settings.mode} mode, {len(settings.seeds)} seed(s)")

@@ -52,6 +52,7 @@ class SlotReadout:
     weights: np.ndarray  # (D + 1, A), the last row is the bias
     position_error: float  # mean x, y, z error on the held-out episodes' matched slots, block widths
     frames: int  # frames fitted
+    identity_accuracy: float  # held-out episodes: share of the first frame's objects matched to the last frame's
 
     def __call__(self, slots: np.ndarray) -> np.ndarray:
         """(..., D) -> (..., A)."""
@@ -59,13 +60,18 @@ class SlotReadout:
 
     @classmethod
     def fit(cls, model: ObjectCentricModule, path: str | os.PathLike, resize: str) -> SlotReadout:
-        """Fit on the episodes of a stacking trajectory file (all attributes of the scene), encoded by ``model``."""
-        features, targets, episode = [], [], []
+        """Fit on the episodes of a stacking trajectory file (all attributes of the scene), encoded by ``model``.
+        ``identity_accuracy`` scores the goal matching on the held-out episodes: each one's last frame, encoded on its
+        own as a goal image is, against its first frame."""
+        features, targets, episode, matched = [], [], [], []
         with h5py.File(path, "r") as f:
             objects = f["objects"]
             count = min(READOUT_EPISODES, len(f["episode_ends"]))
+            held_out = count - max(1, round(HELD_OUT * count))  # the first held-out episode
             for index, start, end, batch in episode_frames(path, model, resize, range(count)):
                 out, matches = encode_episode(model, batch)  # (T, K, D), (T, K)
+                if index >= held_out:
+                    matched.append(_goal_matching(model, batch, out, matches))
                 t, k = np.nonzero(matches.numpy() >= 0)
                 features.append(out.slots.numpy()[t, k])
                 targets.append(objects[start:end][t, matches.numpy()[t, k]])
@@ -73,15 +79,15 @@ class SlotReadout:
         x, y, episode = np.concatenate(features), np.concatenate(targets), np.concatenate(episode)
         if len(x) == 0:
             raise ValueError(f"{path}: no slot was matched to an object; is it a stacking file with ground truth?")
-        cut = np.quantile(np.unique(episode), 1 - HELD_OUT)
-        train, test = episode < cut, episode >= cut
+        train, test = episode < held_out, episode >= held_out
         if not train.any() or not test.any():
             raise ValueError(f"{path}: the read-out needs at least 2 episodes (fit and held out)")
         weights = _ridge(x[train], y[train])
         position = [ATTRIBUTE_NAMES.index(n) for n in POSITION_NAMES]
         predicted = np.concatenate([x[test], np.ones((test.sum(), 1))], -1) @ weights
         error = float(goal_errors(predicted[:, position], y[test][:, position]).mean())
-        return cls(ATTRIBUTE_NAMES, _ridge(x, y), error, len(x))
+        right, objects = np.sum(matched, axis=0)
+        return cls(ATTRIBUTE_NAMES, _ridge(x, y), error, len(x), float(right / max(objects, 1)))
 
     def columns(self, names: tuple[str, ...]) -> list[int]:
         return [self.names.index(n) for n in names]
@@ -89,13 +95,39 @@ class SlotReadout:
     def save(self, path: Path) -> Path:
         with writing(path, overwrite=True) as tmp:  # a file of the run's own folder
             np.savez(tmp, names=np.array(self.names), weights=self.weights, position_error=self.position_error,
-                     frames=self.frames)
+                     frames=self.frames, identity_accuracy=self.identity_accuracy)
         return path
 
     @classmethod
     def load(cls, path: Path) -> SlotReadout:
         with np.load(path, allow_pickle=False) as f:
-            return cls(tuple(str(n) for n in f["names"]), f["weights"], float(f["position_error"]), int(f["frames"]))
+            return cls(tuple(str(n) for n in f["names"]), f["weights"], float(f["position_error"]), int(f["frames"]),
+                       float(f["identity_accuracy"]) if "identity_accuracy" in f else float("nan"))  # older files
+
+
+def slot_identity(image: np.ndarray, masks: np.ndarray) -> np.ndarray:
+    """The mean colour under each slot's mask: image (3, h, w), masks (K, h, w) -> (K, 3)."""
+    weights = rearrange(masks, "k h w -> k (h w)")
+    return weights @ rearrange(image, "c h w -> (h w) c") / np.maximum(weights.sum(-1, keepdims=True), 1e-6)
+
+
+def slot_valid(class_logits: torch.Tensor) -> np.ndarray:
+    """(..., K, classes + 1) -> (..., K) bool: the slots the classifier gives a class (the last one is empty)."""
+    return (class_logits.argmax(-1) != class_logits.shape[-1] - 1).numpy()
+
+
+def _goal_matching(model: ObjectCentricModule, batch: dict[str, torch.Tensor], out: Any,
+                   matches: torch.Tensor) -> tuple[int, int]:
+    """(right, objects): of the first frame's slots that hold an object, how many ``match_goal`` pairs with the slot
+    of the same object in the episode's last frame, encoded on its own."""
+    goal, goal_matches = encode_episode(model, {key: value[-1:] for key, value in batch.items()})
+    identity = slot_identity(batch["image"][0].numpy(), out.masks[0, :, 0].numpy())
+    goal_identity = slot_identity(batch["image"][-1].numpy(), goal.masks[0, :, 0].numpy())
+    match = match_goal(identity, slot_valid(out.class_logits[0]), goal_identity, slot_valid(goal.class_logits[0]))
+    truth, goal_truth = matches[0].numpy(), goal_matches[0].numpy()
+    objects = truth >= 0
+    right = objects & (match >= 0) & (goal_truth[np.maximum(match, 0)] == truth)
+    return int(right.sum()), int(objects.sum())
 
 
 def _ridge(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -132,13 +164,9 @@ class PixelObserver:
         with torch.no_grad():
             out = self.model.encode_sequence(frames[None])
         slots, masks = out.slots[0, -1].numpy(), out.masks[0, -1, :, 0].numpy()  # (K, D), (K, h, w)
-        empty = out.class_logits.shape[-1] - 1
         classes = out.class_logits[0, -1].argmax(-1).numpy()
-        valid = classes != empty
-        image = rearrange(frames[-1].numpy(), "c h w -> (h w) c")
-        weights = rearrange(masks, "k h w -> k (h w)")
-        identity = weights @ image / np.maximum(weights.sum(-1, keepdims=True), 1e-6)  # mean colour per slot
-        return slots, valid, np.where(valid, classes, -1), identity, masks
+        valid = slot_valid(out.class_logits[0, -1])
+        return slots, valid, np.where(valid, classes, -1), slot_identity(frames[-1].numpy(), masks), masks
 
     def reset(self, obs: dict[str, Any], info: dict[str, Any]) -> None:
         self._frames = []

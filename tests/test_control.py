@@ -335,4 +335,5 @@ def test_pixel_mode_runs_end_to_end_on_a_tiny_perception_model(tmp_path, capsys)
     results = json.loads((out / "results.json").read_text())
     assert {r["mode"] for r in results["rows"]} == {"pixel"} and all(r["episodes"] == 1 for r in results["rows"])
     assert np.isfinite(results["readout"]["position_error"]) and results["readout"]["frames"] > 0
+    assert 0.0 <= results["readout"]["identity_accuracy"] <= 1.0
     assert "slot read-out: position error" in printed.out
