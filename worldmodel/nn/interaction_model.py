@@ -318,9 +318,10 @@ class InteractionWorldModel(FactoredWorldModel):
 
         def context_at(t: int, current: torch.Tensor) -> torch.Tensor:
             nonlocal prior_h
-            bound = self.bound_actions(current[:, None], classes, valid[:, t : t + 1], actions[:, t : t + 1],
-                                       needed=self.pair_messages is not None)
-            bound = None if bound is None else bound[:, 0]  # (B, K, A + 1)
+            bound = None  # (B, K, A + 1), read by the prior with action encoders and by pair messages
+            if self.pair_messages is not None or (edges is None and self.action_encoders):
+                bound = self.bound_actions(current[:, None], classes, valid[:, t : t + 1], actions[:, t : t + 1],
+                                           needed=True)[:, 0]
             if edges is None:  # open loop: the prior, on the model's own predictions
                 inputs = self.object_inputs(current, classes, valid[:, t])  # (B, K, F)
                 if self.action_encoders:
