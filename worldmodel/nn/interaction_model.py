@@ -195,13 +195,15 @@ class InteractionWorldModel(FactoredWorldModel):
         self.pair_messages = PairMessages(n, d, k, self.spec.action_size + 1, message_hidden) if pair_messages else None
 
     def bound_actions(self, states: torch.Tensor, classes: torch.Tensor, valid: torch.Tensor,
-                      actions: torch.Tensor | None, needed: bool = False) -> torch.Tensor | None:
-        """The encoders' action input of each transition, ``[alpha_i a, alpha_i]`` (B, T, K, A + 1), from states
-        (B, >= T, K, n, d), valid (B, >= T, K) and action features (B, T, A); None without ``action_encoders``
-        unless ``needed``. The binding's weights are detached: it learns from the predictions alone, as in
-        step 2.1."""
-        if not (self.action_encoders or needed):
-            return None
+                      actions: torch.Tensor | None) -> torch.Tensor | None:
+        """The encoders' action input (``action_inputs``); None without ``action_encoders``."""
+        return self.action_inputs(states, classes, valid, actions) if self.action_encoders else None
+
+    def action_inputs(self, states: torch.Tensor, classes: torch.Tensor, valid: torch.Tensor,
+                      actions: torch.Tensor | None) -> torch.Tensor:
+        """Each object's bound action in each transition, ``[alpha_i a, alpha_i]`` (B, T, K, A + 1), from states
+        (B, >= T, K, n, d), valid (B, >= T, K) and action features (B, T, A). The binding's weights are detached: it
+        learns from the predictions alone, as in step 2.1."""
         if actions is None:
             raise ValueError("this model's edge and theta encoders read the actions (action_encoders): pass them")
         B, T = actions.shape[:2]
@@ -320,8 +322,7 @@ class InteractionWorldModel(FactoredWorldModel):
             nonlocal prior_h
             bound = None  # (B, K, A + 1), read by the prior with action encoders and by pair messages
             if self.pair_messages is not None or (edges is None and self.action_encoders):
-                bound = self.bound_actions(current[:, None], classes, valid[:, t : t + 1], actions[:, t : t + 1],
-                                           needed=True)[:, 0]
+                bound = self.action_inputs(current[:, None], classes, valid[:, t : t + 1], actions[:, t : t + 1])[:, 0]
             if edges is None:  # open loop: the prior, on the model's own predictions
                 inputs = self.object_inputs(current, classes, valid[:, t])  # (B, K, F)
                 if self.action_encoders:

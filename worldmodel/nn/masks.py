@@ -81,6 +81,13 @@ class BernoulliMask(nn.Module):
         self.frozen.fill_(True)
         self.logits.requires_grad_(False)
 
+    def unfreeze(self, init_logit: float) -> None:
+        """Learn the mask again, from every entry at ``init_logit`` (a later training step)."""
+        self.frozen.fill_(False)
+        with torch.no_grad():
+            self.logits.fill_(float(init_logit))
+        self.logits.requires_grad_(True)
+
     def fix(self, value: bool) -> None:
         """Fix every entry on (``True``) or off, for good: the ablations that drop a factorisation."""
         with torch.no_grad():

@@ -13,7 +13,7 @@ from worldmodel.checkpoint import CORE_KEY, core_weights, read_core_checkpoint
 from worldmodel.metrics import interaction_f1
 from worldmodel.nn.interaction_model import InteractionUnroll, InteractionWorldModel
 from worldmodel.nn.interactions import EdgeEncoding, bernoulli_kl
-from worldmodel.nn.masks import BernoulliMask, expected_masks
+from worldmodel.nn.masks import expected_masks
 from worldmodel.nn.model import object_transitions
 from worldmodel.spec import DataSpec
 from worldmodel.training.datamodule import TrajectoryBatch
@@ -194,19 +194,11 @@ class InteractionLearning(WorldModelModule):
         self.refine_templates = refine_templates and templates  # without class templates every edge is on
         if self.refine_templates:
             for mask in (self.core.masks.state, self.core.masks.action):
-                self.relearn(mask, previous.get("init_logit", 2.0))
+                mask.unfreeze(previous.get("init_logit", 2.0))
         if latent_parameters and not templates:
             self.core.masks.theta.fix(True)  # the ablation without class templates: theta reaches every attribute
         elif latent_parameters:
-            self.relearn(self.core.masks.theta, previous.get("init_logit", 2.0))  # learned in this step
-
-    @staticmethod
-    def relearn(mask: BernoulliMask, init_logit: float) -> None:
-        """Learn ``mask`` in this step, from a dense start."""
-        mask.frozen.fill_(False)
-        with torch.no_grad():
-            mask.logits.fill_(init_logit)
-        mask.logits.requires_grad_(True)
+            self.core.masks.theta.unfreeze(previous.get("init_logit", 2.0))  # learned in this step, from dense
 
     def _load_previous(self, state_dict: dict[str, torch.Tensor], path: str) -> None:
         """Step-2.1 weights; the first dynamics layer keeps its step-2.1 weights for the old inputs and its fresh
