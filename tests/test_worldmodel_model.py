@@ -169,3 +169,36 @@ def test_recurrent_predictors_carry_a_memory():
     markov = FactoredWorldModel(make_spec(), mlp_hidden=8, gru_hidden=8).eval()
     out = markov.unroll(states, torch.tensor([[0, 1]]), torch.ones(1, 2, dtype=torch.bool), actions)
     assert torch.allclose(out.states[:, 0], out.states[:, 1])
+
+
+def _closed_loop_models():
+    from worldmodel.nn.baselines import GNNWorldModel
+    from worldmodel.nn.interaction_model import InteractionWorldModel
+
+    torch.manual_seed(0)
+    sizes = {"mlp_hidden": 8, "gru_hidden": 8}
+    return {
+        "recurrent factored": FactoredWorldModel(make_spec(), recurrent=True, **sizes),
+        "interactions": InteractionWorldModel(make_spec(), theta_dim=2, action_encoders=True, pair_messages=True,
+                                              recurrent=True, **sizes),
+        "no dynamic graph": InteractionWorldModel(make_spec(), theta_dim=2, dynamic_edges=False, **sizes),
+        "GNN": GNNWorldModel(make_spec(), hidden=8),
+    }
+
+
+@pytest.mark.parametrize("name", list(_closed_loop_models()))
+def test_closed_loop_steps_predict_what_the_rollout_does(name):
+    model = DAFTWorldModel(_closed_loop_models()[name])
+    B, H, K = 3, 4, 3
+    start, classes, actions = torch.randn(B, K, N_ATTR), torch.tensor([[0, 1, -1]] * B), torch.randn(B, H, 3)
+    theta = torch.randn(B, K, 2) if model.has_interactions else None
+    states, rewards = model.rollout(start, classes, actions, theta=theta)
+    imagination = model.begin(start, classes, theta=theta)
+    for h in range(H):
+        imagination, step_states, step_rewards = model.step(imagination, actions[:, h])
+        assert torch.allclose(step_states, states[:, h], atol=1e-5), (name, h)
+        assert torch.allclose(step_rewards, rewards[:, h], atol=1e-5)
+    if name == "interactions":  # the edge prior's state is carried to the next step
+        assert imagination.memory.prior is not None and imagination.memory.hidden is not None
+    with pytest.raises(ValueError, match="actions must be"):
+        model.step(imagination, actions[:2, 0])

@@ -11,7 +11,7 @@ from einops import rearrange
 from worldmodel.checkpoint import CheckpointError, load_core
 from worldmodel.graphs import DAFTGraphs
 from worldmodel.nn.interaction_model import InteractionWorldModel
-from worldmodel.nn.model import WorldModelCore
+from worldmodel.nn.model import Memory, WorldModelCore
 from worldmodel.spec import DataSpec
 
 
@@ -22,6 +22,17 @@ class SceneInference:
     theta: torch.Tensor  # (K, D) latent parameters of each object slot, pooled over the trajectories
     edges: torch.Tensor  # (N, T, K, K) bool [trajectory, step, sender, receiver] posterior interaction edges
     edge_probs: torch.Tensor  # (N, T, K, K) posterior probability of each edge
+
+
+@dataclass(frozen=True)
+class Imagination:
+    """Closed-loop imagination in progress (``DAFTWorldModel.begin`` and ``step``), in standardised units."""
+
+    states: torch.Tensor  # (B, K, n, d) the current predicted states
+    classes: torch.Tensor  # (B, K)
+    valid: torch.Tensor  # (B, K) bool
+    theta: torch.Tensor | None  # (B, K, D), None for the prior mean
+    memory: Memory  # what the next step carries over: recurrent and edge-prior states
 
 
 class DAFTWorldModel:
@@ -124,6 +135,38 @@ class DAFTWorldModel:
         out = self.core.unroll(start[:, None], classes, valid, self.spec.action_features(actions), False, **given)
         predicted = self.core.destandardize(out.states) * valid[:, None, :, None]
         return predicted, out.rewards * self.core.reward_std + self.core.reward_mean
+
+    def begin(
+        self, states: torch.Tensor, classes: torch.Tensor, valid: torch.Tensor | None = None,
+        theta: torch.Tensor | None = None,
+    ) -> Imagination:
+        """Start closed-loop imagination from ``B`` scenes: states (B, K, S) in data units, classes (B, K), valid
+        (B, K) (default ``classes >= 0``), theta (B, K, D) (step-2.2 models, default the prior mean). Advance it
+        with ``step``: each action may depend on the previous prediction, which ``rollout`` cannot do."""
+        states = torch.as_tensor(states, device=self.device)
+        if states.dim() != 3:
+            raise ValueError(f"states must be (B, K, {self.spec.state_size}), got {tuple(states.shape)}")
+        start, classes, valid = self._scenes(states, classes, valid, states.shape[0])
+        if theta is not None:
+            if not (self.has_interactions and self.core.latent_parameters):
+                raise ValueError("theta: this model has no latent parameters (not a step-2.2 model, or their ablation)")
+            theta = torch.as_tensor(theta, device=self.device).float()
+            if theta.shape != (*classes.shape, self.core.theta_dim):
+                raise ValueError(f"theta must be {(*classes.shape, self.core.theta_dim)}, got {tuple(theta.shape)}")
+        return Imagination(start, classes, valid, theta, Memory())
+
+    @torch.no_grad()
+    def step(self, imagination: Imagination, actions: torch.Tensor) -> tuple[Imagination, torch.Tensor, torch.Tensor]:
+        """One imagined step of every scene: actions (B, *action_shape) -> ``(imagination, states (B, K, S) in data
+        units, rewards (B,))``. A sequence of steps predicts what ``rollout`` does for the same actions."""
+        features = self.spec.action_features(torch.as_tensor(actions, device=self.device))
+        if features.shape[0] != imagination.states.shape[0]:
+            raise ValueError(f"actions must be ({imagination.states.shape[0]}, ...), got {tuple(features.shape)}")
+        states, rewards, memory = self.core.transition(
+            imagination.states, imagination.classes, imagination.valid, features, imagination.memory, imagination.theta)
+        advanced = Imagination(states, imagination.classes, imagination.valid, imagination.theta, memory)
+        in_data_units = self.core.destandardize(states) * imagination.valid[..., None]
+        return advanced, in_data_units, rewards * self.core.reward_std + self.core.reward_mean
 
     @torch.no_grad()
     def infer(

@@ -17,7 +17,7 @@ from torch import nn
 from worldmodel.graphs import DAFTGraphs
 from worldmodel.nn.interactions import pair_mask
 from worldmodel.nn.layers import mlp
-from worldmodel.nn.model import Unroll, WorldModelCore
+from worldmodel.nn.model import Memory, Unroll, WorldModelCore
 
 ARCHITECTURES = ("gnn", "mlp")
 
@@ -41,12 +41,9 @@ class BaselineCore(WorldModelCore, ABC):
     ) -> Unroll:
         """Predict ``T`` steps like ``FactoredWorldModel.unroll``; ``alpha`` is 1 on every valid object."""
         B, T, K, valid = self.check_unroll(states, valid, actions, teacher_forcing)
-        onehot = self.onehot(classes, states.dtype)
-        current, predicted, rewards = states[:, 0], [], []
+        current, predicted, rewards, memory = states[:, 0], [], [], Memory()
         for t in range(T):
-            mask = valid[:, t]
-            current, reward = self.step(current, onehot * mask[..., None], mask, actions[:, t])
-            current = current * mask[..., None, None]
+            current, reward, memory = self.transition(current, classes, valid[:, t], actions[:, t], memory)
             predicted.append(current)
             rewards.append(reward)
             if teacher_forcing:
@@ -54,6 +51,14 @@ class BaselineCore(WorldModelCore, ABC):
         out = Unroll(torch.stack(predicted, 1), torch.stack(rewards, 1), valid[:, :T].to(states.dtype))
         out.check_shapes(B, T, K)
         return out
+
+    def transition(
+        self, states: torch.Tensor, classes: torch.Tensor, valid: torch.Tensor, action: torch.Tensor,
+        memory: Memory, theta: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor, Memory]:
+        """One closed-loop step (``FactoredWorldModel.transition``); a baseline carries no memory."""
+        next_states, reward = self.step(states, self.onehot(classes, states.dtype) * valid[..., None], valid, action)
+        return next_states * valid[..., None, None], reward, memory
 
     def graphs(self) -> DAFTGraphs:
         """None: a baseline learns no graphs."""

@@ -29,7 +29,7 @@ from worldmodel.nn.class_graphs import TemplateSample
 from worldmodel.nn.interactions import DynamicGraphEncoder, EdgeEncoding, sample_edges, transition_pairs
 from worldmodel.nn.layers import mlp
 from worldmodel.nn.masks import FIXED_LOGIT, BernoulliMask
-from worldmodel.nn.model import FactoredWorldModel, Unroll, object_transitions
+from worldmodel.nn.model import FactoredWorldModel, Memory, Unroll, object_transitions
 
 
 @dataclass(frozen=True)
@@ -320,24 +320,57 @@ class InteractionWorldModel(FactoredWorldModel):
 
         def context_at(t: int, current: torch.Tensor) -> torch.Tensor:
             nonlocal prior_h
-            bound = None  # (B, K, A + 1), read by the prior with action encoders and by pair messages
-            if self.pair_messages is not None or (edges is None and self.action_encoders):
-                bound = self.action_inputs(current[:, None], classes, valid[:, t : t + 1], actions[:, t : t + 1])[:, 0]
-            if edges is None:  # open loop: the prior, on the model's own predictions
-                inputs = self.object_inputs(current, classes, valid[:, t])  # (B, K, F)
-                if self.action_encoders:
-                    inputs = torch.cat([inputs, bound], dim=-1)
-                logits, prior_h = self.edge_encoder.prior_step(inputs, valid[:, t], prior_h)
-                used.append(sample_edges(logits, transition_pairs(valid[:, t : t + 2])[:, 0], self.training))
-            else:
-                used.append(edges[:, t])
-            return self.context(current, classes, used[-1], theta[:, t] if theta.dim() == 4 else theta, patterns, masks, bound)
+            given = None if edges is None else edges[:, t]
+            step_theta = theta[:, t] if theta.dim() == 4 else theta
+            context, step_edges, prior_h = self.step_context(
+                current, classes, valid[:, t : t + 2], actions[:, t], step_theta, patterns, masks, given, prior_h)
+            used.append(step_edges)
+            return context
 
         predicted = self.roll(states, classes, valid, actions, teacher_forcing, masks, context_at)
         edge_kl = states.new_zeros(B, T, K) if encoding is None else encoding.kl
         out = InteractionUnroll(*predicted, torch.stack(used, 1), edge_kl, theta, theta_kl, encoding)
         out.check_shapes(B, T, K)
         return out
+
+    def step_context(
+        self,
+        current: torch.Tensor,  # (B, K, n, d)
+        classes: torch.Tensor,  # (B, K)
+        valid: torch.Tensor,  # (B, 2, K) at t and t + 1
+        action: torch.Tensor,  # (B, A) features
+        theta: torch.Tensor,  # (B, K, D)
+        patterns: torch.Tensor,  # (B, k, k, n, n)
+        masks: TemplateSample,
+        edges: torch.Tensor | None,  # (B, K, K) given edges, or None for the prior
+        prior_h: torch.Tensor | None,  # the prior's GRU state, None at the first step
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """One step's ``(context, edges (B, K, K), prior state)``: with no given edges, the prior's, on ``current``."""
+        bound = None  # (B, K, A + 1), read by the prior with action encoders and by pair messages
+        if self.pair_messages is not None or (edges is None and self.action_encoders):
+            bound = self.action_inputs(current[:, None], classes, valid[:, :1], action[:, None])[:, 0]
+        if edges is None:  # open loop: the prior, on the model's own predictions
+            inputs = self.object_inputs(current, classes, valid[:, 0])  # (B, K, F)
+            if self.action_encoders:
+                inputs = torch.cat([inputs, bound], dim=-1)
+            logits, prior_h = self.edge_encoder.prior_step(inputs, valid[:, 0], prior_h)
+            edges = sample_edges(logits, transition_pairs(valid)[:, 0], self.training)
+        return self.context(current, classes, edges, theta, patterns, masks, bound), edges, prior_h
+
+    def transition(
+        self, states: torch.Tensor, classes: torch.Tensor, valid: torch.Tensor, action: torch.Tensor,
+        memory: Memory, theta: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor, Memory]:
+        """One closed-loop step (``FactoredWorldModel.transition``) with the prior's edges, carried in ``memory``,
+        and ``theta`` (B, K, D) (default the prior mean 0)."""
+        B, K = classes.shape
+        theta = states.new_zeros(B, K, self.theta_dim) if theta is None else theta
+        masks, patterns = self.masks(B).per_object(classes.clamp_min(0)), self.patterns(B)
+        both = repeat(valid, "b k -> b t k", t=2)
+        edges = None if self.dynamic_edges else transition_pairs(both)[:, 0].to(states.dtype)
+        context, _, prior = self.step_context(states, classes, both, action, theta, patterns, masks, edges, memory.prior)
+        next_states, reward, _, hidden = self.step(states, classes, valid, action, memory.hidden, masks, context)
+        return next_states, reward, Memory(hidden, prior)
 
     def graphs(self) -> DAFTGraphs:
         """The hard class template graphs (with their theta edges) and the interaction pattern graphs of every

@@ -36,6 +36,15 @@ class Hidden:
 
 
 @dataclass(frozen=True)
+class Memory:
+    """What one ``transition`` hands the next in closed-loop imagination: the recurrent state of the
+    predictors (recurrent models) and of the interaction-edge prior (step-2.2 models); None where there is none."""
+
+    hidden: Hidden | None = None
+    prior: torch.Tensor | None = None  # (B, K, K, G) the edge prior's GRU state
+
+
+@dataclass(frozen=True)
 class Unroll:
     """Predictions over ``T`` steps."""
 
@@ -214,6 +223,21 @@ class FactoredWorldModel(WorldModelCore):
         reward = (rearrange(object_rewards, "b k 1 1 -> b k") * valid).sum(-1)
         next_states = next_states * valid[..., None, None]
         return next_states, reward, alpha, Hidden(h_dyn, h_rew) if self.recurrent else None
+
+    def transition(
+        self,
+        states: torch.Tensor,  # (B, K, n, d)
+        classes: torch.Tensor,  # (B, K)
+        valid: torch.Tensor,  # (B, K)
+        action: torch.Tensor,  # (B, A) features
+        memory: Memory,
+        theta: torch.Tensor | None = None,  # unused: the factored model has no latent parameters
+    ) -> tuple[torch.Tensor, torch.Tensor, Memory]:
+        """One closed-loop step, as a step of ``unroll`` without teacher forcing: ``(next states, reward (B,),
+        memory)``. The masks are drawn per call, so outside evaluation mode a sequence of calls is not one unroll."""
+        masks = self.masks(states.shape[0]).per_object(classes.clamp_min(0))
+        next_states, reward, _, hidden = self.step(states, classes, valid, action, memory.hidden, masks)
+        return next_states, reward, Memory(hidden)
 
     # -- sequences ---------------------------------------------------------------------------------------
     def unroll(
