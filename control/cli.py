@@ -1,4 +1,4 @@
-"""``daft-control``: the stacking benchmark, success rate against the number of blocks.
+"""``daft-control``: the stacking benchmark, success rate against the number of blocks, and PPO for the sprites.
 
     daft-control stacking --preset quick --out outputs/control/quick
     daft-control table outputs/control/quick outputs/control/paper
@@ -6,6 +6,8 @@
         --seed 0 1 2 --split test --out outputs/control/paper
     daft-control stacking --model nochange MODEL.ckpt --mode pixel --perception SA.ckpt --readout-data TRAIN.h5 \\
         --blocks 2 4 --episodes 10 --out outputs/control/pixel
+
+    daft-control sprites train --task object_goal --model WM.ckpt --out outputs/sprites/goal  (see `sprites --help`)
 
 A model is ``random``, ``scripted`` (the goal-aware planner on the true state), ``oracle`` (CEM with the simulator
 as the model), ``nochange`` (CEM with a model that predicts nothing moves) or a ``daft-worldmodel fit`` checkpoint
@@ -30,6 +32,8 @@ from tqdm import tqdm
 from control.evaluate import NAMED_MODELS, RUN_LIST, BenchmarkSettings, pending_jobs, run_jobs, write_json
 from control.models import WorldModelPlanner
 from control.results import plot, success_table, summarise, table
+from control.sprites_cli import add_parser as add_sprites_parser
+from control.sprites_cli import run_eval, run_train
 from data.errors import Parser, UserError, run_command
 from data.output import OutputLock, refuse_inputs, writing
 from perception.checkpoint import read_checkpoint
@@ -93,6 +97,7 @@ def _parser() -> argparse.ArgumentParser:
     st.add_argument("--preset", choices=sorted(PRESETS), default=None,
                     help="quick: what `make demo` runs; paper: the full table. Flags given override it")
     st.add_argument("--out", type=Path, required=True, help="directory for results.json, the plot and the episodes")
+    add_sprites_parser(sub)
     tab = sub.add_parser("table", help="print the markdown table of one or more results.json files, rows in order")
     tab.add_argument("results", type=Path, nargs="+", help="results.json files (or their directories)")
     tab.add_argument("--by-blocks", action="store_true", help="success rates only, one column per block count")
@@ -304,6 +309,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.command == "table":
         return run_command("daft-control", lambda: print_table(args.results, args.by_blocks, args.name))
+    if args.command == "sprites":
+        return run_command("daft-control", lambda: (run_train if args.verb == "train" else run_eval)(args))
     return run_command("daft-control", lambda: stacking(args),
                        "run the same command again to continue from the finished episodes")
 

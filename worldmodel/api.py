@@ -11,7 +11,7 @@ from einops import rearrange
 from worldmodel.checkpoint import CheckpointError, load_core
 from worldmodel.graphs import DAFTGraphs
 from worldmodel.nn.interaction_model import InteractionWorldModel
-from worldmodel.nn.model import Memory, WorldModelCore
+from worldmodel.nn.model import Hidden, Memory, WorldModelCore
 from worldmodel.spec import DataSpec
 
 
@@ -33,6 +33,22 @@ class Imagination:
     valid: torch.Tensor  # (B, K) bool
     theta: torch.Tensor | None  # (B, K, D), None for the prior mean
     memory: Memory  # what the next step carries over: recurrent and edge-prior states
+
+    def restart(self, rows: torch.Tensor, fresh: Imagination) -> Imagination:
+        """These scenes with the ``rows`` (B,) bool replaced by those of ``fresh`` (same B and K), whose memory is
+        empty: ended episodes restart while the others go on."""
+        def pick(new: torch.Tensor | None, old: torch.Tensor | None) -> torch.Tensor | None:
+            if old is None:
+                return new
+            new = torch.zeros_like(old) if new is None else new
+            return torch.where(rows.view(-1, *[1] * (old.dim() - 1)), new, old)
+
+        hidden = self.memory.hidden
+        if hidden is not None:
+            hidden = Hidden(pick(None, hidden.dynamics), pick(None, hidden.reward))
+        memory = Memory(hidden, pick(None, self.memory.prior))
+        return Imagination(pick(fresh.states, self.states), pick(fresh.classes, self.classes),
+                           pick(fresh.valid, self.valid), pick(fresh.theta, self.theta), memory)
 
 
 class DAFTWorldModel:

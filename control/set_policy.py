@@ -1,0 +1,65 @@
+"""A permutation-invariant actor-critic over a set of objects, the agent in slot 0.
+
+Each object is embedded by one MLP; a self-attention layer lets every object see the others (the comparison
+tasks ask which sprite differs from the rest); the agent then attends over the objects, and the MLP head the
+paper names (256 and 128 units) reads the agent's embedding with what it attended to. Any number of objects
+goes in, padded slots are masked out, and reordering the objects changes nothing.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+from torch.distributions import Categorical
+
+
+def _mlp(sizes: list[int], last_gain: float) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i, (a, b) in enumerate(zip(sizes, sizes[1:])):
+        linear = nn.Linear(a, b)
+        last = i == len(sizes) - 2
+        # CleanRL's initialisation: orthogonal, a small policy output so the first policy is near uniform
+        nn.init.orthogonal_(linear.weight, last_gain if last else 2**0.5)
+        nn.init.zeros_(linear.bias)
+        layers += [linear] if last else [linear, nn.Tanh()]
+    return nn.Sequential(*layers)
+
+
+class SetActorCritic(nn.Module):
+    """``features (N, K, F)``, ``valid (N, K)`` (slot 0 the agent), optional ``theta (N, K, D)`` -> action logits
+    (N, A) and value (N,). ``theta_dim > 0`` gives each object its latent parameters as extra features."""
+
+    def __init__(self, features: int, actions: int, theta_dim: int = 0, embed: int = 64, heads: int = 4,
+                 hidden: tuple[int, int] = (256, 128)) -> None:
+        super().__init__()
+        self.theta_dim = theta_dim
+        self.encoder = nn.Sequential(nn.Linear(features + theta_dim, embed), nn.ReLU(), nn.Linear(embed, embed))
+        self.mixer = nn.TransformerEncoderLayer(embed, heads, dim_feedforward=2 * embed, dropout=0.0, batch_first=True)
+        self.pool = nn.MultiheadAttention(embed, heads, batch_first=True)
+        self.actor = _mlp([2 * embed, *hidden, actions], 0.01)
+        self.critic = _mlp([2 * embed, *hidden, 1], 1.0)
+
+    def trunk(self, features: Tensor, valid: Tensor, theta: Tensor | None = None) -> Tensor:
+        if (theta is None) != (self.theta_dim == 0):
+            raise ValueError(f"this policy takes theta of size {self.theta_dim} per object; got "
+                             f"{'none' if theta is None else tuple(theta.shape)}")
+        if theta is not None:
+            features = torch.cat([features, theta * valid[..., None]], -1)
+        padding = ~valid
+        x = self.mixer(self.encoder(features), src_key_padding_mask=padding)  # (N, K, E)
+        agent = x[:, :1]  # (N, 1, E)
+        pooled, _ = self.pool(agent, x, x, key_padding_mask=padding, need_weights=False)
+        return torch.cat([agent, pooled], -1)[:, 0]  # (N, 2E)
+
+    def forward(self, features: Tensor, valid: Tensor, theta: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        h = self.trunk(features, valid, theta)
+        return self.actor(h), self.critic(h)[:, 0]
+
+    def act(self, features: Tensor, valid: Tensor, theta: Tensor | None = None,
+            action: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """``(action, log-probability, entropy, value)``, each (N,); samples the action unless it is given."""
+        logits, value = self(features, valid, theta)
+        dist = Categorical(logits=logits)
+        if action is None:
+            action = dist.sample()
+        return action, dist.log_prob(action), dist.entropy(), value

@@ -1,0 +1,184 @@
+"""Policies for the sprite tasks: PPO in a world model's imagination (the paper's step 3) or on the real scene,
+and their evaluation on the real scene (``daft-control sprites train|eval``).
+
+A run directory holds ``policy.pt`` (the weights and how to rebuild the policy, loaded with ``weights_only=True``),
+``results.json`` (settings, real and imagined steps, the learning curve) and ``learning_curve.png``; ``eval``
+adds ``eval.json``. Learning curves are measured on the real scene's train split, from episodes that no
+training step sees.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import h5py
+import torch
+from tqdm import tqdm
+
+from control.ppo import IterationStats, PPOConfig, train_ppo
+from control.results import wilson_interval
+from control.set_policy import SetActorCritic
+from control.sprite_envs import FEATURES, NUM_ACTIONS, ImaginedSprites, RealSprites, reset_pool
+from control.sprite_tasks import SpriteTask, check_task
+from data.errors import UserError
+from data.output import temporary_name
+from worldmodel.api import DAFTWorldModel
+from worldmodel.checkpoint import CheckpointError
+
+POLICY_FILE, RESULTS_FILE, CURVE_FILE, EVAL_FILE = "policy.pt", "results.json", "learning_curve.png", "eval.json"
+START_POOL = 4096  # scene resets imagination starts from (a reset is not a transition: it costs no real step)
+
+
+@dataclass(frozen=True)
+class TrainSettings:
+    task: str
+    model: str  # "real" or a world-model checkpoint
+    seed: int = 0
+    imagined_steps: int = 1_000_000
+    real_steps: int = 50_000  # model-free PPO's budget of real transitions
+    model_data: tuple[str, ...] = ()  # the world model's training files, whose transitions count as real steps
+    num_envs: int = 256
+    horizon: int = 32  # steps per PPO iteration: imagination's horizon before it bootstraps
+    eval_every: int = 10  # iterations between learning-curve points
+    eval_episodes: int = 100
+    ppo: dict = field(default_factory=dict)  # PPOConfig overrides
+
+    @property
+    def imagined(self) -> bool:
+        return self.model != "real"
+
+    def ppo_config(self) -> PPOConfig:
+        total = self.imagined_steps if self.imagined else self.real_steps
+        return PPOConfig(**{"total_steps": total, "num_envs": self.num_envs, "num_steps": self.horizon,
+                            "restart": self.imagined, **self.ppo})
+
+
+def load_world_model(path: str | Path) -> DAFTWorldModel:
+    if not Path(path).is_file():
+        raise UserError(f"no world-model checkpoint at {path}; give `real` or a `daft-worldmodel fit` checkpoint")
+    try:
+        return DAFTWorldModel.load(path)
+    except (CheckpointError, KeyError, TypeError, ValueError, OSError) as error:
+        raise UserError(f"{path}: not a world-model checkpoint ({error})") from None
+
+
+def transitions_in(paths: tuple[str, ...]) -> int:
+    """Real transitions in trajectory files (the world model's training data)."""
+    total = 0
+    for path in paths:
+        try:
+            with h5py.File(path, "r") as f:
+                total += int(f["valid"][:, 1:].any(-1).sum()) if "valid" in f else int(math.prod(f["actions"].shape[:2]))
+        except (OSError, KeyError) as error:
+            raise UserError(f"--model-data {path}: not a trajectory file ({error})") from None
+    return total
+
+
+def real_success(policy: SetActorCritic, task: str, split: str, episodes: int, seed: int, num_envs: int = 50,
+                 **options) -> dict:
+    """Run ``episodes`` real episodes with the policy (sampled actions); success rate with its Wilson interval."""
+    env = RealSprites(task, split, min(num_envs, episodes), seed, **options)
+    obs, ended, successes = env.reset(), 0, 0
+    policy.eval()
+    while ended < episodes:
+        with torch.no_grad():
+            action, *_ = policy.act(obs.features(), obs.valid)
+        out = env.step(action)
+        obs = out.observation
+        # episodes end in the same order for a given seed, so the first ``episodes`` that end are the sample
+        take = min(int(out.done.sum()), episodes - ended)
+        successes += int(out.success[out.done][:take].sum())
+        ended += take
+    policy.train()
+    low, high = wilson_interval(successes, episodes)
+    return {"split": split, "episodes": episodes, "success": successes / episodes, "ci95": [low, high],
+            "steps": env.steps}
+
+
+def make_policy(theta_dim: int = 0) -> SetActorCritic:
+    return SetActorCritic(FEATURES, NUM_ACTIONS, theta_dim)
+
+
+def train(settings: TrainSettings, out: Path, progress: bool = True) -> dict:
+    """Train a policy as ``settings`` say; returns (and writes to ``out``) the results."""
+    check_task(settings.task)
+    torch.manual_seed(settings.seed)
+    config = settings.ppo_config()
+    if settings.imagined:
+        model = load_world_model(settings.model)
+        pool = reset_pool(settings.task, "train", START_POOL, settings.seed)
+        try:
+            env = ImaginedSprites(model, pool, SpriteTask(settings.task), settings.num_envs, settings.seed)
+        except ValueError as error:
+            raise UserError(f"{settings.model}: {error}") from None
+        real_steps = transitions_in(settings.model_data)
+    else:
+        env = RealSprites(settings.task, "train", settings.num_envs, settings.seed)
+    policy = make_policy()
+    curve: list[dict] = []
+    bar = tqdm(total=config.iterations * config.batch_size, unit="step", desc=f"{settings.task} ppo",
+               dynamic_ncols=True, disable=not progress)
+
+    def on_iteration(stats: IterationStats) -> None:
+        bar.update(config.batch_size)
+        if stats.iteration % settings.eval_every and stats.iteration != config.iterations:
+            return
+        real = real_success(policy, settings.task, "train", settings.eval_episodes, seed=10_000 + settings.seed)
+        steps = {"imagined_steps": stats.steps, "real_steps": real_steps} if settings.imagined else \
+            {"imagined_steps": 0, "real_steps": stats.steps}
+        curve.append({**steps, "success": real["success"], "training_episodes": stats.episodes,
+                      "training_success": stats.successes / max(1, stats.episodes), "entropy": stats.entropy})
+        bar.set_postfix_str(f"real success {real['success']:.2f}")
+
+    train_ppo(env, policy, config, on_iteration)
+    bar.close()
+    results = {"settings": asdict(settings), "ppo": asdict(config), "curve": curve,
+               "real_steps": curve[-1]["real_steps"], "imagined_steps": curve[-1]["imagined_steps"]}
+    out.mkdir(parents=True, exist_ok=True)
+    where = f"imagination in {Path(settings.model).name}" if settings.imagined else "the real scene"
+    for name, write in ((CURVE_FILE, lambda p: plot_curve(curve, p, f"{settings.task}, PPO in {where}")),
+                        (RESULTS_FILE, lambda p: p.write_text(json.dumps(results, indent=1))),
+                        (POLICY_FILE, lambda p: torch.save({"state_dict": policy.state_dict(), "theta_dim":
+                                                            policy.theta_dim, "task": settings.task}, p))):
+        tmp = temporary_name(out / name)  # each file appears whole or not at all
+        write(tmp)
+        tmp.replace(out / name)
+    return results
+
+
+def load_policy(run: Path) -> tuple[SetActorCritic, str]:
+    path = run / POLICY_FILE
+    if not path.is_file():
+        raise UserError(f"no {POLICY_FILE} in {run}: give the --out of `daft-control sprites train`")
+    try:
+        saved = torch.load(path, map_location="cpu", weights_only=True)
+        policy = make_policy(int(saved["theta_dim"]))
+        policy.load_state_dict(saved["state_dict"])
+    except (RuntimeError, KeyError, TypeError, EOFError) as error:
+        raise UserError(f"{path}: not a sprite policy ({type(error).__name__}); train one again") from None
+    return policy, str(saved["task"])
+
+
+def plot_curve(curve: list[dict], path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    imagined = any(c["imagined_steps"] for c in curve)
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    ax.plot([c["imagined_steps" if imagined else "real_steps"] for c in curve], [c["success"] for c in curve], "o-")
+    ax.set_xlabel("imagined steps" if imagined else "real steps")
+    if imagined:
+        ax.set_title(f"{title}\n({curve[-1]['real_steps']} real steps of world-model data)", fontsize=9)
+    else:
+        ax.set_title(title, fontsize=9)
+    ax.set_ylabel("success on the real scene (train split)")
+    ax.set_ylim(0, 1)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

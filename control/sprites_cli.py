@@ -1,0 +1,111 @@
+"""``daft-control sprites train|eval``: PPO for the sprite tasks, in a world model's imagination or on the scene.
+
+    daft-control sprites train --task object_goal --model WM.ckpt --model-data S1.h5 SM.h5 --out outputs/sprites/goal
+    daft-control sprites train --task object_goal --model real --real-steps 50000 --out outputs/sprites/goal_real
+    daft-control sprites eval --policy outputs/sprites/goal --split train test --episodes 200
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from control.sprite_tasks import GOAL_TASKS
+from control.sprites import (
+    CURVE_FILE,
+    EVAL_FILE,
+    POLICY_FILE,
+    RESULTS_FILE,
+    TrainSettings,
+    load_policy,
+    real_success,
+    train,
+)
+from data.errors import UserError
+from data.output import OutputLock, refuse_inputs, temporary_name
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    sprites = sub.add_parser("sprites", help="PPO for the sprite tasks: train in imagination or on the scene, evaluate",
+                             description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    verbs = sprites.add_subparsers(dest="verb", required=True)
+    tr = verbs.add_parser("train", help="train a policy with PPO", description=__doc__,
+                          formatter_class=argparse.RawDescriptionHelpFormatter)
+    tr.add_argument("--task", choices=GOAL_TASKS, required=True)
+    tr.add_argument("--model", required=True,
+                    help="a `daft-worldmodel fit` checkpoint of the sprite scene (PPO in its imagination), or `real` "
+                         "(model-free PPO on the scene)")
+    tr.add_argument("--model-data", type=Path, nargs="*", default=[],
+                    help="the world model's training files: their transitions are reported as the real steps used")
+    tr.add_argument("--imagined-steps", type=int, default=1_000_000, help="imagined transitions (default 1M)")
+    tr.add_argument("--real-steps", type=int, default=50_000, help="--model real: real transitions (default 50k)")
+    tr.add_argument("--envs", type=int, default=256, help="scenes stepped together (default 256)")
+    tr.add_argument("--horizon", type=int, default=32, help="steps per PPO iteration; imagination's horizon")
+    tr.add_argument("--learning-rate", type=float, default=None, help="Adam's (default 3e-4, annealed)")
+    tr.add_argument("--ent-coef", type=float, default=None, help="entropy bonus (default 0.05, the paper's)")
+    tr.add_argument("--eval-every", type=int, default=10, help="PPO iterations between learning-curve points")
+    tr.add_argument("--eval-episodes", type=int, default=100, help="real episodes per learning-curve point")
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--out", type=Path, required=True, help="the run's folder")
+    tr.add_argument("--overwrite", action="store_true", help="replace a finished run in --out")
+    ev = verbs.add_parser("eval", help="success of a trained policy on the real scene")
+    ev.add_argument("--policy", type=Path, required=True, help="the --out of `daft-control sprites train`")
+    ev.add_argument("--split", nargs="+", choices=("train", "test"), default=["train", "test"])
+    ev.add_argument("--episodes", type=int, default=200)
+    ev.add_argument("--masses", type=float, nargs="+", default=None, help="per-sprite masses (default the scene's)")
+    ev.add_argument("--frictions", type=float, nargs="+", default=None, help="per-sprite frictions")
+    ev.add_argument("--seed", type=int, default=0)
+
+
+def _positive(**values: int) -> None:
+    for name, value in values.items():
+        if value < 1:
+            raise UserError(f"--{name.replace('_', '-')} must be >= 1, got {value}")
+
+
+def run_train(args: argparse.Namespace) -> None:
+    _positive(imagined_steps=args.imagined_steps, real_steps=args.real_steps, envs=args.envs, horizon=args.horizon,
+              eval_every=args.eval_every, eval_episodes=args.eval_episodes)
+    if args.model == "real" and args.model_data:
+        raise UserError("--model-data counts a world model's data; model-free PPO (--model real) has none")
+    inputs = [args.model, *args.model_data] if args.model != "real" else []
+    if args.out.is_file():
+        raise UserError(f"--out {args.out} is a file; give the run's folder")
+    for name in (POLICY_FILE, RESULTS_FILE, CURVE_FILE):
+        refuse_inputs(args.out / name, inputs)
+    ppo = {k: v for k, v in (("learning_rate", args.learning_rate), ("ent_coef", args.ent_coef)) if v is not None}
+    settings = TrainSettings(args.task, args.model, args.seed, args.imagined_steps, args.real_steps,
+                             tuple(map(str, args.model_data)), args.envs, args.horizon, args.eval_every,
+                             args.eval_episodes, ppo)
+    with OutputLock(args.out):
+        if (args.out / POLICY_FILE).exists() and not args.overwrite:
+            raise UserError(f"{args.out} holds a trained policy; choose another --out, or --overwrite to replace it")
+        results = train(settings, args.out)
+    last = results["curve"][-1]
+    print(f"{args.task}: real success {last['success']:.2f} (train split, {settings.eval_episodes} episodes) after "
+          f"{results['imagined_steps']} imagined and {results['real_steps']} real steps")
+    print(f"wrote {args.out / POLICY_FILE}, {args.out / RESULTS_FILE} and {args.out / CURVE_FILE}")
+
+
+def run_eval(args: argparse.Namespace) -> None:
+    _positive(episodes=args.episodes)
+    policy, task = load_policy(args.policy)
+    options = {k: tuple(v) for k, v in (("masses", args.masses), ("frictions", args.frictions)) if v is not None}
+    rows = []
+    for split in args.split:
+        try:
+            row = real_success(policy, task, split, args.episodes, 20_000 + args.seed, **options)
+        except ValueError as error:  # the scene's own check of the options
+            raise UserError(str(error)) from None
+        rows.append({**row, **{k: list(v) for k, v in options.items()}})
+        low, high = row["ci95"]
+        print(f"{task} {split}: success {row['success']:.3f} [{low:.2f}, {high:.2f}] over {args.episodes} episodes")
+    path = args.policy / EVAL_FILE
+    with OutputLock(path):
+        previous = json.loads(path.read_text()) if path.is_file() else []
+        tmp = temporary_name(path)
+        tmp.write_text(json.dumps(previous + rows, indent=1))
+        tmp.replace(path)
+    print(f"added to {path}")
+
