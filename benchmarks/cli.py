@@ -49,6 +49,8 @@ BENCHMARKS: dict[str, dict[str, tuple[str, str]]] = {
     },
     "control": {
         "planning-cost": ("benchmarks.control_planning_cost", "seconds per planned action against blocks and B"),
+        "imagination": ("benchmarks.imagination_speed", "sprites: imagined against real transitions per second"),
+        "ppo-anchor": ("benchmarks.ppo_anchor", "sprites: our PPO against stable-baselines3's at an equal budget"),
     },
 }
 
