@@ -77,13 +77,13 @@ def train_ppo(env: BatchEnv, policy: SetActorCritic, config: PPOConfig,
             obs, done = env.reset(), torch.zeros(N, dtype=torch.bool)
 
         # -- rollout: T steps of N scenes ---------------------------------------------------------------------
-        features, valid, actions, logprobs, rewards, dones, values = [], [], [], [], [], [], []
+        features, valid, thetas, actions, logprobs, rewards, dones, values = [], [], [], [], [], [], [], []
         episodes = successes = 0
         for _ in range(T):
             x = obs.features()
             with torch.no_grad():
-                action, logprob, _, value = policy.act(x, obs.valid)
-            features.append(x), valid.append(obs.valid), actions.append(action)
+                action, logprob, _, value = policy.act(x, obs.valid, obs.theta)
+            features.append(x), valid.append(obs.valid), thetas.append(obs.theta), actions.append(action)
             logprobs.append(logprob), values.append(value), dones.append(done)
             out = env.step(action)
             rewards.append(out.reward)
@@ -95,7 +95,7 @@ def train_ppo(env: BatchEnv, policy: SetActorCritic, config: PPOConfig,
 
         # -- GAE, bootstrapped with the value of the observation after the last step -------------------------------
         with torch.no_grad():
-            _, next_value = policy(obs.features(), obs.valid)
+            _, next_value = policy(obs.features(), obs.valid, obs.theta)
         advantages = torch.zeros_like(rewards_t)
         last = torch.zeros(N)
         for t in reversed(range(T)):
@@ -110,6 +110,8 @@ def train_ppo(env: BatchEnv, policy: SetActorCritic, config: PPOConfig,
         width = max(f.shape[1] for f in features)
         b_x = torch.cat([nn.functional.pad(f, (0, 0, 0, width - f.shape[1])) for f in features])  # (T N, K, F)
         b_valid = torch.cat([nn.functional.pad(v, (0, width - v.shape[1])) for v in valid])  # (T N, K)
+        b_theta = None if thetas[0] is None else torch.cat(  # (T N, K, D)
+            [nn.functional.pad(t, (0, 0, 0, width - t.shape[1])) for t in thetas])
         b_actions, b_logprobs = torch.cat(actions), torch.cat(logprobs)
         b_adv, b_returns, b_values = advantages.reshape(-1), returns.reshape(-1), values_t.reshape(-1)
 
@@ -119,7 +121,8 @@ def train_ppo(env: BatchEnv, policy: SetActorCritic, config: PPOConfig,
             order = torch.randperm(config.batch_size)
             for start in range(0, config.batch_size, minibatch):
                 mb = order[start : start + minibatch]
-                _, new_logprob, entropy, new_value = policy.act(b_x[mb], b_valid[mb], action=b_actions[mb])
+                theta = None if b_theta is None else b_theta[mb]
+                _, new_logprob, entropy, new_value = policy.act(b_x[mb], b_valid[mb], theta, b_actions[mb])
                 log_ratio = new_logprob - b_logprobs[mb]
                 ratio = log_ratio.exp()
                 with torch.no_grad():

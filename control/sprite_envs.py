@@ -36,6 +36,7 @@ class SetObservation:
     objects: Tensor  # (N, K, A) attributes in ATTRIBUTE_NAMES order, zero where not valid
     classes: Tensor  # (N, K) int64 shape index, -1 where not valid
     valid: Tensor  # (N, K) bool; slot 0 is the agent
+    theta: Tensor | None = None  # (N, K, D) each object's latent parameters, for a policy that reads them
 
     def features(self) -> Tensor:
         """(N, K, F) policy input: x, y, vx, vy, the offset to the agent, colour and shape one-hots."""
@@ -73,9 +74,12 @@ class RealSprites:
     Args:
         task, split: the scene's task and generalisation preset; ``options`` pass on (masses, frictions, ...).
         seed: episode ``i`` of scene ``j`` is reset with a seed drawn from it, so a run replays.
+        adapter: ``adapter(env, seed) -> (theta (m, D), transitions taken)``, called before each episode with the
+            scene and its reset seed, to find the latent parameters the policy reads (step 4,
+            ``control.sprites.ThetaProbe``); its transitions count in ``steps``.
     """
 
-    def __init__(self, task: str, split: str, num_envs: int, seed: int, **options) -> None:
+    def __init__(self, task: str, split: str, num_envs: int, seed: int, adapter=None, **options) -> None:
         options = {"image_size": SYMBOLIC_IMAGE, **options}
         self.envs: list[SpritesEnv] = [gym.make("daft/Sprites-v0", task=task, split=split, **options).unwrapped
                                        for _ in range(num_envs)]
@@ -85,9 +89,14 @@ class RealSprites:
         self.steps = 0
         self.episodes = 0
         self._rows: list[tuple[np.ndarray, np.ndarray]] = [None] * num_envs  # type: ignore[list-item]
+        self.adapter, self._theta = adapter, [None] * num_envs
 
     def _reset_one(self, i: int) -> None:
-        _, info = self.envs[i].reset(seed=int(self._seeds.integers(2**31)))
+        seed = int(self._seeds.integers(2**31))
+        if self.adapter is not None:
+            self._theta[i], probe_steps = self.adapter(self.envs[i], seed)
+            self.steps += probe_steps
+        _, info = self.envs[i].reset(seed=seed)
         self._rows[i] = (info["objects"], info["classes"])
 
     def reset(self) -> SetObservation:
@@ -108,7 +117,13 @@ class RealSprites:
         return Transition(self._observation(), torch.from_numpy(rewards), torch.from_numpy(done), torch.from_numpy(success))
 
     def _observation(self) -> SetObservation:
-        return pad_scenes(self._rows, self.max_objects)
+        obs = pad_scenes(self._rows, self.max_objects)
+        if self.adapter is None:
+            return obs
+        theta = torch.zeros(self.num_envs, self.max_objects, self._theta[0].shape[-1])
+        for i, t in enumerate(self._theta):
+            theta[i, : len(t)] = t
+        return SetObservation(obs.objects, obs.classes, obs.valid, theta)
 
     def targets(self, observation: SetObservation) -> Tensor:
         return self.rule.target(observation.objects[..., COLOUR].long(), observation.classes, observation.valid)
@@ -135,12 +150,15 @@ class ImaginedSprites:
 
     Args:
         model: a ``daft-worldmodel`` checkpoint on the scene's attributes (it must predict x and y).
-        starts: the pool of start scenes; ``theta`` (P, K, D) their latent parameters (default the prior).
+        starts: the pool of start scenes.
         max_steps: the real scene's step limit, so an imagined episode is cut where a real one would be.
+        sample_theta: give every object of every start latent parameters drawn from the model's prior N(0, I),
+            also in the observation: a policy that reads theta then meets the dynamics theta stands for, and can
+            act on the theta that ``DAFTWorldModel.infer`` finds in a new scene (step 4). Default: the prior mean.
     """
 
     def __init__(self, model, starts: SetObservation, rule: SpriteTask, num_envs: int, seed: int,
-                 max_steps: int = 100, theta: Tensor | None = None) -> None:
+                 max_steps: int = 100, sample_theta: bool = False) -> None:
         names = model.spec.attribute_names
         missing = [a for a in ("x", "y") if a not in names]
         if missing or model.spec.attribute_dim != 1 or model.spec.action_kind != "discrete" \
@@ -152,7 +170,9 @@ class ImaginedSprites:
         if unknown or set(model.spec.class_names) != set(SHAPE_NAMES):
             raise ValueError(f"not a sprite world model: attributes {list(names)}, classes "
                              f"{list(model.spec.class_names)} (sprites: {list(ATTRIBUTE_NAMES)}, {list(SHAPE_NAMES)})")
-        self.model, self.starts, self.rule, self.theta = model, starts, rule, theta
+        if sample_theta and not (model.has_interactions and model.core.latent_parameters):
+            raise ValueError("a policy on theta needs a step-2.2 world model with latent parameters")
+        self.model, self.starts, self.rule, self.sample_theta = model, starts, rule, sample_theta
         self.num_envs, self.max_steps = num_envs, max_steps
         self.columns = torch.tensor([ATTRIBUTE_NAMES.index(a) for a in names])
         self.velocities = all(a in names for a in ("vx", "vy"))
@@ -161,8 +181,11 @@ class ImaginedSprites:
 
     def _draw(self) -> tuple[SetObservation, Tensor, object]:
         index = torch.randint(len(self.starts.valid), (self.num_envs,), generator=self._rng)
-        obs = SetObservation(self.starts.objects[index], self.starts.classes[index], self.starts.valid[index])
-        theta = None if self.theta is None else self.theta[index]
+        theta = None
+        if self.sample_theta:
+            shape = (self.num_envs, self.starts.valid.shape[1], self.model.core.theta_dim)
+            theta = torch.randn(shape, generator=self._rng) * self.starts.valid[index, :, None]
+        obs = SetObservation(self.starts.objects[index], self.starts.classes[index], self.starts.valid[index], theta)
         target = self.rule.target(obs.objects[..., COLOUR].long(), obs.classes, obs.valid)
         return obs, target, self.model.begin(obs.objects[..., self.columns], obs.classes, obs.valid, theta)
 
@@ -182,15 +205,17 @@ class ImaginedSprites:
         success, failure = self.rule.outcome(objects[..., :4], self._obs.classes, self._obs.valid, self._target)
         done = success | failure | (self._age >= self.max_steps)
         self.steps += self.num_envs
-        obs = SetObservation(objects, self._obs.classes, self._obs.valid)
+        obs = SetObservation(objects, self._obs.classes, self._obs.valid, self._obs.theta)
         if done.any():
             fresh_obs, fresh_target, fresh = self._draw()
             self._imagination = self._imagination.restart(done, fresh)
             self._target = torch.where(done, fresh_target, self._target)
             self._age = torch.where(done, 0, self._age)
             keep = done[:, None]
+            theta = None if obs.theta is None else torch.where(keep[..., None], fresh_obs.theta, obs.theta)
             obs = SetObservation(torch.where(keep[..., None], fresh_obs.objects, objects),
-                                 torch.where(keep, fresh_obs.classes, obs.classes), torch.where(keep, fresh_obs.valid, obs.valid))
+                                 torch.where(keep, fresh_obs.classes, obs.classes), torch.where(keep, fresh_obs.valid, obs.valid),
+                                 theta)
         self._obs = obs
         return Transition(obs, success.float(), done, success)
 

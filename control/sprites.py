@@ -15,6 +15,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import h5py
+import numpy as np
 import torch
 from tqdm import tqdm
 
@@ -23,6 +24,7 @@ from control.results import wilson_interval
 from control.set_policy import SetActorCritic
 from control.sprite_envs import FEATURES, NUM_ACTIONS, ImaginedSprites, RealSprites, reset_pool
 from control.sprite_tasks import SpriteTask, check_task
+from data.envs.sprites import ATTRIBUTE_NAMES
 from data.errors import UserError
 from data.output import temporary_name
 from worldmodel.api import DAFTWorldModel
@@ -44,6 +46,7 @@ class TrainSettings:
     horizon: int = 32  # steps per PPO iteration: imagination's horizon before it bootstraps
     eval_every: int = 10  # iterations between learning-curve points
     eval_episodes: int = 100
+    theta: bool = False  # the policy reads theta: imagination draws it from the prior, evaluation infers it
     ppo: dict = field(default_factory=dict)  # PPOConfig overrides
 
     @property
@@ -78,14 +81,15 @@ def transitions_in(paths: tuple[str, ...]) -> int:
 
 
 def real_success(policy: SetActorCritic, task: str, split: str, episodes: int, seed: int, num_envs: int = 50,
-                 **options) -> dict:
-    """Run ``episodes`` real episodes with the policy (sampled actions); success rate with its Wilson interval."""
-    env = RealSprites(task, split, min(num_envs, episodes), seed, **options)
+                 adapter: ThetaProbe | None = None, **options) -> dict:
+    """Run ``episodes`` real episodes with the policy (sampled actions); success rate with its Wilson interval.
+    A policy on theta needs the ``adapter`` that finds it in each scene."""
+    env = RealSprites(task, split, min(num_envs, episodes), seed, adapter, **options)
     obs, ended, successes = env.reset(), 0, 0
     policy.eval()
     while ended < episodes:
         with torch.no_grad():
-            action, *_ = policy.act(obs.features(), obs.valid)
+            action, *_ = policy.act(obs.features(), obs.valid, obs.theta)
         out = env.step(action)
         obs = out.observation
         # episodes end in the same order for a given seed, so the first ``episodes`` that end are the sample
@@ -102,6 +106,35 @@ def make_policy(theta_dim: int = 0) -> SetActorCritic:
     return SetActorCritic(FEATURES, NUM_ACTIONS, theta_dim)
 
 
+@dataclass(frozen=True)
+class ThetaProbe:
+    """Step 4: the latent parameters of a new scene from ``trajectories`` runs of ``steps`` random actions in it,
+    each from the episode's own start, by ``DAFTWorldModel.infer`` (no optimisation, no policy retraining).
+    ``trajectories=0`` gives the prior mean and takes no step."""
+
+    model: DAFTWorldModel
+    trajectories: int = 3
+    steps: int = 10
+
+    def __call__(self, env, seed: int) -> tuple[torch.Tensor, int]:
+        _, info = env.reset(seed=seed)
+        if self.trajectories == 0:
+            return torch.zeros(len(info["objects"]), self.model.core.theta_dim), 0
+        columns = [ATTRIBUTE_NAMES.index(a) for a in self.model.spec.attribute_names]
+        rng = np.random.default_rng(seed)
+        runs, actions = [], []
+        for _ in range(self.trajectories):
+            _, info = env.reset(seed=seed)
+            frames, taken = [info["objects"][:, columns]], rng.integers(NUM_ACTIONS, size=self.steps)
+            for action in taken:  # a probe runs on past a touch: only the motion matters here
+                frames.append(env.step(int(action))[4]["objects"][:, columns])
+            runs.append(np.stack(frames))
+            actions.append(taken)
+        inference = self.model.infer(torch.from_numpy(np.stack(runs)), torch.from_numpy(info["classes"]),
+                                     actions=torch.from_numpy(np.stack(actions)))
+        return inference.theta, self.trajectories * self.steps
+
+
 def train(settings: TrainSettings, out: Path, progress: bool = True) -> dict:
     """Train a policy as ``settings`` say; returns (and writes to ``out``) the results."""
     check_task(settings.task)
@@ -111,13 +144,17 @@ def train(settings: TrainSettings, out: Path, progress: bool = True) -> dict:
         model = load_world_model(settings.model)
         pool = reset_pool(settings.task, "train", START_POOL, settings.seed)
         try:
-            env = ImaginedSprites(model, pool, SpriteTask(settings.task), settings.num_envs, settings.seed)
+            env = ImaginedSprites(model, pool, SpriteTask(settings.task), settings.num_envs, settings.seed,
+                                  sample_theta=settings.theta)
         except ValueError as error:
             raise UserError(f"{settings.model}: {error}") from None
         real_steps = transitions_in(settings.model_data)
+        probe = ThetaProbe(model, trajectories=0) if settings.theta else None  # learning curve: the prior mean
     else:
-        env = RealSprites(settings.task, "train", settings.num_envs, settings.seed)
-    policy = make_policy()
+        if settings.theta:
+            raise UserError("--theta needs a step-2.2 world model (--model CKPT): the real scene has no theta")
+        env, probe = RealSprites(settings.task, "train", settings.num_envs, settings.seed), None
+    policy = make_policy(model.core.theta_dim if settings.theta else 0)
     curve: list[dict] = []
     bar = tqdm(total=config.iterations * config.batch_size, unit="step", desc=f"{settings.task} ppo",
                dynamic_ncols=True, disable=not progress)
@@ -126,7 +163,8 @@ def train(settings: TrainSettings, out: Path, progress: bool = True) -> dict:
         bar.update(config.batch_size)
         if stats.iteration % settings.eval_every and stats.iteration != config.iterations:
             return
-        real = real_success(policy, settings.task, "train", settings.eval_episodes, seed=10_000 + settings.seed)
+        real = real_success(policy, settings.task, "train", settings.eval_episodes, 10_000 + settings.seed,
+                            adapter=probe)
         steps = {"imagined_steps": stats.steps, "real_steps": real_steps} if settings.imagined else \
             {"imagined_steps": 0, "real_steps": stats.steps}
         curve.append({**steps, "success": real["success"], "training_episodes": stats.episodes,
@@ -142,14 +180,16 @@ def train(settings: TrainSettings, out: Path, progress: bool = True) -> dict:
     for name, write in ((CURVE_FILE, lambda p: plot_curve(curve, p, f"{settings.task}, PPO in {where}")),
                         (RESULTS_FILE, lambda p: p.write_text(json.dumps(results, indent=1))),
                         (POLICY_FILE, lambda p: torch.save({"state_dict": policy.state_dict(), "theta_dim":
-                                                            policy.theta_dim, "task": settings.task}, p))):
+                                                            policy.theta_dim, "task": settings.task,
+                                                            "model": settings.model}, p))):
         tmp = temporary_name(out / name)  # each file appears whole or not at all
         write(tmp)
         tmp.replace(out / name)
     return results
 
 
-def load_policy(run: Path) -> tuple[SetActorCritic, str]:
+def load_policy(run: Path) -> tuple[SetActorCritic, str, str]:
+    """``(policy, task, world model)`` of a training run (the model is ``real`` for model-free PPO)."""
     path = run / POLICY_FILE
     if not path.is_file():
         raise UserError(f"no {POLICY_FILE} in {run}: give the --out of `daft-control sprites train`")
@@ -159,7 +199,7 @@ def load_policy(run: Path) -> tuple[SetActorCritic, str]:
         policy.load_state_dict(saved["state_dict"])
     except (RuntimeError, KeyError, TypeError, EOFError) as error:
         raise UserError(f"{path}: not a sprite policy ({type(error).__name__}); train one again") from None
-    return policy, str(saved["task"])
+    return policy, str(saved["task"]), str(saved["model"])
 
 
 def plot_curve(curve: list[dict], path: Path, title: str) -> None:

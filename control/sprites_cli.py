@@ -17,8 +17,10 @@ from control.sprites import (
     EVAL_FILE,
     POLICY_FILE,
     RESULTS_FILE,
+    ThetaProbe,
     TrainSettings,
     load_policy,
+    load_world_model,
     real_success,
     train,
 )
@@ -44,6 +46,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("--horizon", type=int, default=32, help="steps per PPO iteration; imagination's horizon")
     tr.add_argument("--learning-rate", type=float, default=None, help="Adam's (default 3e-4, annealed)")
     tr.add_argument("--ent-coef", type=float, default=None, help="entropy bonus (default 0.05, the paper's)")
+    tr.add_argument("--theta", action="store_true",
+                    help="the policy reads each object's latent parameters (a step-2.2 model): imagination draws them "
+                         "from the prior; `eval --adapt N` infers them in each new scene")
     tr.add_argument("--eval-every", type=int, default=10, help="PPO iterations between learning-curve points")
     tr.add_argument("--eval-episodes", type=int, default=100, help="real episodes per learning-curve point")
     tr.add_argument("--seed", type=int, default=0)
@@ -55,6 +60,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     ev.add_argument("--episodes", type=int, default=200)
     ev.add_argument("--masses", type=float, nargs="+", default=None, help="per-sprite masses (default the scene's)")
     ev.add_argument("--frictions", type=float, nargs="+", default=None, help="per-sprite frictions")
+    ev.add_argument("--adapt", type=int, default=None, metavar="N",
+                    help="a policy on theta: infer it in each scene from N trajectories of 10 random steps (step 4; "
+                         "their steps are counted); default: the prior mean")
     ev.add_argument("--seed", type=int, default=0)
 
 
@@ -77,7 +85,7 @@ def run_train(args: argparse.Namespace) -> None:
     ppo = {k: v for k, v in (("learning_rate", args.learning_rate), ("ent_coef", args.ent_coef)) if v is not None}
     settings = TrainSettings(args.task, args.model, args.seed, args.imagined_steps, args.real_steps,
                              tuple(map(str, args.model_data)), args.envs, args.horizon, args.eval_every,
-                             args.eval_episodes, ppo)
+                             args.eval_episodes, args.theta, ppo)
     with OutputLock(args.out):
         if (args.out / POLICY_FILE).exists() and not args.overwrite:
             raise UserError(f"{args.out} holds a trained policy; choose another --out, or --overwrite to replace it")
@@ -90,15 +98,22 @@ def run_train(args: argparse.Namespace) -> None:
 
 def run_eval(args: argparse.Namespace) -> None:
     _positive(episodes=args.episodes)
-    policy, task = load_policy(args.policy)
+    policy, task, model = load_policy(args.policy)
+    adapter = None
+    if policy.theta_dim:
+        if args.adapt is not None and args.adapt < 0:
+            raise UserError(f"--adapt must be >= 0 trajectories, got {args.adapt}")
+        adapter = ThetaProbe(load_world_model(model), trajectories=args.adapt or 0)
+    elif args.adapt is not None:
+        raise UserError(f"--adapt: the policy in {args.policy} does not read theta (train it with --theta)")
     options = {k: tuple(v) for k, v in (("masses", args.masses), ("frictions", args.frictions)) if v is not None}
     rows = []
     for split in args.split:
         try:
-            row = real_success(policy, task, split, args.episodes, 20_000 + args.seed, **options)
+            row = real_success(policy, task, split, args.episodes, 20_000 + args.seed, adapter=adapter, **options)
         except ValueError as error:  # the scene's own check of the options
             raise UserError(str(error)) from None
-        rows.append({**row, **{k: list(v) for k, v in options.items()}})
+        rows.append({**row, **{k: list(v) for k, v in options.items()}, "adapt": args.adapt or 0})
         low, high = row["ci95"]
         print(f"{task} {split}: success {row['success']:.3f} [{low:.2f}, {high:.2f}] over {args.episodes} episodes")
     path = args.policy / EVAL_FILE

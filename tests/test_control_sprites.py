@@ -166,3 +166,25 @@ def test_sprites_commands_train_evaluate_and_refuse_bad_input(tmp_path, capfd):
     with pytest.raises(SystemExit):
         main(["sprites", "train", "--task", "juggle", "--model", "real", "--out", str(tmp_path / "x")])
     assert "invalid choice: 'juggle'" in capfd.readouterr().err
+
+
+def test_a_policy_on_theta_meets_prior_draws_in_imagination_and_inferred_theta_in_new_scenes():
+    from control.sprites import ThetaProbe, make_policy, real_success
+    from worldmodel import DAFTWorldModel
+    from worldmodel.nn.interaction_model import InteractionWorldModel
+
+    spec = _sprite_model().spec.to_dict()
+    torch.manual_seed(0)
+    model = DAFTWorldModel(InteractionWorldModel(spec, theta_dim=2, mlp_hidden=8, gru_hidden=8).eval())
+    pool = reset_pool("object_goal", "train", 8, seed=0)
+    env = ImaginedSprites(model, pool, SpriteTask("object_goal"), num_envs=4, seed=0, sample_theta=True)
+    obs = env.reset()
+    assert obs.theta.shape == (4, pool.valid.shape[1], 2) and (obs.theta[~obs.valid] == 0).all()
+    out = env.step(torch.zeros(4, dtype=torch.long))
+    assert torch.equal(out.observation.theta[~out.done], obs.theta[~out.done])  # theta stays with its scene
+    with pytest.raises(ValueError, match="latent parameters"):
+        ImaginedSprites(DAFTWorldModel(_sprite_model()), pool, SpriteTask("object_goal"), 2, 0, sample_theta=True)
+    policy = make_policy(theta_dim=2)
+    probed = real_success(policy, "object_goal", "test", 2, seed=0, num_envs=2, adapter=ThetaProbe(model, 2, 5))
+    prior = real_success(policy, "object_goal", "test", 2, seed=0, num_envs=2, adapter=ThetaProbe(model, 0))
+    assert probed["steps"] - prior["steps"] >= 2 * 2 * 5  # each episode's probe is paid for in real steps
