@@ -33,7 +33,7 @@ from control.evaluate import NAMED_MODELS, RUN_LIST, BenchmarkSettings, pending_
 from control.models import WorldModelPlanner
 from control.results import plot, success_table, summarise, table
 from control.sprites_cli import add_parser as add_sprites_parser
-from control.sprites_cli import run_eval, run_train
+from control.sprites_cli import run_eval, run_table, run_train
 from data.errors import Parser, UserError, run_command
 from data.output import OutputLock, refuse_inputs, writing
 from perception.checkpoint import read_checkpoint
@@ -310,7 +310,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command == "table":
         return run_command("daft-control", lambda: print_table(args.results, args.by_blocks, args.name))
     if args.command == "sprites":
-        return run_command("daft-control", lambda: (run_train if args.verb == "train" else run_eval)(args))
+        verbs = {"train": run_train, "eval": run_eval, "table": run_table}
+        return run_command("daft-control", lambda: verbs[args.verb](args))
     return run_command("daft-control", lambda: stacking(args),
                        "run the same command again to continue from the finished episodes")
 

@@ -13,7 +13,7 @@ from torch import Tensor, nn
 from torch.distributions import Categorical
 
 
-def _mlp(sizes: list[int], last_gain: float) -> nn.Sequential:
+def mlp(sizes: list[int], last_gain: float) -> nn.Sequential:
     layers: list[nn.Module] = []
     for i, (a, b) in enumerate(zip(sizes, sizes[1:])):
         linear = nn.Linear(a, b)
@@ -25,23 +25,20 @@ def _mlp(sizes: list[int], last_gain: float) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
-class SetActorCritic(nn.Module):
-    """``features (N, K, F)``, ``valid (N, K)`` (slot 0 the agent), optional ``theta (N, K, D)`` -> action logits
-    (N, A) and value (N,). ``theta_dim > 0`` gives each object its latent parameters as extra features."""
+class SetEncoder(nn.Module):
+    """``features (N, K, F)``, ``valid (N, K)`` (slot 0 the agent), optional ``theta (N, K, D)`` -> (N, 2E): the
+    agent's embedding beside what it attended to. ``theta_dim > 0`` gives each object its latent parameters."""
 
-    def __init__(self, features: int, actions: int, theta_dim: int = 0, embed: int = 64, heads: int = 4,
-                 hidden: tuple[int, int] = (256, 128)) -> None:
+    def __init__(self, features: int, theta_dim: int = 0, embed: int = 64, heads: int = 4) -> None:
         super().__init__()
-        self.theta_dim = theta_dim
+        self.theta_dim, self.size = theta_dim, 2 * embed
         self.encoder = nn.Sequential(nn.Linear(features + theta_dim, embed), nn.ReLU(), nn.Linear(embed, embed))
         self.mixer = nn.TransformerEncoderLayer(embed, heads, dim_feedforward=2 * embed, dropout=0.0, batch_first=True)
         self.pool = nn.MultiheadAttention(embed, heads, batch_first=True)
-        self.actor = _mlp([2 * embed, *hidden, actions], 0.01)
-        self.critic = _mlp([2 * embed, *hidden, 1], 1.0)
 
-    def trunk(self, features: Tensor, valid: Tensor, theta: Tensor | None = None) -> Tensor:
+    def forward(self, features: Tensor, valid: Tensor, theta: Tensor | None = None) -> Tensor:
         if (theta is None) != (self.theta_dim == 0):
-            raise ValueError(f"this policy takes theta of size {self.theta_dim} per object; got "
+            raise ValueError(f"this network takes theta of size {self.theta_dim} per object; got "
                              f"{'none' if theta is None else tuple(theta.shape)}")
         if theta is not None:
             features = torch.cat([features, theta * valid[..., None]], -1)
@@ -51,8 +48,19 @@ class SetActorCritic(nn.Module):
         pooled, _ = self.pool(agent, x, x, key_padding_mask=padding, need_weights=False)
         return torch.cat([agent, pooled], -1)[:, 0]  # (N, 2E)
 
+
+class SetActorCritic(SetEncoder):
+    """``features (N, K, F)``, ``valid (N, K)`` (slot 0 the agent), optional ``theta (N, K, D)`` -> action logits
+    (N, A) and value (N,): a ``SetEncoder`` with an actor and a critic head."""
+
+    def __init__(self, features: int, actions: int, theta_dim: int = 0, embed: int = 64, heads: int = 4,
+                 hidden: tuple[int, int] = (256, 128)) -> None:
+        super().__init__(features, theta_dim, embed, heads)
+        self.actor = mlp([self.size, *hidden, actions], 0.01)
+        self.critic = mlp([self.size, *hidden, 1], 1.0)
+
     def forward(self, features: Tensor, valid: Tensor, theta: Tensor | None = None) -> tuple[Tensor, Tensor]:
-        h = self.trunk(features, valid, theta)
+        h = super().forward(features, valid, theta)
         return self.actor(h), self.critic(h)[:, 0]
 
     def act(self, features: Tensor, valid: Tensor, theta: Tensor | None = None,

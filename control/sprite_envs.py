@@ -38,6 +38,11 @@ class SetObservation:
     valid: Tensor  # (N, K) bool; slot 0 is the agent
     theta: Tensor | None = None  # (N, K, D) each object's latent parameters, for a policy that reads them
 
+    def take(self, index: Tensor) -> SetObservation:
+        """The scenes at ``index`` (an index or bool mask over N)."""
+        theta = None if self.theta is None else self.theta[index]
+        return SetObservation(self.objects[index], self.classes[index], self.valid[index], theta)
+
     def features(self) -> Tensor:
         """(N, K, F) policy input: x, y, vx, vy, the offset to the agent, colour and shape one-hots."""
         dynamic = self.objects[..., :4]
@@ -152,13 +157,15 @@ class ImaginedSprites:
         model: a ``daft-worldmodel`` checkpoint on the scene's attributes (it must predict x and y).
         starts: the pool of start scenes.
         max_steps: the real scene's step limit, so an imagined episode is cut where a real one would be.
+        outcome: ``outcome(observation, target) -> (success, failure)`` judging each predicted state; default the
+            task's rule (``SpriteTask.outcome``), else e.g. a learned ``control.sprite_rewards.OutcomeHead``.
         sample_theta: give every object of every start latent parameters drawn from the model's prior N(0, I),
             also in the observation: a policy that reads theta then meets the dynamics theta stands for, and can
             act on the theta that ``DAFTWorldModel.infer`` finds in a new scene (step 4). Default: the prior mean.
     """
 
     def __init__(self, model, starts: SetObservation, rule: SpriteTask, num_envs: int, seed: int,
-                 max_steps: int = 100, sample_theta: bool = False) -> None:
+                 max_steps: int = 100, sample_theta: bool = False, outcome=None) -> None:
         names = model.spec.attribute_names
         missing = [a for a in ("x", "y") if a not in names]
         if missing or model.spec.attribute_dim != 1 or model.spec.action_kind != "discrete" \
@@ -173,6 +180,7 @@ class ImaginedSprites:
         if sample_theta and not (model.has_interactions and model.core.latent_parameters):
             raise ValueError("a policy on theta needs a step-2.2 world model with latent parameters")
         self.model, self.starts, self.rule, self.sample_theta = model, starts, rule, sample_theta
+        self.outcome = outcome or (lambda obs, target: rule.outcome(obs.objects[..., :4], obs.classes, obs.valid, target))
         self.num_envs, self.max_steps = num_envs, max_steps
         self.columns = torch.tensor([ATTRIBUTE_NAMES.index(a) for a in names])
         self.velocities = all(a in names for a in ("vx", "vy"))
@@ -202,10 +210,10 @@ class ImaginedSprites:
             objects[..., 2:4] = objects[..., :2] - self._obs.objects[..., :2]
         objects = objects * self._obs.valid[..., None]
         self._age += 1
-        success, failure = self.rule.outcome(objects[..., :4], self._obs.classes, self._obs.valid, self._target)
+        obs = SetObservation(objects, self._obs.classes, self._obs.valid, self._obs.theta)
+        success, failure = self.outcome(obs, self._target)
         done = success | failure | (self._age >= self.max_steps)
         self.steps += self.num_envs
-        obs = SetObservation(objects, self._obs.classes, self._obs.valid, self._obs.theta)
         if done.any():
             fresh_obs, fresh_target, fresh = self._draw()
             self._imagination = self._imagination.restart(done, fresh)

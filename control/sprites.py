@@ -23,6 +23,7 @@ from control.ppo import IterationStats, PPOConfig, train_ppo
 from control.results import wilson_interval
 from control.set_policy import SetActorCritic
 from control.sprite_envs import FEATURES, NUM_ACTIONS, ImaginedSprites, RealSprites, reset_pool
+from control.sprite_rewards import fit_outcome_head, outcome_data
 from control.sprite_tasks import SpriteTask, check_task
 from data.envs.sprites import ATTRIBUTE_NAMES
 from data.errors import UserError
@@ -47,6 +48,8 @@ class TrainSettings:
     eval_every: int = 10  # iterations between learning-curve points
     eval_episodes: int = 100
     theta: bool = False  # the policy reads theta: imagination draws it from the prior, evaluation infers it
+    reward: str = "analytic"  # imagination's judge: the task rule, or a head "learned" on reward_data
+    reward_data: str | None = None  # real task episodes for the learned head; their transitions count as real
     ppo: dict = field(default_factory=dict)  # PPOConfig overrides
 
     @property
@@ -143,12 +146,16 @@ def train(settings: TrainSettings, out: Path, progress: bool = True) -> dict:
     if settings.imagined:
         model = load_world_model(settings.model)
         pool = reset_pool(settings.task, "train", START_POOL, settings.seed)
+        real_steps, outcome, report = transitions_in(settings.model_data), None, None
+        if settings.reward == "learned":
+            data = outcome_data(settings.reward_data)
+            head, report = fit_outcome_head(data, seed=settings.seed)
+            outcome, real_steps = head.outcome, real_steps + data.transitions
         try:
             env = ImaginedSprites(model, pool, SpriteTask(settings.task), settings.num_envs, settings.seed,
-                                  sample_theta=settings.theta)
+                                  sample_theta=settings.theta, outcome=outcome)
         except ValueError as error:
             raise UserError(f"{settings.model}: {error}") from None
-        real_steps = transitions_in(settings.model_data)
         probe = ThetaProbe(model, trajectories=0) if settings.theta else None  # learning curve: the prior mean
     else:
         if settings.theta:
@@ -174,6 +181,7 @@ def train(settings: TrainSettings, out: Path, progress: bool = True) -> dict:
     train_ppo(env, policy, config, on_iteration)
     bar.close()
     results = {"settings": asdict(settings), "ppo": asdict(config), "curve": curve,
+               "reward_head": report if settings.imagined else None,
                "real_steps": curve[-1]["real_steps"], "imagined_steps": curve[-1]["imagined_steps"]}
     out.mkdir(parents=True, exist_ok=True)
     where = f"imagination in {Path(settings.model).name}" if settings.imagined else "the real scene"
@@ -189,7 +197,8 @@ def train(settings: TrainSettings, out: Path, progress: bool = True) -> dict:
 
 
 def load_policy(run: Path) -> tuple[SetActorCritic, str, str]:
-    """``(policy, task, world model)`` of a training run (the model is ``real`` for model-free PPO)."""
+    """``(policy, task, world model)`` of a training run (the model is ``real`` for model-free PPO; it is read
+    only for a policy on theta)."""
     path = run / POLICY_FILE
     if not path.is_file():
         raise UserError(f"no {POLICY_FILE} in {run}: give the --out of `daft-control sprites train`")
@@ -199,7 +208,10 @@ def load_policy(run: Path) -> tuple[SetActorCritic, str, str]:
         policy.load_state_dict(saved["state_dict"])
     except (RuntimeError, KeyError, TypeError, EOFError) as error:
         raise UserError(f"{path}: not a sprite policy ({type(error).__name__}); train one again") from None
-    return policy, str(saved["task"]), str(saved["model"])
+    model = saved.get("model")
+    if policy.theta_dim and model is None:
+        raise UserError(f"{path} reads theta but does not name its world model; train it again")
+    return policy, str(saved["task"]), str(model)
 
 
 def plot_curve(curve: list[dict], path: Path, title: str) -> None:

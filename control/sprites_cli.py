@@ -40,6 +40,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                          "(model-free PPO on the scene)")
     tr.add_argument("--model-data", type=Path, nargs="*", default=[],
                     help="the world model's training files: their transitions are reported as the real steps used")
+    tr.add_argument("--reward", choices=("analytic", "learned"), default="analytic",
+                    help="imagination's success and failure: the task's rule on the predicted attributes, or a "
+                         "relational head learned from --reward-data (beyond the paper's factored reward)")
+    tr.add_argument("--reward-data", type=Path, default=None,
+                    help="--reward learned: real episodes of the task (`daft-data generate sprites --task TASK`)")
     tr.add_argument("--imagined-steps", type=int, default=1_000_000, help="imagined transitions (default 1M)")
     tr.add_argument("--real-steps", type=int, default=50_000, help="--model real: real transitions (default 50k)")
     tr.add_argument("--envs", type=int, default=256, help="scenes stepped together (default 256)")
@@ -64,6 +69,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     help="a policy on theta: infer it in each scene from N trajectories of 10 random steps (step 4; "
                          "their steps are counted); default: the prior mean")
     ev.add_argument("--seed", type=int, default=0)
+    tab = verbs.add_parser("table", help="the markdown table of trained and evaluated runs, one row per evaluation")
+    tab.add_argument("runs", type=Path, nargs="+", help="run folders of `sprites train` (with `sprites eval` done)")
+    tab.add_argument("--name", action="append", default=[], metavar="RUN=NAME", help="a run's name in the table")
 
 
 def _positive(**values: int) -> None:
@@ -77,7 +85,11 @@ def run_train(args: argparse.Namespace) -> None:
               eval_every=args.eval_every, eval_episodes=args.eval_episodes)
     if args.model == "real" and args.model_data:
         raise UserError("--model-data counts a world model's data; model-free PPO (--model real) has none")
-    inputs = [args.model, *args.model_data] if args.model != "real" else []
+    if (args.reward == "learned") != (args.reward_data is not None):
+        raise UserError("--reward learned needs --reward-data (real episodes of the task), and only it reads them")
+    if args.model == "real" and args.reward == "learned":
+        raise UserError("--reward learned judges imagined states; model-free PPO (--model real) gets the scene's reward")
+    inputs = [args.model, *args.model_data, args.reward_data] if args.model != "real" else []
     if args.out.is_file():
         raise UserError(f"--out {args.out} is a file; give the run's folder")
     for name in (POLICY_FILE, RESULTS_FILE, CURVE_FILE):
@@ -85,15 +97,46 @@ def run_train(args: argparse.Namespace) -> None:
     ppo = {k: v for k, v in (("learning_rate", args.learning_rate), ("ent_coef", args.ent_coef)) if v is not None}
     settings = TrainSettings(args.task, args.model, args.seed, args.imagined_steps, args.real_steps,
                              tuple(map(str, args.model_data)), args.envs, args.horizon, args.eval_every,
-                             args.eval_episodes, args.theta, ppo)
+                             args.eval_episodes, args.theta, args.reward,
+                             None if args.reward_data is None else str(args.reward_data), ppo)
     with OutputLock(args.out):
         if (args.out / POLICY_FILE).exists() and not args.overwrite:
             raise UserError(f"{args.out} holds a trained policy; choose another --out, or --overwrite to replace it")
         results = train(settings, args.out)
+    if results["reward_head"]:
+        head = results["reward_head"]
+        print(f"learned reward head, held-out episodes: step agreement {head['agreement']:.3f}, success recall "
+              f"{head['success']['recall']:.2f} precision {head['success']['precision']:.2f}, failure recall "
+              f"{head['failure']['recall']:.2f} precision {head['failure']['precision']:.2f}")
     last = results["curve"][-1]
     print(f"{args.task}: real success {last['success']:.2f} (train split, {settings.eval_episodes} episodes) after "
           f"{results['imagined_steps']} imagined and {results['real_steps']} real steps")
     print(f"wrote {args.out / POLICY_FILE}, {args.out / RESULTS_FILE} and {args.out / CURVE_FILE}")
+
+
+def _read(path: Path) -> dict | list:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as error:
+        raise UserError(f"{path}: not readable ({type(error).__name__}); run `daft-control sprites train` and "
+                        f"`eval` into its folder") from None
+
+
+def run_table(args: argparse.Namespace) -> None:
+    names = dict(n.split("=", 1) for n in args.name if "=" in n)
+    lines = ["| run | task | model | real steps | imagined steps | split | masses, frictions | adapt | success (95% CI) |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for run in args.runs:
+        trained = _read(run / RESULTS_FILE)
+        model = trained["settings"]["model"]
+        model = "model-free (real scene)" if model == "real" else Path(model).parent.name + "/" + Path(model).name
+        for row in _read(run / EVAL_FILE):
+            unseen = " ".join(f"{k} {row[k]}" for k in ("masses", "frictions") if k in row) or "scene's"
+            low, high = row["ci95"]
+            lines.append(f"| {names.get(str(run), run.name)} | {trained['settings']['task']} | {model} | "
+                         f"{trained['real_steps']} | {trained['imagined_steps']} | {row['split']} | {unseen} | "
+                         f"{row.get('adapt', 0)} | {row['success']:.3f} ({low:.2f}-{high:.2f}) |")
+    print("\n".join(lines))
 
 
 def run_eval(args: argparse.Namespace) -> None:

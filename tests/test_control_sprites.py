@@ -153,6 +153,9 @@ def test_sprites_commands_train_evaluate_and_refuse_bad_input(tmp_path, capfd):
                  "--eval-episodes", "4", "--out", str(run)]) == 0
     assert main(["sprites", "eval", "--policy", str(run), "--episodes", "4", "--split", "test"]) == 0
     assert {p.name for p in run.iterdir()} >= {"policy.pt", "results.json", "learning_curve.png", "eval.json"}
+    capfd.readouterr()
+    assert main(["sprites", "table", str(run)]) == 0
+    assert "| run | object_goal | model-free (real scene) | 256 | 0 | test |" in capfd.readouterr().out
     ckpt = tmp_path / "vxvy.ckpt"
     core = _sprite_model(("vx", "vy"))
     torch.save({"daft_core": {"spec": core.spec.to_dict(), "mlp_hidden": 8, "gru_hidden": 8},
@@ -161,6 +164,9 @@ def test_sprites_commands_train_evaluate_and_refuse_bad_input(tmp_path, capfd):
     assert_refused(main, [*train, "control/checkpoints/stacking_daft.ckpt"], capfd, match="discrete actions")
     assert_refused(main, [*train, str(ckpt)], capfd, match="with x and y")
     assert_refused(main, [*train, str(tmp_path / "none.ckpt")], capfd, match="no world-model checkpoint")
+    assert_refused(main, [*train, str(ckpt), "--reward", "learned"], capfd, match="needs --reward-data")
+    assert_refused(main, ["sprites", "eval", "--policy", str(run), "--adapt", "3"], capfd, match="does not read theta",
+                   inputs=[run])
     assert_refused(main, [*train[:-1], "--model", "real", "--out", str(run)], capfd, match="holds a trained policy",
                    inputs=[run / "policy.pt"])
     with pytest.raises(SystemExit):
@@ -188,3 +194,20 @@ def test_a_policy_on_theta_meets_prior_draws_in_imagination_and_inferred_theta_i
     probed = real_success(policy, "object_goal", "test", 2, seed=0, num_envs=2, adapter=ThetaProbe(model, 2, 5))
     prior = real_success(policy, "object_goal", "test", 2, seed=0, num_envs=2, adapter=ThetaProbe(model, 0))
     assert probed["steps"] - prior["steps"] >= 2 * 2 * 5  # each episode's probe is paid for in real steps
+
+
+def test_a_learned_outcome_head_learns_touches_from_real_task_episodes(tmp_path):
+    from control.sprite_rewards import FAILURE, GOES_ON, SUCCESS, fit_outcome_head, outcome_data, outcome_report
+    from data.cli import main as data_main
+
+    path = tmp_path / "goal.h5"
+    assert data_main(["generate", "sprites", "--task", "object_goal", "--image-size", "16", "--steps", "40",
+                      "--episodes", "80", "--seed", "3", "--out", str(path)]) == 0
+    examples = outcome_data(path)
+    assert examples.transitions == len(examples.labels) and set(examples.labels.tolist()) == {GOES_ON, SUCCESS, FAILURE}
+    assert 0 < examples.held_out.float().mean() < 0.5
+    head, report = fit_outcome_head(examples, steps=800)
+    assert report["steps"] == int(examples.held_out.sum())  # the report is on the held-out episodes
+    seen = ~examples.held_out  # too few episodes here to generalise (300 do: README); it must fit what it saw
+    fitted = outcome_report(head, examples.after.take(seen), examples.labels[seen])
+    assert fitted["failure"]["recall"] > 0.8 and fitted["success"]["recall"] > 0.8, fitted
