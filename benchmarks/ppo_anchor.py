@@ -3,10 +3,12 @@
     daft-bench control ppo-anchor --task object_goal --steps 200000 --seeds 0
 
 Both run the same PPO settings (``control.ppo.PPOConfig``: 64 scenes x 32 steps per iteration, 4 epochs of 4
-minibatches, the same learning rate, its annealing, gamma, lambda, clipping and entropy bonus). Stable-baselines3
-sees the same features (``SetObservation.features``) flattened over the scene's slots with the valid flags, through
-its default MLP policy; ours uses the set actor-critic. Each policy is then evaluated on ``--episodes`` real
-episodes of the train split, actions sampled. Needs the dev extra (``pip install -e .[dev]``).
+minibatches, the same learning rate, its annealing, gamma, lambda, clipping and entropy bonus) and the same network:
+stable-baselines3 sees the features (``SetObservation.features``) flattened over the scene's slots with the valid
+flags, unflattens them in its features extractor, our ``SetEncoder``, and puts its own 256-128 tanh heads on top
+(``--sb3-policy mlp``: its default MLP on the flat vector instead, which has to find the target among the slots).
+Each policy is then evaluated on ``--episodes`` real episodes of the train split, actions sampled. Needs the dev
+extra (``pip install -e .[dev]``).
 """
 
 from __future__ import annotations
@@ -65,6 +67,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--steps", type=int, default=200_000, help="real transitions per run")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--episodes", type=int, default=200)
+    parser.add_argument("--sb3-policy", choices=("set", "mlp"), default="set")
+
+
+def _set_extractor(slots: int):
+    """Stable-baselines3's features extractor around our ``SetEncoder`` (imported only with the dev extra)."""
+    from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+
+    from control.set_policy import SetEncoder
+
+    class SetFeatures(BaseFeaturesExtractor):
+        def __init__(self, observation_space: gym.spaces.Box) -> None:
+            encoder = SetEncoder(FEATURES)
+            super().__init__(observation_space, encoder.size)
+            self.encoder = encoder
+
+        def forward(self, observations: torch.Tensor) -> torch.Tensor:
+            rows = observations.view(len(observations), slots, FEATURES + 1)
+            return self.encoder(rows[..., :FEATURES], rows[..., FEATURES] > 0.5)
+
+    return SetFeatures
 
 
 def run(args: argparse.Namespace) -> list[dict]:
@@ -77,14 +99,18 @@ def run(args: argparse.Namespace) -> list[dict]:
         torch.manual_seed(seed)
         ours = train_ppo(RealSprites(args.task, "train", config.num_envs, seed), make_policy(), config)
         vec = DummyVecEnv([lambda s=seed * 1000 + i: FlatSprites(args.task, s) for i in range(config.num_envs)])
+        kwargs = {} if args.sb3_policy == "mlp" else {"policy_kwargs": {
+            "features_extractor_class": _set_extractor(vec.envs[0].slots), "activation_fn": torch.nn.Tanh,
+            "net_arch": {"pi": [256, 128], "vf": [256, 128]}}}
         sb3 = PPO("MlpPolicy", vec, n_steps=config.num_steps, batch_size=config.batch_size // config.num_minibatches,
                   n_epochs=config.update_epochs, learning_rate=lambda left: config.learning_rate * left,
                   gamma=config.gamma, gae_lambda=config.gae_lambda, clip_range=config.clip_coef,
                   ent_coef=config.ent_coef, vf_coef=config.vf_coef, max_grad_norm=config.max_grad_norm, seed=seed,
-                  device="cpu", verbose=0)
+                  device="cpu", verbose=0, **kwargs)
         sb3.learn(total_timesteps=config.iterations * config.batch_size)
         mine = real_success(ours, args.task, "train", args.episodes, seed=30_000 + seed)["success"]
         theirs = _sb3_success(sb3, args.task, args.episodes, seed=30_000 + seed)
-        rows.append({"task": args.task, "seed": seed, "real_steps": config.iterations * config.batch_size,
+        rows.append({"task": args.task, "seed": seed, "sb3_policy": args.sb3_policy,
+                     "real_steps": config.iterations * config.batch_size,
                      "ours": mine, "stable_baselines3": theirs, "difference": round(mine - theirs, 3)})
     return rows
