@@ -5,7 +5,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test demo-models
+.PHONY: demo test demo-models sprites-models
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -33,3 +33,14 @@ demo-models: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
+
+# The sprite world models that `daft-control sprites train` imagines in (outputs/sprites_wm/bench/seed0/: step 1,
+# step 2.1, step 2.2, the GNN and MLP baselines) from 18k real transitions of the `free` task (about 40 minutes on 2 cores).
+SW := outputs/sprites_wm
+sprites-models: $(STAMP)
+	$(BIN)/daft-data generate sprites --task free --image-size 32 --steps 30 --num-objects 1 --episodes 300 --seed 0 --workers 2 --out $(SW)/s1.h5
+	$(BIN)/daft-data generate sprites --task free --image-size 32 --steps 30 --num-objects 1-3 --episodes 300 --seed 1 --workers 2 --out $(SW)/sm.h5
+	$(BIN)/daft-data generate sprites --task free --image-size 32 --steps 30 --num-objects 1-3 --episodes 50 --seed 2 --workers 2 --out $(SW)/st.h5
+	$(BIN)/daft-bench worldmodel scenes --configs sprites --single $(SW)/s1.h5 --multi $(SW)/sm.h5 --test $(SW)/st.h5 \
+		--attributes x y vx vy --hidden mass friction --theta-dim 2 --effect-masks hard --seeds 0 \
+		--models "GNN baseline" "MLP baseline" --out $(SW)/bench --threads 1 --resume --overwrite

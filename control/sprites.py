@@ -84,15 +84,18 @@ def transitions_in(paths: tuple[str, ...]) -> int:
 
 
 def real_success(policy: SetActorCritic, task: str, split: str, episodes: int, seed: int, num_envs: int = 50,
-                 adapter: ThetaProbe | None = None, **options) -> dict:
-    """Run ``episodes`` real episodes with the policy (sampled actions); success rate with its Wilson interval.
-    A policy on theta needs the ``adapter`` that finds it in each scene."""
+                 adapter: ThetaProbe | None = None, greedy: bool = False, **options) -> dict:
+    """Run ``episodes`` real episodes with the policy (sampled actions, or the likeliest with ``greedy``); success
+    rate with its Wilson interval. A policy on theta needs the ``adapter`` that finds it in each scene."""
     env = RealSprites(task, split, min(num_envs, episodes), seed, adapter, **options)
     obs, ended, successes = env.reset(), 0, 0
     policy.eval()
     while ended < episodes:
         with torch.no_grad():
-            action, *_ = policy.act(obs.features(), obs.valid, obs.theta)
+            if greedy:
+                action = policy(obs.features(), obs.valid, obs.theta)[0].argmax(-1)
+            else:
+                action, *_ = policy.act(obs.features(), obs.valid, obs.theta)
         out = env.step(action)
         obs = out.observation
         # episodes end in the same order for a given seed, so the first ``episodes`` that end are the sample
@@ -102,7 +105,7 @@ def real_success(policy: SetActorCritic, task: str, split: str, episodes: int, s
     policy.train()
     low, high = wilson_interval(successes, episodes)
     return {"split": split, "episodes": episodes, "success": successes / episodes, "ci95": [low, high],
-            "steps": env.steps}
+            "steps": env.steps, "actions": "greedy" if greedy else "sampled"}
 
 
 def make_policy(theta_dim: int = 0) -> SetActorCritic:

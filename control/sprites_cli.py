@@ -68,6 +68,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     ev.add_argument("--adapt", type=int, default=None, metavar="N",
                     help="a policy on theta: infer it in each scene from N trajectories of 10 random steps (step 4; "
                          "their steps are counted); default: the prior mean")
+    ev.add_argument("--greedy", action="store_true", help="act with the likeliest action (default: sampled)")
     ev.add_argument("--seed", type=int, default=0)
     tab = verbs.add_parser("table", help="the markdown table of trained and evaluated runs, one row per evaluation")
     tab.add_argument("runs", type=Path, nargs="+", help="run folders of `sprites train` (with `sprites eval` done)")
@@ -124,8 +125,8 @@ def _read(path: Path) -> dict | list:
 
 def run_table(args: argparse.Namespace) -> None:
     names = dict(n.split("=", 1) for n in args.name if "=" in n)
-    lines = ["| run | task | model | real steps | imagined steps | split | masses, frictions | adapt | success (95% CI) |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| run | task | model | real steps | imagined steps | split | masses, frictions | adapt | actions | "
+             "success (95% CI) |", "|---|---|---|---|---|---|---|---|---|---|"]
     for run in args.runs:
         trained = _read(run / RESULTS_FILE)
         model = trained["settings"]["model"]
@@ -135,7 +136,8 @@ def run_table(args: argparse.Namespace) -> None:
             low, high = row["ci95"]
             lines.append(f"| {names.get(str(run), run.name)} | {trained['settings']['task']} | {model} | "
                          f"{trained['real_steps']} | {trained['imagined_steps']} | {row['split']} | {unseen} | "
-                         f"{row.get('adapt', 0)} | {row['success']:.3f} ({low:.2f}-{high:.2f}) |")
+                         f"{row.get('adapt', 0)} | {row.get('actions', 'sampled')} | {row['success']:.3f} "
+                         f"({low:.2f}-{high:.2f}) |")
     print("\n".join(lines))
 
 
@@ -153,12 +155,14 @@ def run_eval(args: argparse.Namespace) -> None:
     rows = []
     for split in args.split:
         try:
-            row = real_success(policy, task, split, args.episodes, 20_000 + args.seed, adapter=adapter, **options)
+            row = real_success(policy, task, split, args.episodes, 20_000 + args.seed, adapter=adapter,
+                               greedy=args.greedy, **options)
         except ValueError as error:  # the scene's own check of the options
             raise UserError(str(error)) from None
         rows.append({**row, **{k: list(v) for k, v in options.items()}, "adapt": args.adapt or 0})
         low, high = row["ci95"]
-        print(f"{task} {split}: success {row['success']:.3f} [{low:.2f}, {high:.2f}] over {args.episodes} episodes")
+        print(f"{task} {split}: success {row['success']:.3f} [{low:.2f}, {high:.2f}] over {args.episodes} episodes, "
+              f"{row['actions']} actions")
     path = args.policy / EVAL_FILE
     with OutputLock(path):
         previous = json.loads(path.read_text()) if path.is_file() else []
