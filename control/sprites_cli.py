@@ -25,7 +25,7 @@ from control.sprites import (
     train,
 )
 from data.errors import UserError
-from data.output import OutputLock, refuse_inputs, temporary_name
+from data.output import OutputLock, refuse_inputs, temporary_name, writing
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -69,6 +69,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     help="a policy on theta: infer it in each scene from N trajectories of 10 random steps (step 4; "
                          "their steps are counted); default: the prior mean")
     ev.add_argument("--greedy", action="store_true", help="act with the likeliest action (default: sampled)")
+    ev.add_argument("--rerun", type=Path, default=None, metavar="PATH",
+                    help="also record --record-episodes episodes of the first split (frames, masks, the arena with the "
+                         "agent and its target, actions, rewards) to this .rrd file")
+    ev.add_argument("--record-episodes", type=int, default=3)
     ev.add_argument("--seed", type=int, default=0)
     tab = verbs.add_parser("table", help="the markdown table of trained and evaluated runs, one row per evaluation")
     tab.add_argument("runs", type=Path, nargs="+", help="run folders of `sprites train` (with `sprites eval` done)")
@@ -142,7 +146,9 @@ def run_table(args: argparse.Namespace) -> None:
 
 
 def run_eval(args: argparse.Namespace) -> None:
-    _positive(episodes=args.episodes)
+    _positive(episodes=args.episodes, record_episodes=args.record_episodes)
+    if args.rerun is not None and args.rerun.exists():
+        raise UserError(f"--rerun {args.rerun} exists; choose another name")
     policy, task, model = load_policy(args.policy)
     adapter = None
     if policy.theta_dim:
@@ -163,6 +169,14 @@ def run_eval(args: argparse.Namespace) -> None:
         low, high = row["ci95"]
         print(f"{task} {split}: success {row['success']:.3f} [{low:.2f}, {high:.2f}] over {args.episodes} episodes, "
               f"{row['actions']} actions")
+    if args.rerun is not None:
+        from control.sprites_recording import record_episodes
+
+        with writing(args.rerun, [args.policy / POLICY_FILE], flag="--rerun") as tmp:
+            outcomes = record_episodes(tmp, policy, task, args.split[0], args.record_episodes, 40_000 + args.seed,
+                                       adapter, args.greedy, **options)
+        print(f"wrote {args.rerun} ({sum(outcomes)} of {len(outcomes)} recorded episodes succeeded); open it with: "
+              f"rerun {args.rerun}")
     path = args.policy / EVAL_FILE
     with OutputLock(path):
         previous = json.loads(path.read_text()) if path.is_file() else []

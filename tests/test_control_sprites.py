@@ -151,7 +151,10 @@ def test_sprites_commands_train_evaluate_and_refuse_bad_input(tmp_path, capfd):
     run = tmp_path / "run"
     assert main(["sprites", "train", "--task", "object_goal", "--model", "real", "--real-steps", "256", "--envs", "8",
                  "--eval-episodes", "4", "--out", str(run)]) == 0
-    assert main(["sprites", "eval", "--policy", str(run), "--episodes", "4", "--split", "test"]) == 0
+    recording = tmp_path / "episodes.rrd"
+    assert main(["sprites", "eval", "--policy", str(run), "--episodes", "4", "--split", "test", "--greedy",
+                 "--rerun", str(recording), "--record-episodes", "1"]) == 0
+    assert recording.stat().st_size > 0
     assert {p.name for p in run.iterdir()} >= {"policy.pt", "results.json", "learning_curve.png", "eval.json"}
     capfd.readouterr()
     assert main(["sprites", "table", str(run)]) == 0
