@@ -10,7 +10,6 @@ training step sees.
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -72,12 +71,13 @@ def load_world_model(path: str | Path) -> DAFTWorldModel:
 
 
 def transitions_in(paths: tuple[str, ...]) -> int:
-    """Real transitions in trajectory files (the world model's training data)."""
+    """Real transitions in trajectory files (the world model's training data): every row but each episode's last,
+    which holds its final frame."""
     total = 0
     for path in paths:
         try:
             with h5py.File(path, "r") as f:
-                total += int(f["valid"][:, 1:].any(-1).sum()) if "valid" in f else int(math.prod(f["actions"].shape[:2]))
+                total += len(f["actions"]) - len(f["episode_ends"])
         except (OSError, KeyError) as error:
             raise UserError(f"--model-data {path}: not a trajectory file ({error})") from None
     return total
@@ -187,7 +187,8 @@ def train(settings: TrainSettings, out: Path, progress: bool = True) -> dict:
                "reward_head": report if settings.imagined else None,
                "real_steps": curve[-1]["real_steps"], "imagined_steps": curve[-1]["imagined_steps"]}
     out.mkdir(parents=True, exist_ok=True)
-    where = f"imagination in {Path(settings.model).name}" if settings.imagined else "the real scene"
+    model_name = "/".join(Path(settings.model).parts[-2:])
+    where = f"imagination in {model_name}" if settings.imagined else "the real scene"
     for name, write in ((CURVE_FILE, lambda p: plot_curve(curve, p, f"{settings.task}, PPO in {where}")),
                         (RESULTS_FILE, lambda p: p.write_text(json.dumps(results, indent=1))),
                         (POLICY_FILE, lambda p: torch.save({"state_dict": policy.state_dict(), "theta_dim":

@@ -207,6 +207,9 @@ def test_a_learned_outcome_head_learns_touches_from_real_task_episodes(tmp_path)
     assert data_main(["generate", "sprites", "--task", "object_goal", "--image-size", "16", "--steps", "40",
                       "--episodes", "80", "--seed", "3", "--out", str(path)]) == 0
     examples = outcome_data(path)
+    from control.sprites import transitions_in
+
+    assert transitions_in((str(path),)) == examples.transitions  # what a run reports as real steps
     assert examples.transitions == len(examples.labels) and set(examples.labels.tolist()) == {GOES_ON, SUCCESS, FAILURE}
     assert 0 < examples.held_out.float().mean() < 0.5
     head, report = fit_outcome_head(examples, steps=800)
