@@ -177,6 +177,10 @@ class ImaginedSprites:
         if unknown or set(model.spec.class_names) != set(SHAPE_NAMES):
             raise ValueError(f"not a sprite world model: attributes {list(names)}, classes "
                              f"{list(model.spec.class_names)} (sprites: {list(ATTRIBUTE_NAMES)}, {list(SHAPE_NAMES)})")
+        slots = getattr(model.core, "max_objects", None)  # the MLP baseline's fixed object slots
+        if slots is not None and slots < starts.valid.shape[1]:
+            raise ValueError(f"this world model takes at most {slots} objects (an MLP baseline's fixed slots); the "
+                             f"task's scenes have up to {starts.valid.shape[1]}")
         if sample_theta and not (model.has_interactions and model.core.latent_parameters):
             raise ValueError("a policy on theta needs a step-2.2 world model with latent parameters")
         self.model, self.starts, self.rule, self.sample_theta = model, starts, rule, sample_theta

@@ -163,7 +163,15 @@ def test_sprites_commands_train_evaluate_and_refuse_bad_input(tmp_path, capfd):
     core = _sprite_model(("vx", "vy"))
     torch.save({"daft_core": {"spec": core.spec.to_dict(), "mlp_hidden": 8, "gru_hidden": 8},
                 "state_dict": {f"core.{k}": v for k, v in core.state_dict().items()}}, ckpt)
+    from worldmodel.nn.baselines import MLPWorldModel
+
+    spec = _sprite_model().spec.to_dict()
+    mlp = MLPWorldModel(spec, max_objects=3, hidden=8)
+    torch.save({"daft_core": {"spec": spec, "max_objects": 3, "hidden": 8},
+                "daft_core_class": "MLPWorldModel",
+                "state_dict": {f"core.{k}": v for k, v in mlp.state_dict().items()}}, tmp_path / "mlp.ckpt")
     train = ["sprites", "train", "--task", "object_goal", "--out", str(tmp_path / "new"), "--model"]
+    assert_refused(main, [*train, str(tmp_path / "mlp.ckpt")], capfd, match="at most 3 objects")
     assert_refused(main, [*train, "control/checkpoints/stacking_daft.ckpt"], capfd, match="discrete actions")
     assert_refused(main, [*train, str(ckpt)], capfd, match="with x and y")
     assert_refused(main, [*train, str(tmp_path / "none.ckpt")], capfd, match="no world-model checkpoint")
