@@ -159,13 +159,15 @@ class ImaginedSprites:
         max_steps: the real scene's step limit, so an imagined episode is cut where a real one would be.
         outcome: ``outcome(observation, target) -> (success, failure)`` judging each predicted state; default the
             task's rule (``SpriteTask.outcome``), else e.g. a learned ``control.sprite_rewards.OutcomeHead``.
+        dense: add the scene's dense reward (``reward="dense"``): the decrease of ``SpriteTask.progress`` in
+            the step, on the predicted positions.
         sample_theta: give every object of every start latent parameters drawn from the model's prior N(0, I),
             also in the observation: a policy that reads theta then meets the dynamics theta stands for, and can
             act on the theta that ``DAFTWorldModel.infer`` finds in a new scene (step 4). Default: the prior mean.
     """
 
     def __init__(self, model, starts: SetObservation, rule: SpriteTask, num_envs: int, seed: int,
-                 max_steps: int = 100, sample_theta: bool = False, outcome=None) -> None:
+                 max_steps: int = 100, sample_theta: bool = False, outcome=None, dense: bool = False) -> None:
         names = model.spec.attribute_names
         missing = [a for a in ("x", "y") if a not in names]
         if missing or model.spec.attribute_dim != 1 or model.spec.action_kind != "discrete" \
@@ -184,6 +186,7 @@ class ImaginedSprites:
         if sample_theta and not (model.has_interactions and model.core.latent_parameters):
             raise ValueError("a policy on theta needs a step-2.2 world model with latent parameters")
         self.model, self.starts, self.rule, self.sample_theta = model, starts, rule, sample_theta
+        self.dense = dense
         self.outcome = outcome or (lambda obs, target: rule.outcome(obs.objects[..., :4], obs.classes, obs.valid, target))
         self.num_envs, self.max_steps = num_envs, max_steps
         self.columns = torch.tensor([ATTRIBUTE_NAMES.index(a) for a in names])
@@ -203,6 +206,7 @@ class ImaginedSprites:
 
     def reset(self) -> SetObservation:
         self._obs, self._target, self._imagination = self._draw()
+        self._distance = self.rule.progress(self._obs.objects[..., :2], self._target)
         self._age = torch.zeros(self.num_envs, dtype=torch.long)
         return self._obs
 
@@ -218,10 +222,17 @@ class ImaginedSprites:
         success, failure = self.outcome(obs, self._target)
         done = success | failure | (self._age >= self.max_steps)
         self.steps += self.num_envs
+        reward = success.float()
+        if self.dense:
+            distance = self.rule.progress(objects[..., :2], self._target)
+            reward = reward + self._distance - distance
+            self._distance = distance
         if done.any():
             fresh_obs, fresh_target, fresh = self._draw()
             self._imagination = self._imagination.restart(done, fresh)
             self._target = torch.where(done, fresh_target, self._target)
+            fresh_distance = self.rule.progress(fresh_obs.objects[..., :2], fresh_target)
+            self._distance = torch.where(done, fresh_distance, self._distance)
             self._age = torch.where(done, 0, self._age)
             keep = done[:, None]
             theta = None if obs.theta is None else torch.where(keep[..., None], fresh_obs.theta, obs.theta)
@@ -229,7 +240,7 @@ class ImaginedSprites:
                                  torch.where(keep, fresh_obs.classes, obs.classes), torch.where(keep, fresh_obs.valid, obs.valid),
                                  theta)
         self._obs = obs
-        return Transition(obs, success.float(), done, success)
+        return Transition(obs, reward, done, success)
 
 
 def reset_pool(task: str, split: str, count: int, seed: int, **options) -> SetObservation:

@@ -76,6 +76,17 @@ class SpriteTask:
         others[rows, target.clamp_min(0)] &= ~has_target
         return success, others.any(1) & ~success
 
+    def progress(self, positions: Tensor, target: Tensor) -> Tensor:
+        """(N,) the distance the scene's dense reward shrinks (``data.envs.sprites_tasks.progress_distance``): the
+        target's centre to the goal region's (object interaction), else the agent's to the target's."""
+        rows = torch.arange(len(target), device=target.device)
+        at = positions[rows, target.clamp_min(0)]  # (N, 2)
+        if self.task == "object_interaction":
+            x0, y0, x1, y1 = self.goal_region
+            goal = torch.tensor([(x0 + x1) / 2, (y0 + y1) / 2], dtype=positions.dtype, device=positions.device)
+            return torch.linalg.vector_norm(at - goal, dim=-1)
+        return torch.linalg.vector_norm(at - positions[:, 0], dim=-1)
+
     def touched(self, positions: Tensor, classes: Tensor, velocities: Tensor) -> Tensor:
         """(N, K) bool: sprites the agent (a disc of diameter ``scale``) touches at the end of a step; positions
         and velocities (N, K, 2). A pushed sprite moves, so a moving one counts from a little further away."""

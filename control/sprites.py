@@ -47,6 +47,7 @@ class TrainSettings:
     eval_every: int = 10  # iterations between learning-curve points
     eval_episodes: int = 100
     theta: bool = False  # the policy reads theta: imagination draws it from the prior, evaluation infers it
+    dense: bool = False  # add the scene's dense reward (reward="dense"), on the real scene and in imagination
     reward: str = "analytic"  # imagination's judge: the task rule, or a head "learned" on reward_data
     reward_data: str | None = None  # real task episodes for the learned head; their transitions count as real
     ppo: dict = field(default_factory=dict)  # PPOConfig overrides
@@ -156,14 +157,15 @@ def train(settings: TrainSettings, out: Path, progress: bool = True) -> dict:
             outcome, real_steps = head.outcome, real_steps + data.transitions
         try:
             env = ImaginedSprites(model, pool, SpriteTask(settings.task), settings.num_envs, settings.seed,
-                                  sample_theta=settings.theta, outcome=outcome)
+                                  sample_theta=settings.theta, outcome=outcome, dense=settings.dense)
         except ValueError as error:
             raise UserError(f"{settings.model}: {error}") from None
         probe = ThetaProbe(model, trajectories=0) if settings.theta else None  # learning curve: the prior mean
     else:
         if settings.theta:
             raise UserError("--theta needs a step-2.2 world model (--model CKPT): the real scene has no theta")
-        env, probe = RealSprites(settings.task, "train", settings.num_envs, settings.seed), None
+        env, probe = RealSprites(settings.task, "train", settings.num_envs, settings.seed,
+                                 reward="dense" if settings.dense else "sparse"), None
     policy = make_policy(model.core.theta_dim if settings.theta else 0)
     curve: list[dict] = []
     bar = tqdm(total=config.iterations * config.batch_size, unit="step", desc=f"{settings.task} ppo",

@@ -45,6 +45,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                          "relational head learned from --reward-data (beyond the paper's factored reward)")
     tr.add_argument("--reward-data", type=Path, default=None,
                     help="--reward learned: real episodes of the task (`daft-data generate sprites --task TASK`)")
+    tr.add_argument("--dense", action="store_true",
+                    help="add the scene's dense reward (reward=\"dense\": the decrease of the distance to the target, "
+                         "or of the target to the goal), on the real scene and, on the predicted positions, in imagination")
     tr.add_argument("--imagined-steps", type=int, default=1_000_000, help="imagined transitions (default 1M)")
     tr.add_argument("--real-steps", type=int, default=50_000, help="--model real: real transitions (default 50k)")
     tr.add_argument("--envs", type=int, default=256, help="scenes stepped together (default 256)")
@@ -102,7 +105,7 @@ def run_train(args: argparse.Namespace) -> None:
     ppo = {k: v for k, v in (("learning_rate", args.learning_rate), ("ent_coef", args.ent_coef)) if v is not None}
     settings = TrainSettings(args.task, args.model, args.seed, args.imagined_steps, args.real_steps,
                              tuple(map(str, args.model_data)), args.envs, args.horizon, args.eval_every,
-                             args.eval_episodes, args.theta, args.reward,
+                             args.eval_episodes, args.theta, args.dense, args.reward,
                              None if args.reward_data is None else str(args.reward_data), ppo)
     with OutputLock(args.out):
         if (args.out / POLICY_FILE).exists() and not args.overwrite:

@@ -15,6 +15,7 @@ from control.sprite_envs import FEATURES, NUM_ACTIONS, ImaginedSprites, SetObser
 from control.sprite_tasks import GOAL_TASKS, SpriteTask
 from data.envs.sprites import ATTRIBUTE_NAMES
 from data.envs.sprites_physics import SHAPE_NAMES
+from data.envs.sprites_tasks import progress_distance
 from worldmodel import DataSpec
 from worldmodel.nn.model import FactoredWorldModel
 
@@ -36,7 +37,10 @@ def test_the_task_rule_agrees_with_the_scene_on_real_episodes(task):
             done = False
             while not done:
                 _, _, terminated, truncated, info = env.step(int(rng.integers(4)))
-                success, failure = rule.outcome(torch.as_tensor(info["objects"][None, :, :4]), classes, valid, target)
+                states = torch.as_tensor(info["objects"][None, :, :4])
+                success, failure = rule.outcome(states, classes, valid, target)
+                scene_distance = progress_distance(task, info["objects"][:, :2], info["target"], rule.goal_region)
+                assert rule.progress(states[..., :2], target).item() == pytest.approx(scene_distance, abs=1e-6)
                 ended = terminated and not info["is_success"]
                 agree += bool(success) == info["is_success"] and bool(failure) == ended
                 steps, events, done = steps + 1, events + terminated, terminated or truncated
