@@ -132,16 +132,19 @@ def _read(path: Path) -> dict | list:
 
 def run_table(args: argparse.Namespace) -> None:
     names = dict(n.split("=", 1) for n in args.name if "=" in n)
-    lines = ["| run | task | model | real steps | imagined steps | split | masses, frictions | adapt | actions | "
-             "success (95% CI) |", "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| run | task | model | reward | real steps | imagined steps | split | masses, frictions | adapt | actions | "
+             "success (95% CI) |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for run in args.runs:
         trained = _read(run / RESULTS_FILE)
         model = trained["settings"]["model"]
         model = "model-free (real scene)" if model == "real" else Path(model).parent.name + "/" + Path(model).name
+        settings = trained["settings"]
+        reward = ("dense" if settings.get("dense") else "sparse") + (
+            "" if model.startswith("model-free") else f", {settings.get('reward', 'analytic')}")
         for row in _read(run / EVAL_FILE):
             unseen = " ".join(f"{k} {row[k]}" for k in ("masses", "frictions") if k in row) or "scene's"
             low, high = row["ci95"]
-            lines.append(f"| {names.get(str(run), run.name)} | {trained['settings']['task']} | {model} | "
+            lines.append(f"| {names.get(str(run), run.name)} | {trained['settings']['task']} | {model} | {reward} | "
                          f"{trained['real_steps']} | {trained['imagined_steps']} | {row['split']} | {unseen} | "
                          f"{row.get('adapt', 0)} | {row.get('actions', 'sampled')} | {row['success']:.3f} "
                          f"({low:.2f}-{high:.2f}) |")
