@@ -23,7 +23,6 @@ from data.envs.sprites import ACTION_NAMES, ATTRIBUTE_NAMES, SpritesEnv
 from data.envs.sprites_physics import SHAPE_NAMES
 from data.envs.sprites_render import COLOUR_NAMES
 
-DYNAMIC = ("x", "y", "vx", "vy")  # what moves; the rest of a scene's attributes are constant in an episode
 COLOUR = ATTRIBUTE_NAMES.index("colour")
 NUM_ACTIONS = len(ACTION_NAMES)
 SYMBOLIC_IMAGE = 16  # pixels: the smallest frame the scene draws sprites in; symbolic mode never looks at it
@@ -89,7 +88,6 @@ class RealSprites:
         self.envs: list[SpritesEnv] = [gym.make("daft/Sprites-v0", task=task, split=split, **options).unwrapped
                                        for _ in range(num_envs)]
         self.num_envs, self.max_objects = num_envs, self.envs[0].max_objects
-        self.rule = SpriteTask(task, self.envs[0].scale, self.envs[0].target, self.envs[0].goal_region)
         self._seeds = np.random.default_rng(seed)
         self.steps = 0
         self.episodes = 0
@@ -129,9 +127,6 @@ class RealSprites:
         for i, t in enumerate(self._theta):
             theta[i, : len(t)] = t
         return SetObservation(obs.objects, obs.classes, obs.valid, theta)
-
-    def targets(self, observation: SetObservation) -> Tensor:
-        return self.rule.target(observation.objects[..., COLOUR].long(), observation.classes, observation.valid)
 
 
 def pad_scenes(rows: list[tuple[np.ndarray, np.ndarray]], max_objects: int) -> SetObservation:
