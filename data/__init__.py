@@ -1,6 +1,6 @@
 """Simulated object scenes (pymunk sprites, MuJoCo block stacking) and their trajectory datasets.
 
-Importing ``data`` registers the Gymnasium ids ``daft/Sprites-v0`` and ``daft/Stacking-v0``.
+Importing ``data`` registers the Gymnasium ids ``daft/Sprites-v0``, ``daft/Stacking-v0`` and ``daft/PushSwitch-v0``.
 """
 
 import gymnasium as gym
@@ -9,6 +9,7 @@ import data.envs.stacking_gl  # noqa: F401  (headless MuJoCo default; must prece
 
 gym.register("daft/Sprites-v0", entry_point="data.envs.sprites:SpritesEnv")
 gym.register("daft/Stacking-v0", entry_point="data.envs.stacking:StackingEnv")
+gym.register("daft/PushSwitch-v0", entry_point="data.envs.push_switch:PushSwitchEnv")
 
 __all__ = ["DatasetError", "GenerationSettings", "TrajectoryDataset", "generate_dataset"]
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from data.envs import stacking_gl  # (must precede mujoco: picks the headless GL backend)
+import data.envs.stacking_gl  # noqa: F401  (must precede mujoco: picks the headless GL backend)
 
 # isort: split
 import gymnasium as gym
@@ -13,6 +13,7 @@ import mujoco
 import numpy as np
 
 from data.envs.base import ObjectSceneEnv
+from data.envs.mujoco_views import SceneCamera
 from data.envs.stacking_goals import BW, MIN_BLOCK_GAP, goal_errors, sample_goal, sample_spots
 from data.envs.stacking_gripper import ContactRecorder, Gripper, bind_block
 from data.envs.stacking_scene import (
@@ -37,7 +38,6 @@ P_ONTO_BLOCK = 0.5  # probability of placing onto another block instead of at a 
 PICK_JITTER = 0.15 * BW  # std of the pick point around the block centre
 PLACE_JITTER = 0.25 * BW  # std of the place point around the centre of the block placed onto
 PLACE_LIMIT = 0.9  # random place points stay within |x|, |y| <= this
-GEOM_TYPE = int(mujoco.mjtObj.mjOBJ_GEOM)  # object type of geoms in segmentation images (a plain int: fast compare)
 
 
 class StackingEnv(ObjectSceneEnv):
@@ -134,7 +134,7 @@ class StackingEnv(ObjectSceneEnv):
         self.data = mujoco.MjData(self.model)
         self.ids = scene_ids(self.model, self.num_blocks)
         self.gripper = Gripper(self.model, self.data, self.ids)
-        self._renderer: mujoco.Renderer | None = None
+        self.camera = SceneCamera(self.model, self.ids.camera, self.ids.geom_block, self.height, self.width)
         self._classes = np.zeros(self.num_blocks, dtype=np.int64)  # (m,)
         self._colours = np.zeros(self.num_blocks, dtype=np.int64)  # (m,)
         self._block_masses = np.zeros(self.num_blocks)  # (m,) kg
@@ -196,9 +196,7 @@ class StackingEnv(ObjectSceneEnv):
         return self._image.copy() if self.render_mode == "rgb_array" else None
 
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        self.camera.close()
 
     # --- ObjectSceneEnv API ---
 
@@ -251,29 +249,12 @@ class StackingEnv(ObjectSceneEnv):
 
     @property
     def renderer(self) -> mujoco.Renderer:
-        """The scene's lean renderer (offscreen buffer of the image size, no multisampling, shadows or
-        reflections), created on first use and freed by ``close``."""
-        if self._renderer is None:
-            if stacking_gl.TOO_LATE:
-                raise RuntimeError("mujoco was imported before data.envs.stacking with neither MUJOCO_GL nor "
-                                   "DISPLAY set, so it cannot render headless: set MUJOCO_GL=egl or import "
-                                   "data.envs.stacking first")
-            self._renderer = mujoco.Renderer(self.model, self.height, self.width)
-            self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
-            self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
-        return self._renderer
+        """The scene's lean renderer (``mujoco_views.SceneCamera``), created on first use and freed by ``close``."""
+        return self.camera.renderer
 
     def render_views(self) -> tuple[np.ndarray, np.ndarray]:
         """Camera image (H, W, 3) uint8 and block masks (H, W) uint8 of the current state."""
-        renderer = self.renderer
-        renderer.update_scene(self.data, camera=self.ids.camera)
-        image = renderer.render()
-        renderer.enable_segmentation_rendering()
-        seg = renderer.render()  # (H, W, 2): object id, object type
-        renderer.disable_segmentation_rendering()
-        is_geom = seg[..., 1] == GEOM_TYPE
-        masks = np.where(is_geom, self.ids.geom_block[np.where(is_geom, seg[..., 0], 0)] + 1, 0).astype(np.uint8)
-        return image, masks
+        return self.camera.views(self.data)
 
     def _observe(self, action_target: int, contacts: np.ndarray, physics_steps: int, settled: bool):
         """(observation, info, reward) of the current state."""

@@ -19,6 +19,8 @@ import data.envs.stacking_gl  # noqa: F401  (must precede mujoco: picks the head
 import mujoco
 import numpy as np
 
+from data.envs.mujoco_views import lean_visuals
+
 BLOCK_SIZE = 0.05  # m, cube edge = cylinder diameter = cylinder height
 TABLE_HALF = 0.2  # m, half the side of the usable table top (table frame +-1), 4 block widths
 TABLE_THICKNESS = 0.02  # m
@@ -69,7 +71,7 @@ class SceneIds:
     camera: int
 
 
-def _look_at_quat(pos: np.ndarray, target: np.ndarray) -> np.ndarray:
+def look_at_quat(pos: np.ndarray, target: np.ndarray) -> np.ndarray:
     """Quaternion of a MuJoCo camera at ``pos`` looking at ``target`` with the world z axis up."""
     forward = (target - pos) / np.linalg.norm(target - pos)
     right = np.cross(forward, (0.0, 0.0, 1.0))
@@ -95,16 +97,7 @@ def build_model(num_blocks: int, height: int, width: int, *, lean: bool = True) 
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     spec.option.impratio = IMPRATIO
-    if lean:
-        spec.visual.global_.offwidth = width
-        spec.visual.global_.offheight = height
-        spec.visual.quality.offsamples = 0
-        spec.visual.quality.shadowsize = 0
-    else:
-        spec.visual.global_.offwidth = max(width, 640)
-        spec.visual.global_.offheight = max(height, 480)
-    spec.visual.headlight.ambient = (0.35, 0.35, 0.35)
-    spec.visual.headlight.diffuse = (0.5, 0.5, 0.5)
+    lean_visuals(spec, height, width, lean)
 
     world = spec.worldbody
     world.add_light(name="sun", pos=(0.2, -0.3, 1.5), dir=(-0.15, 0.25, -1.0), diffuse=(0.6, 0.6, 0.6),
@@ -115,7 +108,7 @@ def build_model(num_blocks: int, height: int, width: int, *, lean: bool = True) 
     world.add_geom(name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=(half, half, TABLE_THICKNESS / 2),
                    pos=(0.0, 0.0, -TABLE_THICKNESS / 2), rgba=TABLE_RGBA, friction=BLOCK_FRICTION)
     cam_pos = np.asarray(CAMERA_POS)
-    world.add_camera(name=CAMERA_NAME, pos=cam_pos, quat=_look_at_quat(cam_pos, np.asarray(CAMERA_TARGET)),
+    world.add_camera(name=CAMERA_NAME, pos=cam_pos, quat=look_at_quat(cam_pos, np.asarray(CAMERA_TARGET)),
                      fovy=CAMERA_FOVY)
 
     r = BLOCK_SIZE / 2
