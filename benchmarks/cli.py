@@ -28,7 +28,7 @@ from data.output import writing
 #: group -> name -> (module, one-line description).
 BENCHMARKS: dict[str, dict[str, tuple[str, str]]] = {
     "speed": {
-        "env": ("benchmarks.env_speed", "sprite scene steps/s against Spriteworld, dataset-writing throughput"),
+        "env": ("benchmarks.env_speed", "scene steps/s (sprites against Spriteworld, stacking, Push & Switch), dataset-writing throughput"),
         "stacking": ("benchmarks.stacking_speed", "stacking transitions/s, lean against default MuJoCo rendering"),
         "perception": ("benchmarks.perception_speed", "Slot Attention and AIR training throughput and peak memory"),
         "worldmodel": ("benchmarks.worldmodel_speed", "world-model training steps/s, rollout and infer time"),

@@ -1,6 +1,6 @@
 """Environment speed: steps per second with rendering, and dataset-generation throughput.
 
-    daft-bench speed env [--scene {sprites,stacking,all}] [--steps 20000]
+    daft-bench speed env [--scene {sprites,stacking,push_switch,all}] [--steps 20000]
 
 For the sprite scenes it prints the stepping rate at 64x64 with 4 and 8 sprites besides the agent (through
 ``gym.make``, wrappers included, and on the unwrapped env), the rate of collecting ground-truth frames into
@@ -8,7 +8,8 @@ arrays the way a dataset writer does, the throughput of ``data.datasets.generate
 and, where a Python with Spriteworld 1.0.2 (plus ``numpy<2`` and ``pillow<10``) is available
 (``--spriteworld-python``, ``SPRITEWORLD_PYTHON`` or ``/tmp/sw-venv/bin/python``), Spriteworld's own rate with its
 PIL renderer and HSV colour map at the same image size and object count, measured in the same run, with the
-ratio. For the stacking scene it runs ``daft-bench speed stacking``'s measurement.
+ratio. For the stacking scene it runs ``daft-bench speed stacking``'s measurement; for Push & Switch, the stepping
+rate with and without rendering.
 """
 
 from __future__ import annotations
@@ -152,8 +153,38 @@ def measure_stacking(args: argparse.Namespace) -> list[dict]:
     return bench_stacking()
 
 
+def push_switch_step_rate(num_push: int, num_switch: int, steps: int, images: bool) -> float:
+    """Env steps per second (resets included) of the Push & Switch scene under its exploration policy."""
+    env = gym.make("daft/PushSwitch-v0", num_push=num_push, num_switch=num_switch, images=images,
+                   image_size=IMAGE_SIZE).unwrapped
+    rng = np.random.default_rng(0)
+    env.reset(seed=0)
+    start = time.perf_counter()
+    for _ in range(steps):
+        _, _, terminated, truncated, _ = env.step(env.exploration_action(rng))
+        if terminated or truncated:
+            env.reset()
+    return steps / (time.perf_counter() - start)
+
+
+def measure_push_switch(args: argparse.Namespace) -> list[dict]:
+    """Push & Switch stepping rates, symbolic (no rendering) and with 64x64 images and masks, 25 physics steps each."""
+    steps = max(1, args.steps // 10)  # a MuJoCo step is ~10x a sprite step
+    print(f"daft/PushSwitch-v0, exploration policy, {steps} steps each")
+    rows = []
+    for num_push, num_switch in ((1, 1), (3, 3)):
+        symbolic = push_switch_step_rate(num_push, num_switch, steps, images=False)
+        rendered = push_switch_step_rate(num_push, num_switch, steps, images=True)
+        rows.append({"scene": "push_switch", "objects": 1 + num_push + num_switch, "what": "env steps/s symbolic",
+                     "rate": symbolic, "with_images": rendered})
+        print(f"  {num_push} boxes + {num_switch} switches: {symbolic:6.0f} steps/s symbolic, {rendered:6.0f} with "
+              f"{IMAGE_SIZE}x{IMAGE_SIZE} images and masks", flush=True)
+    return rows
+
+
 #: Scene name -> measurement.
-SCENES: dict[str, Callable[[argparse.Namespace], list[dict]]] = {"sprites": measure_sprites, "stacking": measure_stacking}
+SCENES: dict[str, Callable[[argparse.Namespace], list[dict]]] = {
+    "sprites": measure_sprites, "stacking": measure_stacking, "push_switch": measure_push_switch}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -3,6 +3,7 @@
     daft-data generate sprites --task object_goal --split train --episodes 200 --steps 50 --seed 0 --out datasets/sprites_train.h5
     daft-data generate sprites --task free --masses 3,12 --frictions 0.3,1.2 --episodes 100 --steps 30 --out datasets/sprites_masses.h5
     daft-data generate stacking --num-blocks 2-6 --split train --episodes 300 --steps 30 --seed 0 --out datasets/stacking_train.h5
+    daft-data generate push_switch --push 1,0 --switch 0,1 --episodes 400 --steps 100 --out datasets/push_switch_single.h5
     daft-data info datasets/sprites_train.h5
     daft-data show datasets/sprites_train.h5 --episodes 0:3 --out sprites.rrd
     daft-data demo
@@ -23,9 +24,13 @@ from data.output import writing
 from data.ranges import episode_slice
 
 #: Scene name -> (Gymnasium id, the scene option that caps an episode's steps).
-SCENES = {"sprites": ("daft/Sprites-v0", "max_steps"), "stacking": ("daft/Stacking-v0", "max_steps")}
-#: The options only one scene reads; given to the other, they would be ignored and mislabel the file.
-SCENE_OPTIONS = {"sprites": ("task", "num_objects", "masses", "frictions"), "stacking": ("num_blocks",)}
+SCENES = {"sprites": ("daft/Sprites-v0", "max_steps"), "stacking": ("daft/Stacking-v0", "max_steps"),
+          "push_switch": ("daft/PushSwitch-v0", "max_steps")}
+#: The scene-specific options and the scenes that read them; given to another scene, they would be ignored and
+#: mislabel the file.
+OPTION_SCENES = {"task": ("sprites",), "num_objects": ("sprites",), "masses": ("sprites", "push_switch"),
+                 "frictions": ("sprites", "push_switch"), "num_blocks": ("stacking",), "push": ("push_switch",),
+                 "switch": ("push_switch",)}
 
 
 def _count_choices(text: str) -> list[int]:
@@ -51,21 +56,38 @@ def _float_choices(text: str) -> list[float]:
         raise argparse.ArgumentTypeError(f"expected X,X,...; got {text!r}") from None
 
 
+def _push_switch_counts(push: list[int], switch: list[int]) -> list[list[int]]:
+    """``--push`` and ``--switch`` lists -> the (boxes, switches) pairs drawn per episode: zipped, a single value
+    repeated (``--push 1,0,2,0 --switch 0,1,0,2`` is the paper's four training tasks)."""
+    if len(push) > 1 and len(switch) > 1 and len(push) != len(switch):
+        raise UserError(f"--push and --switch pair up per episode: give them equally many values or one of them a "
+                        f"single value, got {len(push)} and {len(switch)}")
+    n = max(len(push), len(switch))
+    return [[p, s] for p, s in zip(push * n if len(push) == 1 else push, switch * n if len(switch) == 1 else switch)]
+
+
 def _settings(args: argparse.Namespace) -> GenerationSettings:
     env_id, step_option = SCENES[args.scene]
-    for scene, names in SCENE_OPTIONS.items():
-        given = [f"--{n.replace('_', '-')}" for n in names if scene != args.scene and getattr(args, n) is not None]
-        if given:
-            raise UserError(f"{' and '.join(given)}: {scene} options, not read by the {args.scene} scene")
+    for name, scenes in OPTION_SCENES.items():
+        if args.scene not in scenes and getattr(args, name) is not None:
+            flag = f"--{name.replace('_', '-')}"
+            raise UserError(f"{flag}: {' and '.join(scenes)} option, not read by the {args.scene} scene")
     options: dict = {step_option: args.steps, "image_size": args.image_size}
     choices: dict = {}
     if args.split is not None:
         options["split"] = args.split
+    if args.scene != "stacking":
+        options.update({k: getattr(args, k) for k in ("masses", "frictions") if getattr(args, k) is not None})
     if args.scene == "sprites":
         options["task"] = args.task or DEFAULT_TASK
         if args.num_objects is not None:
             options["num_objects"] = args.num_objects if len(args.num_objects) > 1 else args.num_objects[0]
-        options.update({k: getattr(args, k) for k in ("masses", "frictions") if getattr(args, k) is not None})
+    elif args.scene == "push_switch":
+        pairs = _push_switch_counts(args.push or [1], args.switch or [1])
+        if len(pairs) > 1:
+            choices["num_push,num_switch"] = pairs
+        else:
+            options.update(num_push=pairs[0][0], num_switch=pairs[0][1])
     elif args.num_blocks is not None:
         if len(args.num_blocks) > 1:
             choices["num_blocks"] = args.num_blocks
@@ -90,9 +112,11 @@ def _parser() -> argparse.ArgumentParser:
     gen.add_argument("--overwrite", action="store_true", help="replace a finished file or interrupted run made with other settings")
     gen.add_argument("--task", default=None, help=f"sprites (default {DEFAULT_TASK}): object_goal, object_interaction, object_comparison, property_comparison, or free (no goal: random episodes run to --steps)")
     gen.add_argument("--num-objects", type=_count_choices, default=None, help="sprites: objects besides the agent, N or LO-HI or N,N,...")
-    gen.add_argument("--masses", type=_float_choices, default=None, help="sprites: per-sprite mass choices X,X,... (scene default 4,6,8,10), e.g. unseen values for a test file")
-    gen.add_argument("--frictions", type=_float_choices, default=None, help="sprites: per-sprite floor friction choices X,X,... (scene default 0.4,0.6,0.8,1.0)")
+    gen.add_argument("--masses", type=_float_choices, default=None, help="sprites, push_switch: per-object mass choices X,X,... (default: the split's, train 4,6,8,10), e.g. unseen values for a test file")
+    gen.add_argument("--frictions", type=_float_choices, default=None, help="sprites, push_switch: per-object friction choices X,X,... (default: the split's, train 0.4,0.6,0.8,1.0)")
     gen.add_argument("--num-blocks", type=_count_choices, default=None, help="stacking: blocks, N or LO-HI (drawn per episode)")
+    gen.add_argument("--push", type=_count_choices, default=None, help="push_switch: boxes, N or N,N,... paired with --switch per episode (default 1)")
+    gen.add_argument("--switch", type=_count_choices, default=None, help="push_switch: switches, N or N,N,... (default 1)")
 
     info = sub.add_parser("info", help="summarise a dataset")
     info.add_argument("file", type=Path)

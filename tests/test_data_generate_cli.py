@@ -54,9 +54,13 @@ def test_sigkill_then_rerun_equals_uninterrupted(tmp_path):
         ("sprites", ["--num-objects", "40"], "fit"),
         ("sprites", ["--masses", "3,-1"], "mass must be"),
         # an option of the other scene would be ignored and mislabel the file
-        ("stacking", ["--masses", "3"], "--masses: sprites options, not read by the stacking scene"),
-        ("stacking", ["--task", "free", "--num-objects", "2"], "--task and --num-objects: sprites options"),
-        ("sprites", ["--num-blocks", "3"], "--num-blocks: stacking options, not read by the sprites scene"),
+        ("stacking", ["--masses", "3"], "--masses: sprites and push_switch option, not read by the stacking scene"),
+        ("stacking", ["--task", "free"], "--task: sprites option"),
+        ("sprites", ["--num-blocks", "3"], "--num-blocks: stacking option, not read by the sprites scene"),
+        ("sprites", ["--push", "1"], "--push: push_switch option, not read by the sprites scene"),
+        ("push_switch", ["--push", "4"], "num_push must be an int in 0..3"),
+        ("push_switch", ["--push", "0", "--switch", "0"], "at least one box or switch"),
+        ("push_switch", ["--push", "1,2", "--switch", "0,1,2"], "--push and --switch pair up"),
     ],
 )
 def test_bad_scene_options_are_one_line_errors(tmp_path, capsys, scene, extra, message):
@@ -88,3 +92,18 @@ def test_stacking_with_mixed_block_counts_and_its_recording(tmp_path):
     assert main(["show", str(out), "--episodes", "0:2", "--out", str(recording)]) == 0
     entities = {chunk.entity_path for chunk in RrdReader(recording).stream()}
     assert {"/episode_1/goal", "/episode_1/scene/frame", "/episode_1/scene/masks", "/episode_1/scene/contacts", "/episode_1/attributes/z/0"} <= entities
+
+
+def test_push_switch_with_the_training_task_mix_and_its_recording(tmp_path):
+    out = tmp_path / "push_switch.h5"
+    args = ["--push", "1,0,2,0", "--switch", "0,1,0,2", "--episodes", "6", "--steps", "4", "--image-size", "24"]
+    assert main(["generate", "push_switch", *args, "--seed", "1", "--out", str(out)]) == 0
+    arrays = read_all(out)
+    classes = arrays["classes"][:: 5]  # each episode's first frame (4 steps: 5 frames)
+    mixes = {(int((c == 1).sum()), int((c == 2).sum())) for c in classes}
+    assert mixes <= {(1, 0), (0, 1), (2, 0), (0, 2)} and len(mixes) > 1
+    assert arrays["objects"].shape[1:] == (5, 14) and arrays["goals"].shape[1:] == (5, 3)  # padded to 2 + 2
+    assert arrays["actions"].shape[1:] == (4,) and arrays["masks"].max() >= 1
+    recording = tmp_path / "push_switch.rrd"
+    assert main(["show", str(out), "--episodes", "0:2", "--out", str(recording)]) == 0
+    assert any(chunk.entity_path == "/episode_1/scene/frame" for chunk in RrdReader(recording).stream())

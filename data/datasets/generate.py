@@ -43,6 +43,7 @@ class GenerationSettings:
     steps: int
     seed: int
     #: Options sampled per episode from these values (e.g. ``{"num_blocks": [2, 3, 4]}``), on top of ``options``.
+    #: A key naming several options, ``"a,b"``, draws them jointly from value lists, e.g. ``[[1, 0], [0, 1]]``.
     option_choices: dict[str, list] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -54,10 +55,19 @@ class GenerationSettings:
         """The scene options of one episode (``options`` plus one draw from each of ``option_choices``)."""
         _, _, option_rng = episode_seeds(self.seed, episode)
         drawn = {k: values[option_rng.integers(len(values))] for k, values in sorted(self.option_choices.items())}
-        return {**self.options, **drawn}
+        return {**self.options, **_spread(drawn)}
 
     def largest_options(self) -> dict[str, Any]:
-        return {**self.options, **{k: max(v) for k, v in self.option_choices.items()}}
+        largest = {k: [max(column) for column in zip(*v)] if "," in k else max(v) for k, v in self.option_choices.items()}
+        return {**self.options, **_spread(largest)}
+
+
+def _spread(drawn: dict[str, Any]) -> dict[str, Any]:
+    """``{"a,b": [1, 2]}`` -> ``{"a": 1, "b": 2}``; single keys unchanged."""
+    out = {}
+    for key, value in drawn.items():
+        out.update(zip(key.split(","), value, strict=True) if "," in key else {key: value})
+    return out
 
 
 _SCENES: dict[str, gym.Env] = {}  # one scene per option set in each worker process
