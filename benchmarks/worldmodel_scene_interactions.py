@@ -240,7 +240,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--models", nargs="*", choices=MODELS, default=list(MODELS), metavar="NAME",
                         help=f"models to train and score besides DAFT and step 2.1, of {MODELS}")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
-    parser.add_argument("--configs", choices=("sprites", "stacking"), default="stacking",
+    parser.add_argument("--configs", choices=("sprites", "stacking", "push_switch"), default="stacking",
                         help="the step-1 and step-2.1 configs (worldmodel/configs/NAME_step1.yaml, NAME_step21.yaml)")
     add_chain_arguments(parser)
     parser.set_defaults(steps1=1500, steps2=1500)

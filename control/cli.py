@@ -1,4 +1,5 @@
-"""``daft-control``: the stacking benchmark, success rate against the number of blocks, and PPO for the sprites.
+"""``daft-control``: the stacking benchmark, success rate against the number of blocks, and PPO for the sprites
+and for Push & Switch.
 
     daft-control stacking --preset quick --out outputs/control/quick
     daft-control table outputs/control/quick outputs/control/paper
@@ -8,6 +9,7 @@
         --blocks 2 4 --episodes 10 --out outputs/control/pixel
 
     daft-control sprites train --task object_goal --model WM.ckpt --out outputs/sprites/goal  (see `sprites --help`)
+    daft-control push-switch train --model real --out outputs/push_switch/real  (see `push-switch --help`)
 
 A model is ``random``, ``scripted`` (the goal-aware planner on the true state), ``oracle`` (CEM with the simulator
 as the model), ``nochange`` (CEM with a model that predicts nothing moves) or a ``daft-worldmodel fit`` checkpoint
@@ -29,6 +31,7 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
+from control import push_switch_cli
 from control.evaluate import NAMED_MODELS, RUN_LIST, BenchmarkSettings, pending_jobs, run_jobs, write_json
 from control.models import WorldModelPlanner
 from control.results import plot, success_table, summarise, table
@@ -98,6 +101,7 @@ def _parser() -> argparse.ArgumentParser:
                     help="quick: what `make demo` runs; paper: the full table. Flags given override it")
     st.add_argument("--out", type=Path, required=True, help="directory for results.json, the plot and the episodes")
     add_sprites_parser(sub)
+    push_switch_cli.add_parser(sub)
     tab = sub.add_parser("table", help="print the markdown table of one or more results.json files, rows in order")
     tab.add_argument("results", type=Path, nargs="+", help="results.json files (or their directories)")
     tab.add_argument("--by-blocks", action="store_true", help="success rates only, one column per block count")
@@ -311,6 +315,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return run_command("daft-control", lambda: print_table(args.results, args.by_blocks, args.name))
     if args.command == "sprites":
         verbs = {"train": run_train, "eval": run_eval, "table": run_table}
+        return run_command("daft-control", lambda: verbs[args.verb](args))
+    if args.command == "push-switch":
+        verbs = {"train": push_switch_cli.run_train, "eval": push_switch_cli.run_eval, "table": push_switch_cli.run_table}
         return run_command("daft-control", lambda: verbs[args.verb](args))
     return run_command("daft-control", lambda: stacking(args),
                        "run the same command again to continue from the finished episodes")

@@ -146,3 +146,18 @@ def train_ppo(env: BatchEnv, policy: SetActorCritic, config: PPOConfig,
             on_iteration(IterationStats(iteration, steps, episodes, successes, pg_loss.item(), v_loss.item(),
                                         entropy.mean().item(), approx_kl.item()))
     return policy
+
+
+def evaluate_policy(env: BatchEnv, policy: SetActorCritic, episodes: int, greedy: bool = False) -> int:
+    """Successes among the first ``episodes`` episodes that end in ``env`` under ``policy`` (sampled actions, or
+    the likeliest with ``greedy``); episodes end in the same order for a given seed, so these are the sample."""
+    obs, ended, successes = env.reset(), 0, 0
+    policy.eval()
+    while ended < episodes:
+        out = env.step(policy.choose(obs.features(), obs.valid, obs.theta, greedy))
+        obs = out.observation
+        take = min(int(out.done.sum()), episodes - ended)
+        successes += int(out.success[out.done][:take].sum())
+        ended += take
+    policy.train()
+    return successes

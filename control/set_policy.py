@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import torch
 from torch import Tensor, nn
-from torch.distributions import Categorical
+from torch.distributions import Categorical, Normal
 
 
 def mlp(sizes: list[int], last_gain: float) -> nn.Sequential:
@@ -25,16 +25,25 @@ def mlp(sizes: list[int], last_gain: float) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+POOLINGS = ("attention", "deepsets")
+
+
 class SetEncoder(nn.Module):
     """``features (N, K, F)``, ``valid (N, K)`` (slot 0 the agent), optional ``theta (N, K, D)`` -> (N, 2E): the
-    agent's embedding beside what it attended to. ``theta_dim > 0`` gives each object its latent parameters."""
+    agent's embedding beside what it attended to. ``theta_dim > 0`` gives each object its latent parameters.
+    ``pooling="deepsets"`` is the DeepSets baseline: no self-attention, the mean of the object embeddings."""
 
-    def __init__(self, features: int, theta_dim: int = 0, embed: int = 64, heads: int = 4) -> None:
+    def __init__(self, features: int, theta_dim: int = 0, embed: int = 64, heads: int = 4,
+                 pooling: str = "attention") -> None:
         super().__init__()
-        self.theta_dim, self.size = theta_dim, 2 * embed
+        if pooling not in POOLINGS:
+            raise ValueError(f"pooling must be one of {POOLINGS}, got {pooling!r}")
+        self.theta_dim, self.size, self.pooling = theta_dim, 2 * embed, pooling
         self.encoder = nn.Sequential(nn.Linear(features + theta_dim, embed), nn.ReLU(), nn.Linear(embed, embed))
-        self.mixer = nn.TransformerEncoderLayer(embed, heads, dim_feedforward=2 * embed, dropout=0.0, batch_first=True)
-        self.pool = nn.MultiheadAttention(embed, heads, batch_first=True)
+        if pooling == "attention":
+            self.mixer = nn.TransformerEncoderLayer(embed, heads, dim_feedforward=2 * embed, dropout=0.0,
+                                                    batch_first=True)
+            self.pool = nn.MultiheadAttention(embed, heads, batch_first=True)
 
     def forward(self, features: Tensor, valid: Tensor, theta: Tensor | None = None) -> Tensor:
         if (theta is None) != (self.theta_dim == 0):
@@ -43,6 +52,10 @@ class SetEncoder(nn.Module):
         if theta is not None:
             features = torch.cat([features, theta * valid[..., None]], -1)
         padding = ~valid
+        if self.pooling == "deepsets":
+            x = self.encoder(features) * valid[..., None]  # (N, K, E)
+            pooled = x.sum(1) / valid.sum(1, keepdim=True).clamp_min(1)
+            return torch.cat([x[:, 0], pooled], -1)  # (N, 2E)
         x = self.mixer(self.encoder(features), src_key_padding_mask=padding)  # (N, K, E)
         agent = x[:, :1]  # (N, 1, E)
         pooled, _ = self.pool(agent, x, x, key_padding_mask=padding, need_weights=False)
@@ -54,8 +67,8 @@ class SetActorCritic(SetEncoder):
     (N, A) and value (N,): a ``SetEncoder`` with an actor and a critic head."""
 
     def __init__(self, features: int, actions: int, theta_dim: int = 0, embed: int = 64, heads: int = 4,
-                 hidden: tuple[int, int] = (256, 128)) -> None:
-        super().__init__(features, theta_dim, embed, heads)
+                 hidden: tuple[int, int] = (256, 128), pooling: str = "attention") -> None:
+        super().__init__(features, theta_dim, embed, heads, pooling)
         self.actor = mlp([self.size, *hidden, actions], 0.01)
         self.critic = mlp([self.size, *hidden, 1], 1.0)
 
@@ -71,3 +84,33 @@ class SetActorCritic(SetEncoder):
         if action is None:
             action = dist.sample()
         return action, dist.log_prob(action), dist.entropy(), value
+
+    def choose(self, features: Tensor, valid: Tensor, theta: Tensor | None = None, greedy: bool = False) -> Tensor:
+        """The actions to take (N, ...) without gradients: the likeliest with ``greedy``, else sampled."""
+        with torch.no_grad():
+            return self(features, valid, theta)[0].argmax(-1) if greedy else self.act(features, valid, theta)[0]
+
+
+class SetGaussianActorCritic(SetActorCritic):
+    """``SetActorCritic`` for continuous actions in [-1, 1]^A: the actor gives the mean of a diagonal Gaussian
+    whose log standard deviation is one learned vector (CleanRL's ``ppo_continuous_action``); the environment
+    clips the samples to the action box."""
+
+    def __init__(self, features: int, action_dim: int, theta_dim: int = 0, embed: int = 64, heads: int = 4,
+                 hidden: tuple[int, int] = (256, 128), pooling: str = "attention") -> None:
+        super().__init__(features, action_dim, theta_dim, embed, heads, hidden, pooling)
+        self.log_std = nn.Parameter(torch.full((action_dim,), -0.5))
+
+    def act(self, features: Tensor, valid: Tensor, theta: Tensor | None = None,
+            action: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """``(action (N, A), log-probability (N,), entropy (N,), value (N,))``; samples unless ``action`` is given."""
+        mean, value = self(features, valid, theta)
+        dist = Normal(mean, self.log_std.exp().expand_as(mean))
+        if action is None:
+            action = dist.sample()
+        return action, dist.log_prob(action).sum(-1), dist.entropy().sum(-1), value
+
+    def choose(self, features: Tensor, valid: Tensor, theta: Tensor | None = None, greedy: bool = False) -> Tensor:
+        """The actions (N, A) to take, without gradients: the mean with ``greedy``, else sampled."""
+        with torch.no_grad():
+            return self(features, valid, theta)[0] if greedy else self.act(features, valid, theta)[0]

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from control.ppo import IterationStats, PPOConfig, train_ppo
+from control.ppo import IterationStats, PPOConfig, evaluate_policy, train_ppo
 from control.results import wilson_interval
 from control.set_policy import SetActorCritic
 from control.sprite_envs import FEATURES, NUM_ACTIONS, ImaginedSprites, RealSprites, reset_pool
@@ -89,21 +89,7 @@ def real_success(policy: SetActorCritic, task: str, split: str, episodes: int, s
     """Run ``episodes`` real episodes with the policy (sampled actions, or the likeliest with ``greedy``); success
     rate with its Wilson interval. A policy on theta needs the ``adapter`` that finds it in each scene."""
     env = RealSprites(task, split, min(num_envs, episodes), seed, adapter, **options)
-    obs, ended, successes = env.reset(), 0, 0
-    policy.eval()
-    while ended < episodes:
-        with torch.no_grad():
-            if greedy:
-                action = policy(obs.features(), obs.valid, obs.theta)[0].argmax(-1)
-            else:
-                action, *_ = policy.act(obs.features(), obs.valid, obs.theta)
-        out = env.step(action)
-        obs = out.observation
-        # episodes end in the same order for a given seed, so the first ``episodes`` that end are the sample
-        take = min(int(out.done.sum()), episodes - ended)
-        successes += int(out.success[out.done][:take].sum())
-        ended += take
-    policy.train()
+    successes = evaluate_policy(env, policy, episodes, greedy)
     low, high = wilson_interval(successes, episodes)
     return {"split": split, "episodes": episodes, "success": successes / episodes, "ci95": [low, high],
             "steps": env.steps, "actions": "greedy" if greedy else "sampled"}

@@ -13,7 +13,6 @@ import gymnasium as gym
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
-import torch
 
 from control.set_policy import SetActorCritic
 from control.sprite_envs import COLOUR, pad_scenes
@@ -48,9 +47,7 @@ def record_episodes(path: str | os.PathLike, policy: SetActorCritic, task: str, 
                 rec.set_time("step", sequence=step)
                 _log_scene(rec, base, frame, info)
                 obs = pad_scenes([(info["objects"], info["classes"])], len(info["objects"]))
-                with torch.no_grad():
-                    logits, _ = policy(obs.features(), obs.valid, theta)
-                    action = int(logits.argmax(-1) if greedy else torch.distributions.Categorical(logits=logits).sample())
+                action = int(policy.choose(obs.features(), obs.valid, theta, greedy)[0])
                 rec.log(f"{base}/policy/action", rr.TextLog(ACTION_NAMES[action]))
                 frame, reward, terminated, truncated, info = env.step(action)
                 step, done, success = step + 1, terminated or truncated, info["is_success"]

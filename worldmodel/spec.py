@@ -31,10 +31,20 @@ class DataSpec:
     state_std: tuple[float, ...]  # (n * attribute_dim,)
     reward_mean: float
     reward_std: float
+    #: The attributes each class has, in ``class_names`` order (a class's other attributes are padding that the
+    #: model copies and no loss counts); empty: every class has every attribute.
+    class_attributes: tuple[tuple[str, ...], ...] = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "attribute_names", tuple(self.attribute_names))
         object.__setattr__(self, "class_names", tuple(self.class_names))
+        object.__setattr__(self, "class_attributes", tuple(tuple(names) for names in self.class_attributes))
+        if self.class_attributes:
+            if len(self.class_attributes) != len(self.class_names):
+                raise ValueError(f"class_attributes needs one list per class {self.class_names}")
+            unknown = {a for names in self.class_attributes for a in names} - set(self.attribute_names)
+            if unknown or not all(self.class_attributes):
+                raise ValueError(f"class_attributes must name some of {self.attribute_names}, got {self.class_attributes}")
         object.__setattr__(self, "state_mean", tuple(float(x) for x in self.state_mean))
         object.__setattr__(self, "state_std", tuple(float(x) for x in self.state_std))
         if self.action_kind not in ACTION_KINDS:
@@ -52,6 +62,12 @@ class DataSpec:
     def num_classes(self) -> int:
         return len(self.class_names)
 
+    def presence(self) -> torch.Tensor:
+        """(k, n) bool: whether each class has each attribute."""
+        if not self.class_attributes:
+            return torch.ones(self.num_classes, self.num_attributes, dtype=torch.bool)
+        return torch.tensor([[a in names for a in self.attribute_names] for names in self.class_attributes])
+
     @property
     def state_size(self) -> int:
         """Numbers per object: ``num_attributes * attribute_dim``."""
@@ -59,7 +75,9 @@ class DataSpec:
 
     def to_dict(self) -> dict[str, Any]:
         """Primitive dict (checkpoint hyperparameters)."""
-        return {key: list(value) if isinstance(value, tuple) else value for key, value in asdict(self).items()}
+        data = {key: list(value) if isinstance(value, tuple) else value for key, value in asdict(self).items()}
+        data["class_attributes"] = [list(names) for names in self.class_attributes]
+        return data
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> DataSpec:
@@ -67,7 +85,7 @@ class DataSpec:
 
     def compatible_with(self, other: DataSpec) -> None:
         """Raise UserError if ``other`` names different attributes, classes or actions (standardisation may differ)."""
-        for key in ("attribute_names", "class_names", "attribute_dim", "action_kind", "action_size"):
+        for key in ("attribute_names", "class_names", "attribute_dim", "action_kind", "action_size", "class_attributes"):
             if getattr(self, key) != getattr(other, key):
                 raise UserError(f"data do not match the model: {key} {getattr(other, key)} in the data, "
                                 f"{getattr(self, key)} in the model")

@@ -200,6 +200,7 @@ def _generate(settings: GenerationSettings, out: Path, largest: gym.Env, workers
         "generator": json.dumps({"policy": "exploration_action", "settings": asdict(settings)}),
         "attribute_names": json.dumps(list(largest.attribute_names)),
         "class_names": json.dumps(list(largest.class_names)),
+        "class_attributes": json.dumps({c: list(a) for c, a in getattr(largest, "class_attributes", {}).items()}),
         "colour_names": json.dumps(list(getattr(largest, "colour_names", ()))),
     }
     write_dataset(out, _Parts(parts, settings.episodes), attrs)

@@ -79,6 +79,11 @@ class TrajectoryDataset(Dataset):
         return tuple(json.loads(self.attrs["class_names"]))
 
     @property
+    def class_attributes(self) -> dict[str, tuple[str, ...]]:
+        """The attributes each class has, for scenes whose classes differ (``{}``: every class has them all)."""
+        return {c: tuple(names) for c, names in json.loads(self.attrs.get("class_attributes", "{}")).items()}
+
+    @property
     def env_id(self) -> str:
         return str(self.attrs["env_id"])
 

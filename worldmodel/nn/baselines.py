@@ -58,7 +58,7 @@ class BaselineCore(WorldModelCore, ABC):
     ) -> tuple[torch.Tensor, torch.Tensor, Memory]:
         """One closed-loop step (``FactoredWorldModel.transition``); a baseline carries no memory."""
         next_states, reward = self.step(states, self.onehot(classes, states.dtype) * valid[..., None], valid, action)
-        return next_states * valid[..., None, None], reward, memory
+        return self.keep_absent(next_states, states, classes) * valid[..., None, None], reward, memory
 
     def graphs(self) -> DAFTGraphs:
         """None: a baseline learns no graphs."""

@@ -45,6 +45,13 @@ class ClassTemplateMasks(nn.Module):
         self.reward_state = BernoulliMask((k, n), init_logit, **options)
         self.reward_action = BernoulliMask((k,), init_logit, **options)
 
+    def restrict(self, present: torch.Tensor) -> None:
+        """Keep every edge of an attribute a class does not have off: ``present`` (k, n) bool."""
+        absent = ~present
+        self.state.keep_off(absent[:, :, None] | absent[:, None, :])  # [class, target, source]
+        for mask in (self.action, self.theta, self.reward_state):
+            mask.keep_off(absent)
+
     def learned(self) -> tuple[BernoulliMask, ...]:
         """The masks step 1 learns (the theta mask is learned later)."""
         return self.state, self.action, self.reward_state, self.reward_action

@@ -184,6 +184,8 @@ class InteractionWorldModel(FactoredWorldModel):
         self.dynamic_edges, self.latent_parameters, self.held_out_theta = dynamic_edges, latent_parameters, held_out_theta
         # [receiver class, sender class, target attribute, source attribute]
         self.patterns = BernoulliMask((k, k, n, n), init_logit, tau, straight_through)
+        present = self.spec.presence()  # a pattern edge joins a receiver attribute to a sender attribute that exist
+        self.patterns.keep_off(~(present[:, None, :, None] & present[None, :, None, :]))
         if not pattern_factorisation:
             self.patterns.fix(True)
         if not latent_parameters:

@@ -58,23 +58,30 @@ class BernoulliMask(nn.Module):
         self.register_buffer("frozen", torch.tensor(False))
         # entries known to be on (``keep_on``); not saved: the model's constructor options set them again
         self.register_buffer("kept", torch.zeros(shape, dtype=torch.bool), persistent=False)
+        # entries that cannot exist (``keep_off``, e.g. an attribute the class lacks); not saved, as ``kept``
+        self.register_buffer("blocked", torch.zeros(shape, dtype=torch.bool), persistent=False)
         self.expected = False  # set by ``expected_masks``
 
     def keep_on(self, entries: torch.Tensor) -> None:
         """Fix ``entries`` (bool, the mask's shape) on for good, in every sample and outside the sparsity penalty."""
         self.kept |= entries.to(self.kept.device)
 
+    def keep_off(self, entries: torch.Tensor) -> None:
+        """Fix ``entries`` (bool, the mask's shape) off for good, in every sample and outside the sparsity penalty:
+        edges that cannot exist, such as those of an attribute the class does not have."""
+        self.blocked |= entries.to(self.blocked.device)
+
     def probs(self) -> torch.Tensor:
-        """Edge probabilities ``sigmoid(logits)`` (1 where kept on), shape ``self.logits.shape``."""
-        return torch.sigmoid(self.logits).masked_fill(self.kept, 1.0)
+        """Edge probabilities ``sigmoid(logits)`` (1 where kept on, 0 where kept off), shape ``self.logits.shape``."""
+        return torch.sigmoid(self.logits).masked_fill(self.kept, 1.0).masked_fill(self.blocked, 0.0)
 
     def hard(self) -> torch.Tensor:
-        """The binary mask used in evaluation (``logit > 0`` or kept on), float, shape ``self.logits.shape``."""
-        return ((self.logits > 0) | self.kept).to(self.logits.dtype)
+        """The binary mask used in evaluation (``logit > 0`` or kept on, never kept off), float, ``logits.shape``."""
+        return (((self.logits > 0) | self.kept) & ~self.blocked).to(self.logits.dtype)
 
     def l1(self) -> torch.Tensor:
-        """Expected number of learned edges (the kept ones are not), a scalar: the sparsity penalty."""
-        return (torch.sigmoid(self.logits) * ~self.kept).sum()
+        """Expected number of learned edges (the kept and blocked ones are not), a scalar: the sparsity penalty."""
+        return (torch.sigmoid(self.logits) * ~(self.kept | self.blocked)).sum()
 
     def freeze(self) -> None:
         """Fix the mask at its hard value and stop its gradient."""
@@ -107,7 +114,8 @@ class BernoulliMask(nn.Module):
         if self.expected:
             probs = self.probs()
             return probs if batch is None else probs.expand(batch, *probs.shape)
-        return gumbel_sigmoid(self.logits, self.tau, hard=self.straight_through, batch=batch).masked_fill(self.kept, 1.0)
+        sample = gumbel_sigmoid(self.logits, self.tau, hard=self.straight_through, batch=batch)
+        return sample.masked_fill(self.kept, 1.0).masked_fill(self.blocked, 0.0)
 
 
 @contextmanager

@@ -74,6 +74,12 @@ class WorldModelCore(nn.Module):
         self.register_buffer("state_std", torch.tensor(self.spec.state_std).view(n, d))
         self.register_buffer("reward_mean", torch.tensor(self.spec.reward_mean))
         self.register_buffer("reward_std", torch.tensor(self.spec.reward_std))
+        self.register_buffer("present", self.spec.presence(), persistent=False)  # (k, n) from the spec
+
+    def keep_absent(self, next_states: torch.Tensor, states: torch.Tensor, classes: torch.Tensor) -> torch.Tensor:
+        """Predicted ``next_states`` (B, K, n, d) with the attributes an object's class lacks copied from ``states``:
+        padding stays padding."""
+        return torch.where(self.present[classes.clamp_min(0)][..., None], next_states, states)
 
     def onehot(self, classes: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
         """Class one-hots (..., K, k) of ``classes`` (..., K); padding ids (-1) read as class 0 (mask them)."""
@@ -150,6 +156,7 @@ class FactoredWorldModel(WorldModelCore):
         n, d, k, a = self.spec.num_attributes, self.spec.attribute_dim, self.spec.num_classes, self.spec.action_size
         self.context_dim, self.recurrent, self.residual = context_dim, recurrent, residual
         self.masks = ClassTemplateMasks(k, n, init_logit, tau, straight_through)
+        self.masks.restrict(self.spec.presence())
         if not template_factorisation:  # ablation: every attribute sees every attribute, action and its class
             for mask in self.masks.learned():
                 mask.fix(True)
@@ -221,7 +228,7 @@ class FactoredWorldModel(WorldModelCore):
         )
         object_rewards, h_rew = self.reward(rearrange(reward_inputs, "b k f -> b k 1 f"), None if hidden is None else hidden.reward)
         reward = (rearrange(object_rewards, "b k 1 1 -> b k") * valid).sum(-1)
-        next_states = next_states * valid[..., None, None]
+        next_states = self.keep_absent(next_states, states, classes) * valid[..., None, None]
         return next_states, reward, alpha, Hidden(h_dyn, h_rew) if self.recurrent else None
 
     def transition(

@@ -123,6 +123,20 @@ def feature_names(count: int) -> tuple[str, ...]:
     return tuple(f"f{i}" for i in range(count))
 
 
+def class_attributes_of(path: str | Path, names: tuple[str, ...], class_names: tuple[str, ...]) -> tuple[tuple[str, ...], ...]:
+    """The chosen attributes ``names`` each class of a file has, in ``class_names`` order; () when the file's
+    classes share every attribute (or the names are features, not the file's columns)."""
+    declared = TrajectoryDataset(path, window=None, keys=OBJECT_KEYS).class_attributes
+    if not declared:
+        return ()
+    per_class = tuple(tuple(a for a in names if a in declared.get(c, names)) for c in class_names)
+    if not all(per_class):
+        raise UserError(f"{path}: with attributes {list(names)} the classes "
+                        f"{[c for c, a in zip(class_names, per_class) if not a]} have none of theirs; add some of "
+                        f"{ {c: list(a) for c, a in declared.items()} }")
+    return () if all(len(a) == len(names) for a in per_class) else per_class
+
+
 def read_arrays(
     path: str | Path, attributes: list[str] | None, features_key: str | None, attribute_dim: int | None, contacts: bool = False
 ) -> tuple[dict[str, torch.Tensor], tuple[str, ...], tuple[str, ...]]:
@@ -275,7 +289,8 @@ class SymbolicTrajectoryData(L.LightningDataModule):
                 if (other_names, other_classes) != (names, class_names):
                     raise UserError(f"{path} has other attributes or classes than {train_path}")
                 self.splits[stage] = (arrays, self._starts(path, None, self.eval_window))
-        self.spec = self._make_spec(names, class_names, num_actions, standardize)
+        per_class = class_attributes_of(train_path, names, class_names) if features_key is None else ()
+        self.spec = self._make_spec(names, class_names, num_actions, standardize, per_class)
         symbolic_all = features_key is None and attributes is None
         #: Known graphs of a synthetic file (``worldmodel.synthetic``), else None.
         self.true_graphs = DAFTGraphs.from_dict(json.loads(attrs["true_graphs"])) if symbolic_all and "true_graphs" in attrs else None
@@ -287,7 +302,8 @@ class SymbolicTrajectoryData(L.LightningDataModule):
         return starts
 
     def _make_spec(
-        self, names: tuple[str, ...], class_names: tuple[str, ...], num_actions: int | None, standardize: bool
+        self, names: tuple[str, ...], class_names: tuple[str, ...], num_actions: int | None, standardize: bool,
+        class_attributes: tuple[tuple[str, ...], ...] = (),
     ) -> DataSpec:
         frames = np.unique((self.train_starts[:, None] + np.arange(self.window + 1)).ravel())
         steps = np.unique((self.train_starts[:, None] + np.arange(self.window)).ravel())
@@ -298,14 +314,21 @@ class SymbolicTrajectoryData(L.LightningDataModule):
         else:
             kind, size = "discrete", num_actions or int(actions.max()) + 1
         present = objects[valid]  # (M, n * d)
-        mean, std = present.mean(0), present.std(0)
+        if class_attributes:  # each attribute's statistics over the objects whose class has it
+            has = torch.tensor([[a in c for a in names] for c in class_attributes], dtype=present.dtype)
+            weight = has[self.arrays["classes"][frames][valid]]  # (M, n), attribute_dim is 1 in symbolic mode
+            count = weight.sum(0).clamp_min(1)
+            mean = (present * weight).sum(0) / count
+            std = ((present - mean) ** 2 * weight).sum(0).div(count).sqrt()
+        else:
+            mean, std = present.mean(0), present.std(0)
         std = torch.where(std < MIN_STD, torch.ones_like(std), std)
         reward_mean, reward_std = float(rewards.mean()), float(rewards.std())
         if not standardize:
             mean, std, reward_mean, reward_std = torch.zeros_like(mean), torch.ones_like(std), 0.0, 1.0
         return DataSpec(
             names, class_names, objects.shape[-1] // len(names), kind, size, mean.tolist(), std.tolist(),
-            reward_mean, reward_std if reward_std > MIN_STD else 1.0,
+            reward_mean, reward_std if reward_std > MIN_STD else 1.0, class_attributes,
         )
 
     @property

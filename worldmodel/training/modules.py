@@ -60,7 +60,8 @@ class WorldModelModule(L.LightningModule):
         error2 = (predicted - states[:, 1:]) ** 2  # (B, T, K, n, d)
         if self.likelihood == "gaussian":
             error2 = gaussian_nll(error2, self.core.state_log_var[classes.clamp_min(0)][:, None])
-        return error2.sum((-1, -2))
+        present = self.core.present[classes.clamp_min(0)][:, None, :, :, None]  # (B, 1, K, n, 1): padding not scored
+        return (error2 * present).sum((-1, -2))
 
     def prediction_losses(
         self, batch: TrajectoryBatch, teacher_forcing: bool = True, **given: torch.Tensor

@@ -1,0 +1,200 @@
+"""Policies for Push & Switch: PPO on the paper's training tasks {1-Push, 1-Switch, 2-Push, 2-Switch}, in a world
+model's imagination or on the real scenes, and their success on its eight test settings (``daft-control
+push-switch train|eval|table``).
+
+A run directory holds ``policy.pt`` (loaded with ``weights_only=True``), ``results.json`` (settings, real and
+imagined steps, the learning curve on the training tasks) and ``learning_curve.png``; ``eval`` adds ``eval.json``
+with one row per test setting.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from control.ppo import IterationStats, PPOConfig, evaluate_policy, train_ppo
+from control.push_switch_envs import COL, FEATURES, ImaginedPushSwitch, RealPushSwitch, reset_pool
+from control.results import wilson_interval
+from control.set_policy import POOLINGS, SetGaussianActorCritic
+from control.sprites import (
+    CURVE_FILE,
+    POLICY_FILE,
+    RESULTS_FILE,
+    START_POOL,
+    load_world_model,
+    plot_curve,
+    transitions_in,
+)
+from data.envs.push_switch_tasks import SETTINGS, TRAINING_TASKS
+from data.errors import UserError
+from data.output import temporary_name
+from worldmodel.api import DAFTWorldModel
+
+ACTION_DIM = 4
+EVAL_FILE = "eval.json"
+EVAL_SEED = 20_000  # evaluation episodes' seeds start here (training and its curve use others)
+
+
+@dataclass(frozen=True)
+class PushSwitchSettings:
+    model: str  # "real" or a world-model checkpoint
+    seed: int = 0
+    imagined_steps: int = 1_000_000
+    real_steps: int = 200_000  # model-free PPO's budget of real transitions
+    model_data: tuple[str, ...] = ()  # the world model's training files, whose transitions count as real steps
+    num_envs: int = 64
+    horizon: int = 32  # steps per PPO iteration: imagination's horizon before it bootstraps
+    eval_every: int = 10  # iterations between learning-curve points
+    eval_episodes: int = 40  # real episodes per learning-curve point, over the training tasks
+    theta: bool = False  # the policy reads theta: imagination draws it from the prior, evaluation infers it
+    pooling: str = "attention"  # the set policy's pooling: self-attention, or "deepsets"
+    ppo: dict = field(default_factory=dict)  # PPOConfig overrides
+
+    @property
+    def imagined(self) -> bool:
+        return self.model != "real"
+
+    def ppo_config(self) -> PPOConfig:
+        total = self.imagined_steps if self.imagined else self.real_steps
+        return PPOConfig(**{"total_steps": total, "num_envs": self.num_envs, "num_steps": self.horizon,
+                            "restart": self.imagined, "ent_coef": 0.0, **self.ppo})
+
+
+def make_policy(theta_dim: int = 0, pooling: str = "attention") -> SetGaussianActorCritic:
+    return SetGaussianActorCritic(FEATURES, ACTION_DIM, theta_dim, pooling=pooling)
+
+
+@dataclass(frozen=True)
+class ThetaProbe:
+    """Step 4 in a new scene: theta from ``trajectories`` runs of ``steps`` random actions, each from the episode's
+    own start, by ``DAFTWorldModel.infer``; ``trajectories=0`` gives the prior mean and takes no step."""
+
+    model: DAFTWorldModel
+    trajectories: int = 3
+    steps: int = 10
+
+    def __call__(self, env, seed: int) -> tuple[torch.Tensor, int]:
+        _, info = env.reset(seed=seed)
+        if self.trajectories == 0:
+            return torch.zeros(len(info["objects"]), self.model.core.theta_dim), 0
+        columns = [COL[a] for a in self.model.spec.attribute_names]
+        rng = np.random.default_rng(seed)
+        runs, actions = [], []
+        for _ in range(self.trajectories):
+            _, info = env.reset(seed=seed)
+            frames, taken = [info["objects"][:, columns]], []
+            for _ in range(self.steps):  # the scene's exploration policy: it pushes the objects the probe is about
+                taken.append(env.exploration_action(rng))
+                frames.append(env.step(taken[-1])[4]["objects"][:, columns])
+            runs.append(np.stack(frames))
+            actions.append(np.stack(taken))
+        inference = self.model.infer(torch.from_numpy(np.stack(runs)), torch.from_numpy(info["classes"]),
+                                     actions=torch.from_numpy(np.stack(actions)))
+        return inference.theta, self.trajectories * self.steps
+
+
+def real_success(policy: SetGaussianActorCritic, num_push: int, num_switch: int, split: str, episodes: int,
+                 seed: int, adapter: ThetaProbe | None = None, greedy: bool = False, num_envs: int = 50,
+                 mix: tuple[tuple[int, int], ...] | None = None, **options) -> dict:
+    """Success over ``episodes`` real episodes of one setting (or of the scenes of ``mix`` in turn), with its
+    Wilson interval."""
+    env = RealPushSwitch(mix or [(num_push, num_switch)], split, min(num_envs, episodes), seed, adapter, **options)
+    successes = evaluate_policy(env, policy, episodes, greedy)
+    low, high = wilson_interval(successes, episodes)
+    return {"split": split, "episodes": episodes, "success": successes / episodes, "ci95": [low, high],
+            "steps": env.steps, "actions": "greedy" if greedy else "sampled"}
+
+
+def train(settings: PushSwitchSettings, out: Path, progress: bool = True) -> dict:
+    """Train a policy on the training tasks as ``settings`` say; returns (and writes to ``out``) the results."""
+    if settings.pooling not in POOLINGS:
+        raise UserError(f"--pooling must be one of {POOLINGS}, got {settings.pooling!r}")
+    torch.manual_seed(settings.seed)
+    config = settings.ppo_config()
+    model = None
+    if settings.imagined:
+        model = load_world_model(settings.model)
+        pool = reset_pool(TRAINING_TASKS, "train", START_POOL, settings.seed)
+        try:
+            env = ImaginedPushSwitch(model, pool, settings.num_envs, settings.seed, sample_theta=settings.theta)
+        except ValueError as error:
+            raise UserError(f"{settings.model}: {error}") from None
+        real_steps = transitions_in(settings.model_data)
+        probe = ThetaProbe(model, trajectories=0) if settings.theta else None  # learning curve: the prior mean
+    else:
+        if settings.theta:
+            raise UserError("--theta needs a step-2.2 world model (--model CKPT): the real scene has no theta")
+        env, probe, real_steps = RealPushSwitch(TRAINING_TASKS, "train", settings.num_envs, settings.seed), None, 0
+    policy = make_policy(model.core.theta_dim if settings.theta else 0, settings.pooling)
+    curve: list[dict] = []
+    bar = tqdm(total=config.iterations * config.batch_size, unit="step", desc="push-switch ppo", dynamic_ncols=True,
+               disable=not progress)
+
+    def on_iteration(stats: IterationStats) -> None:
+        bar.update(config.batch_size)
+        if stats.iteration % settings.eval_every and stats.iteration != config.iterations:
+            return
+        real = real_success(policy, 0, 0, "train", settings.eval_episodes, 10_000 + settings.seed, probe,
+                            mix=TRAINING_TASKS)
+        steps = {"imagined_steps": stats.steps, "real_steps": real_steps} if settings.imagined else \
+            {"imagined_steps": 0, "real_steps": stats.steps}
+        curve.append({**steps, "success": real["success"], "training_episodes": stats.episodes,
+                      "training_success": stats.successes / max(1, stats.episodes), "entropy": stats.entropy})
+        bar.set_postfix_str(f"real success {real['success']:.2f}")
+
+    train_ppo(env, policy, config, on_iteration)
+    bar.close()
+    results = {"settings": asdict(settings), "ppo": asdict(config), "curve": curve,
+               "real_steps": curve[-1]["real_steps"], "imagined_steps": curve[-1]["imagined_steps"]}
+    where = f"imagination in {'/'.join(Path(settings.model).parts[-2:])}" if settings.imagined else "the real scenes"
+    saved = {"state_dict": policy.state_dict(), "theta_dim": policy.theta_dim, "pooling": settings.pooling,
+             "model": settings.model}
+    out.mkdir(parents=True, exist_ok=True)
+    for name, write in ((CURVE_FILE, lambda p: plot_curve(curve, p, f"Push & Switch training tasks, PPO in {where}")),
+                        (RESULTS_FILE, lambda p: p.write_text(json.dumps(results, indent=1))),
+                        (POLICY_FILE, lambda p: torch.save(saved, p))):
+        tmp = temporary_name(out / name)  # each file appears whole or not at all
+        write(tmp)
+        tmp.replace(out / name)
+    return results
+
+
+def load_policy(run: Path) -> tuple[SetGaussianActorCritic, str]:
+    """``(policy, world model)`` of a training run (``real`` for model-free PPO)."""
+    path = run / POLICY_FILE
+    if not path.is_file():
+        raise UserError(f"no {POLICY_FILE} in {run}: give the --out of `daft-control push-switch train`")
+    try:
+        saved = torch.load(path, map_location="cpu", weights_only=True)
+        policy = make_policy(int(saved["theta_dim"]), str(saved["pooling"]))
+        policy.load_state_dict(saved["state_dict"])
+    except (RuntimeError, KeyError, TypeError, ValueError, EOFError) as error:
+        raise UserError(f"{path}: not a Push & Switch policy ({type(error).__name__}); train one again") from None
+    return policy, str(saved["model"])
+
+
+def evaluate(run: Path, names: list[str], episodes: int, seed: int, adapt: int | None = None,
+             greedy: bool = False, progress: bool = True) -> list[dict]:
+    """One row per test setting of ``names`` (keys of ``SETTINGS``): success with its interval."""
+    unknown = [n for n in names if n not in SETTINGS]
+    if unknown:
+        raise UserError(f"unknown setting {unknown[0]!r}; choose from {list(SETTINGS)}")
+    policy, model = load_policy(run)
+    adapter = None
+    if policy.theta_dim:
+        if adapt is not None and adapt < 0:
+            raise UserError(f"--adapt must be >= 0 trajectories, got {adapt}")
+        adapter = ThetaProbe(load_world_model(model), trajectories=adapt or 0)
+    elif adapt is not None:
+        raise UserError(f"--adapt: the policy in {run} does not read theta (train it with --theta)")
+    rows = []
+    for name in tqdm(names, desc="settings", disable=not progress):
+        num_push, num_switch, split = SETTINGS[name]
+        row = real_success(policy, num_push, num_switch, split, episodes, EVAL_SEED + seed, adapter, greedy)
+        rows.append({"setting": name, **row, "adapt": adapt or 0})
+    return rows
