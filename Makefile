@@ -5,7 +5,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test demo-models sprites-models
+.PHONY: demo test demo-models sprites-models push-switch-models
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -44,3 +44,15 @@ sprites-models: $(STAMP)
 	$(BIN)/daft-bench worldmodel scenes --configs sprites --single $(SW)/s1.h5 --multi $(SW)/sm.h5 --test $(SW)/st.h5 \
 		--attributes x y vx vy --hidden mass friction --theta-dim 2 --effect-masks hard --seeds 0 \
 		--models "GNN baseline" "MLP baseline" --out $(SW)/bench --threads 1 --resume --overwrite
+
+# The Push & Switch world models that `daft-control push-switch train` imagines in (outputs/push_switch_wm/bench/seed0/:
+# step 1, step 2.1, step 2.2 and the GNN baseline) from 47k real transitions of the exploration policy on the
+# training tasks (about 75 minutes on 2 cores).
+PS := outputs/push_switch_wm
+push-switch-models: $(STAMP)
+	$(BIN)/daft-data generate push_switch --push 1,0 --switch 0,1 --image-size 32 --episodes 400 --steps 100 --seed 0 --workers 2 --out $(PS)/single.h5
+	$(BIN)/daft-data generate push_switch --push 1,0,2,0 --switch 0,1,0,2 --image-size 32 --episodes 500 --steps 50 --seed 1 --workers 2 --out $(PS)/multi.h5
+	$(BIN)/daft-data generate push_switch --push 2 --switch 2 --split test --image-size 32 --episodes 60 --steps 50 --seed 2 --workers 2 --out $(PS)/test.h5
+	$(BIN)/daft-bench worldmodel scenes --configs push_switch --single $(PS)/single.h5 --multi $(PS)/multi.h5 --test $(PS)/test.h5 \
+		--attributes x y z vx vy vz angle vangle gap --hidden mass friction --theta-dim 2 --effect-masks hard --seeds 0 \
+		--models "GNN baseline" --out $(PS)/bench --threads 1 --resume --overwrite

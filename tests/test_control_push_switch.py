@@ -103,3 +103,16 @@ def test_train_eval_and_table_commands(tmp_path, capsys):
     assert "unknown setting" in capsys.readouterr().err
     assert main(["push-switch", "table", str(out)]) == 0
     assert "| 2-Push (L) |" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_ppo_learns_to_flip_one_switch_on_a_small_real_budget():
+    from control.ppo import PPOConfig, evaluate_policy, train_ppo
+
+    torch.manual_seed(0)
+    policy = SetGaussianActorCritic(FEATURES, 4)
+    before = evaluate_policy(RealPushSwitch([(0, 1)], "train", 20, seed=1), policy, 20)
+    config = PPOConfig(total_steps=40_960, num_envs=16, num_steps=64, ent_coef=0.0)
+    train_ppo(RealPushSwitch([(0, 1)], "train", 16, seed=0), policy, config)
+    after = evaluate_policy(RealPushSwitch([(0, 1)], "train", 20, seed=1), policy, 20)
+    assert after >= 6 and after > before, (before, after)
