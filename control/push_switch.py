@@ -30,7 +30,7 @@ from control.sprites import (
     plot_curve,
     transitions_in,
 )
-from data.envs.push_switch_tasks import SETTINGS, TRAINING_TASKS
+from data.envs.push_switch_tasks import SETTINGS, TRAINING_SETTINGS, TRAINING_TASKS
 from data.errors import UserError
 from data.output import temporary_name
 from worldmodel.api import DAFTWorldModel
@@ -180,10 +180,11 @@ def load_policy(run: Path) -> tuple[SetGaussianActorCritic, str]:
 
 def evaluate(run: Path, names: list[str], episodes: int, seed: int, adapt: int | None = None,
              greedy: bool = False, progress: bool = True) -> list[dict]:
-    """One row per test setting of ``names`` (keys of ``SETTINGS``): success with its interval."""
-    unknown = [n for n in names if n not in SETTINGS]
+    """One row per setting of ``names`` (keys of ``SETTINGS`` or ``TRAINING_SETTINGS``): success with its interval."""
+    known = {**TRAINING_SETTINGS, **SETTINGS}
+    unknown = [n for n in names if n not in known]
     if unknown:
-        raise UserError(f"unknown setting {unknown[0]!r}; choose from {list(SETTINGS)}")
+        raise UserError(f"unknown setting {unknown[0]!r}; choose from {list(known)}")
     policy, model = load_policy(run)
     adapter = None
     if policy.theta_dim:
@@ -194,7 +195,7 @@ def evaluate(run: Path, names: list[str], episodes: int, seed: int, adapt: int |
         raise UserError(f"--adapt: the policy in {run} does not read theta (train it with --theta)")
     rows = []
     for name in tqdm(names, desc="settings", disable=not progress):
-        num_push, num_switch, split = SETTINGS[name]
+        num_push, num_switch, split = known[name]
         row = real_success(policy, num_push, num_switch, split, episodes, EVAL_SEED + seed, adapter, greedy)
         rows.append({"setting": name, **row, "adapt": adapt or 0})
     return rows

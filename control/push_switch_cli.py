@@ -19,7 +19,7 @@ from pathlib import Path
 from control.push_switch import EVAL_FILE, PushSwitchSettings, evaluate, train
 from control.set_policy import POOLINGS
 from control.sprites import POLICY_FILE, RESULTS_FILE
-from data.envs.push_switch_tasks import SETTINGS
+from data.envs.push_switch_tasks import SETTINGS, TRAINING_SETTINGS
 from data.errors import UserError
 from data.output import OutputLock, refuse_inputs, temporary_name
 
@@ -51,7 +51,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     ev = verbs.add_parser("eval", help="success on the test settings")
     ev.add_argument("--policy", type=Path, required=True, help="a run folder of `push-switch train`")
     ev.add_argument("--settings", nargs="+", default=list(SETTINGS), metavar="NAME",
-                    help="test settings (default: all eight)")
+                    help=f"test settings (default: all eight), or training tasks {list(TRAINING_SETTINGS)}")
     ev.add_argument("--episodes", type=int, default=100)
     ev.add_argument("--adapt", type=int, default=None,
                     help="a policy on theta: infer it from N probe trajectories per scene (0: the prior mean)")
@@ -112,7 +112,8 @@ def run_table(args: argparse.Namespace) -> None:
             raise UserError(f"{run}: no readable {RESULTS_FILE} and {EVAL_FILE} ({error}); train and eval it first") from None
         runs[names.get(str(run), run.name)] = (trained, {(r["setting"], r.get("adapt", 0)): r for r in rows})
     lines = ["| setting | " + " | ".join(runs) + " |", "|---|" + "---|" * len(runs)]
-    keys = sorted({key for _, rows in runs.values() for key in rows}, key=lambda k: (list(SETTINGS).index(k[0]), k[1]))
+    order = [*TRAINING_SETTINGS, *SETTINGS]
+    keys = sorted({key for _, rows in runs.values() for key in rows}, key=lambda k: (order.index(k[0]), k[1]))
     for setting, adapt in keys:
         cells = []
         for _, rows in runs.values():

@@ -25,6 +25,9 @@ SPLITS = {
 }
 #: The paper's training tasks and its eight test settings (Table 1): (boxes, switches, split).
 TRAINING_TASKS = ((1, 0), (0, 1), (2, 0), (0, 2))
+#: The training tasks as evaluation settings (training masses and frictions).
+TRAINING_SETTINGS = {"1-Push": (1, 0, "train"), "1-Switch": (0, 1, "train"), "2-Push": (2, 0, "train"),
+                     "2-Switch": (0, 2, "train")}
 SETTINGS = {
     "2-Push + 2-Switch (S)": (2, 2, "train"),
     "3-Push + 3-Switch (S+O)": (3, 3, "train"),
