@@ -149,15 +149,22 @@ def train_ppo(env: BatchEnv, policy: SetActorCritic, config: PPOConfig,
 
 
 def evaluate_policy(env: BatchEnv, policy: SetActorCritic, episodes: int, greedy: bool = False) -> int:
-    """Successes among the first ``episodes`` episodes that end in ``env`` under ``policy`` (sampled actions, or
-    the likeliest with ``greedy``); episodes end in the same order for a given seed, so these are the sample."""
-    obs, ended, successes = env.reset(), 0, 0
+    """Successes in ``episodes`` episodes under ``policy`` (sampled actions, or the likeliest with ``greedy``).
+
+    Scene ``i`` of the ``N`` runs a fixed share (``episodes // N``, one more for the first ``episodes % N``), and
+    only its first episodes count: taking the first episodes to end instead would over-count the short ones, and a
+    success often ends an episode early."""
+    n = env.num_envs
+    quota = torch.full((n,), episodes // n)
+    quota[: episodes % n] += 1
+    ended = torch.zeros(n, dtype=torch.long)
+    obs, successes = env.reset(), 0
     policy.eval()
-    while ended < episodes:
+    while (ended < quota).any():
         out = env.step(policy.choose(obs.features(), obs.valid, obs.theta, greedy))
         obs = out.observation
-        take = min(int(out.done.sum()), episodes - ended)
-        successes += int(out.success[out.done][:take].sum())
-        ended += take
+        counted = out.done & (ended < quota)
+        successes += int((out.success & counted).sum())
+        ended += out.done.long()
     policy.train()
     return successes

@@ -116,3 +116,32 @@ def test_ppo_learns_to_flip_one_switch_on_a_small_real_budget():
     train_ppo(RealPushSwitch([(0, 1)], "train", 16, seed=0), policy, config)
     after = evaluate_policy(RealPushSwitch([(0, 1)], "train", 20, seed=1), policy, 20)
     assert after >= 6 and after > before, (before, after)
+
+
+def test_evaluation_counts_each_scenes_share_not_the_first_episodes_to_end():
+    from types import SimpleNamespace
+
+    from control.ppo import evaluate_policy
+    from control.sprite_envs import Transition
+
+    class Scenes:  # scene 0: one-step successes; scene 1: five-step failures
+        num_envs = 2
+
+        def __init__(self):
+            self.age = torch.zeros(2, dtype=torch.long)
+
+        def observation(self):
+            return SimpleNamespace(features=lambda: torch.zeros(2, 1, 1), valid=torch.ones(2, 1, dtype=torch.bool),
+                                   theta=None)
+
+        def reset(self):
+            return self.observation()
+
+        def step(self, actions):
+            self.age += 1
+            done = self.age >= torch.tensor([1, 5])
+            self.age[done] = 0
+            return Transition(self.observation(), torch.zeros(2), done, done & torch.tensor([True, False]))
+
+    policy = SimpleNamespace(choose=lambda *args: torch.zeros(2), eval=lambda: None, train=lambda: None)
+    assert evaluate_policy(Scenes(), policy, 10) == 5  # half the episodes succeed, though 5x as many end first
