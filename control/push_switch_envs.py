@@ -29,6 +29,7 @@ KINEMATICS = [COL[a] for a in ("x", "y", "z", "vx", "vy", "vz", "angle", "vangle
 Z_TO_TABLE = BOX_SIZE / TABLE_HALF  # box widths -> table units
 Z_SCALE = torch.tensor([1.0, 1.0, Z_TO_TABLE])
 REACH = 1.0  # weight of the reach term in the training reward (``score``)
+APPROACH = 0.25  # table units from a box's or a switch's centre to where a push of it starts
 SUCCESS_BONUS = 1.0
 FEATURES = len(CLASS_NAMES) + len(KINEMATICS) + 3 + 3 + len(COLOUR_NAMES) + len(SHAPE_NAMES)
 
@@ -69,18 +70,29 @@ def goal_errors(obs: PushSwitchObservation) -> Tensor:
 
 def score(obs: PushSwitchObservation, reach: float = REACH) -> tuple[Tensor, Tensor]:
     """``(potential (N,), success (N,) bool)``: the mean error of the boxes and switches (minus the scene's
-    reward) plus ``reach`` times the effector's distance (table units) from the nearest box or switch not yet at
-    its goal, at the height it is pushed at; and whether every one is within its tolerance."""
+    reward) plus ``reach`` times the effector's distance (table units) from where a push of the nearest box or switch
+    not yet at its goal starts (``approach_points``), at the height it is pushed at; and whether every one is within
+    its tolerance."""
     errors, counted = goal_errors(obs), (obs.classes == BOX) | (obs.classes == SWITCH)
     potential = (errors * counted).sum(-1) / counted.sum(-1).clamp_min(1)
     success = ((errors <= 1.0) | ~counted).all(-1)
     if reach > 0:
         height = torch.where(obs.classes == BOX, PUSH_Z, LEVER_Z) * Z_TO_TABLE  # (N, K) table units
-        offset = torch.cat([obs.objects[..., :2], height[..., None]], -1) - obs.objects[:, :1, :3] * Z_SCALE
+        offset = torch.cat([approach_points(obs), height[..., None]], -1) - obs.objects[:, :1, :3] * Z_SCALE
         distance = torch.linalg.vector_norm(offset, dim=-1).masked_fill(~counted | (errors <= 1.0), torch.inf)
         nearest = distance.min(-1).values
         potential = potential + reach * torch.where(torch.isfinite(nearest), nearest, 0.0)
     return potential, success
+
+
+def approach_points(obs: PushSwitchObservation) -> Tensor:
+    """(N, K, 2) where a push starts, table units: behind a box as seen from its goal, beside a switch's lever on
+    the side its head starts at (the scripted controller's approach, ``push_switch_tasks.scripted_action``)."""
+    xy, goal = obs.objects[..., :2], obs.goals[..., :2]
+    heading = (goal - xy) / torch.linalg.vector_norm(goal - xy, dim=-1, keepdim=True).clamp_min(1e-6)
+    side = torch.where(obs.goals[..., 2] < 0, 1.0, -1.0)  # the head starts opposite its goal angle
+    lever = torch.stack([side * APPROACH, torch.zeros_like(side)], -1)
+    return xy + torch.where((obs.classes == BOX)[..., None], -APPROACH * heading, lever)
 
 
 class Shaping:
