@@ -148,8 +148,9 @@ def train_ppo(env: BatchEnv, policy: SetActorCritic, config: PPOConfig,
     return policy
 
 
-def evaluate_policy(env: BatchEnv, policy: SetActorCritic, episodes: int, greedy: bool = False) -> int:
-    """Successes in ``episodes`` episodes under ``policy`` (sampled actions, or the likeliest with ``greedy``).
+def evaluate_policy(env: BatchEnv, policy, episodes: int, greedy: bool = False) -> int:
+    """Successes in ``episodes`` episodes under ``policy`` (anything with ``decide(observation, greedy)``, ``eval``
+    and ``train``, e.g. a ``SetActorCritic``: sampled actions, or the likeliest with ``greedy``).
 
     Scene ``i`` of the ``N`` runs a fixed share (``episodes // N``, one more for the first ``episodes % N``), and
     only its first episodes count: taking the first episodes to end instead would over-count the short ones, and a
@@ -161,7 +162,7 @@ def evaluate_policy(env: BatchEnv, policy: SetActorCritic, episodes: int, greedy
     obs, successes = env.reset(), 0
     policy.eval()
     while (ended < quota).any():
-        out = env.step(policy.choose(obs.features(), obs.valid, obs.theta, greedy))
+        out = env.step(policy.decide(obs, greedy))
         obs = out.observation
         counted = out.done & (ended < quota)
         successes += int((out.success & counted).sum())

@@ -30,7 +30,7 @@ from control.sprites import (
     plot_curve,
     transitions_in,
 )
-from data.envs.push_switch_tasks import SETTINGS, TRAINING_SETTINGS, TRAINING_TASKS
+from data.envs.push_switch_tasks import SETTINGS, TRAINING_SETTINGS, TRAINING_TASKS, scripted_action
 from data.errors import UserError
 from data.output import temporary_name
 from worldmodel.api import DAFTWorldModel
@@ -114,6 +114,11 @@ def train(settings: PushSwitchSettings, out: Path, progress: bool = True) -> dic
     """Train a policy on the training tasks as ``settings`` say; returns (and writes to ``out``) the results."""
     if settings.pooling not in POOLINGS:
         raise UserError(f"--pooling must be one of {POOLINGS}, got {settings.pooling!r}")
+    if settings.model == "scripted":  # nothing to train: the run records the reference controller
+        results = {"settings": asdict(settings), "curve": [], "real_steps": 0, "imagined_steps": 0}
+        write_run(out, {RESULTS_FILE: lambda p: p.write_text(json.dumps(results, indent=1)),
+                        POLICY_FILE: lambda p: torch.save({"model": "scripted"}, p)})
+        return results
     torch.manual_seed(settings.seed)
     config = settings.ppo_config()
     model = None
@@ -154,23 +159,51 @@ def train(settings: PushSwitchSettings, out: Path, progress: bool = True) -> dic
     where = f"imagination in {'/'.join(Path(settings.model).parts[-2:])}" if settings.imagined else "the real scenes"
     saved = {"state_dict": policy.state_dict(), "theta_dim": policy.theta_dim, "pooling": settings.pooling,
              "model": settings.model}
-    out.mkdir(parents=True, exist_ok=True)
-    for name, write in ((CURVE_FILE, lambda p: plot_curve(curve, p, f"Push & Switch training tasks, PPO in {where}")),
-                        (RESULTS_FILE, lambda p: p.write_text(json.dumps(results, indent=1))),
-                        (POLICY_FILE, lambda p: torch.save(saved, p))):
-        tmp = temporary_name(out / name)  # each file appears whole or not at all
-        write(tmp)
-        tmp.replace(out / name)
+    write_run(out, {CURVE_FILE: lambda p: plot_curve(curve, p, f"Push & Switch training tasks, PPO in {where}"),
+                    RESULTS_FILE: lambda p: p.write_text(json.dumps(results, indent=1)),
+                    POLICY_FILE: lambda p: torch.save(saved, p)})
     return results
 
 
-def load_policy(run: Path) -> tuple[SetGaussianActorCritic, str]:
+def write_run(out: Path, files: dict) -> None:
+    """Write each ``{name: writer(path)}`` into ``out``, whole or not at all (a temporary name, then a rename)."""
+    out.mkdir(parents=True, exist_ok=True)
+    for name, write in files.items():
+        tmp = temporary_name(out / name)
+        write(tmp)
+        tmp.replace(out / name)
+
+
+class ScriptedPolicy:
+    """The goal-aware reference controller (``push_switch_tasks.scripted_action``) behind the policy interface of
+    ``control.ppo.evaluate_policy``: ``train --model scripted`` writes it as a run, so ``eval`` and ``table`` treat it
+    as any other."""
+
+    theta_dim = 0
+
+    def decide(self, obs, greedy: bool = False) -> torch.Tensor:
+        actions = []
+        for objects, classes, goals, valid in zip(obs.objects, obs.classes, obs.goals, obs.valid, strict=True):
+            m = int(valid.sum())
+            actions.append(scripted_action(objects[:m].numpy(), goals[:m].numpy(), int((classes == 1).sum())))
+        return torch.from_numpy(np.stack(actions))
+
+    def eval(self) -> None:
+        pass
+
+    def train(self) -> None:
+        pass
+
+
+def load_policy(run: Path) -> tuple[SetGaussianActorCritic | ScriptedPolicy, str]:
     """``(policy, world model)`` of a training run (``real`` for model-free PPO)."""
     path = run / POLICY_FILE
     if not path.is_file():
         raise UserError(f"no {POLICY_FILE} in {run}: give the --out of `daft-control push-switch train`")
     try:
         saved = torch.load(path, map_location="cpu", weights_only=True)
+        if saved.get("model") == "scripted":
+            return ScriptedPolicy(), "scripted"
         policy = make_policy(int(saved["theta_dim"]), str(saved["pooling"]))
         policy.load_state_dict(saved["state_dict"])
     except (RuntimeError, KeyError, TypeError, ValueError, EOFError) as error:

@@ -2,6 +2,7 @@
 
     daft-control push-switch train --model WM.ckpt --model-data SINGLE.h5 MULTI.h5 --out outputs/push_switch/daft
     daft-control push-switch train --model real --real-steps 200000 --out outputs/push_switch/real
+    daft-control push-switch train --model scripted --out outputs/push_switch/scripted
     daft-control push-switch eval --policy outputs/push_switch/daft --episodes 100
     daft-control push-switch table outputs/push_switch/daft outputs/push_switch/real
 
@@ -31,7 +32,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     tr = verbs.add_parser("train", help="train a policy on the training tasks with PPO", description=__doc__,
                           formatter_class=argparse.RawDescriptionHelpFormatter)
     tr.add_argument("--model", required=True,
-                    help="a `daft-worldmodel fit` checkpoint of the scene (PPO in its imagination), or `real`")
+                    help="a `daft-worldmodel fit` checkpoint of the scene (PPO in its imagination), `real` (model-free "
+                         "PPO on the scenes), or `scripted` (no training: the goal-aware reference controller)")
     tr.add_argument("--model-data", type=Path, nargs="*", default=[],
                     help="the world model's training files: their transitions are reported as the real steps used")
     tr.add_argument("--imagined-steps", type=int, default=1_000_000, help="imagined transitions (default 1M)")
@@ -76,6 +78,10 @@ def run_train(args: argparse.Namespace) -> None:
     if (args.out / RESULTS_FILE).exists() and not args.overwrite:
         raise UserError(f"{args.out} holds a finished run; pass --overwrite to replace it or choose another --out")
     refuse_inputs(args.out, [Path(args.model), *args.model_data], "--out")
+    if args.model == "scripted":
+        train(PushSwitchSettings("scripted"), args.out)
+        print(f"wrote {args.out}: the scripted controller, to evaluate with `push-switch eval --policy {args.out}`")
+        return
     ppo = {} if args.learning_rate is None else {"learning_rate": args.learning_rate}
     settings = PushSwitchSettings(args.model, args.seed, args.imagined_steps, args.real_steps,
                                   tuple(map(str, args.model_data)), args.envs, args.horizon, args.eval_every,

@@ -85,6 +85,10 @@ class SetActorCritic(SetEncoder):
             action = dist.sample()
         return action, dist.log_prob(action), dist.entropy(), value
 
+    def decide(self, obs, greedy: bool = False) -> Tensor:
+        """``choose`` on an environment's observation (``features()``, ``valid``, ``theta``)."""
+        return self.choose(obs.features(), obs.valid, obs.theta, greedy)
+
     def choose(self, features: Tensor, valid: Tensor, theta: Tensor | None = None, greedy: bool = False) -> Tensor:
         """The actions to take (N, ...) without gradients: the likeliest with ``greedy``, else sampled."""
         with torch.no_grad():

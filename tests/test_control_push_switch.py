@@ -143,5 +143,14 @@ def test_evaluation_counts_each_scenes_share_not_the_first_episodes_to_end():
             self.age[done] = 0
             return Transition(self.observation(), torch.zeros(2), done, done & torch.tensor([True, False]))
 
-    policy = SimpleNamespace(choose=lambda *args: torch.zeros(2), eval=lambda: None, train=lambda: None)
+    policy = SimpleNamespace(decide=lambda *args: torch.zeros(2), eval=lambda: None, train=lambda: None)
     assert evaluate_policy(Scenes(), policy, 10) == 5  # half the episodes succeed, though 5x as many end first
+
+
+def test_the_scripted_controller_is_a_run_like_any_other(tmp_path, capsys):
+    out = tmp_path / "scripted"
+    assert main(["push-switch", "train", "--model", "scripted", "--out", str(out)]) == 0
+    assert main(["push-switch", "eval", "--policy", str(out), "--settings", "1-Switch", "--episodes", "4"]) == 0
+    row = json.loads((out / "eval.json").read_text())[0]
+    assert row["setting"] == "1-Switch" and row["success"] >= 0.75  # it flips a lone switch almost always
+    assert main(["push-switch", "table", str(out)]) == 0 and "| 1-Switch |" in capsys.readouterr().out
