@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from control.ppo import IterationStats, PPOConfig, evaluate_policy, train_ppo
+from control.ppo import PPOConfig, evaluate_policy, train_ppo
 from control.push_switch_envs import COL, FEATURES, ImaginedPushSwitch, RealPushSwitch, reset_pool
 from control.results import wilson_interval
 from control.set_policy import POOLINGS, SetGaussianActorCritic
@@ -26,6 +26,7 @@ from control.sprites import (
     POLICY_FILE,
     RESULTS_FILE,
     START_POOL,
+    curve_recorder,
     load_world_model,
     plot_curve,
     transitions_in,
@@ -140,19 +141,11 @@ def train(settings: PushSwitchSettings, out: Path, progress: bool = True) -> dic
     bar = tqdm(total=config.iterations * config.batch_size, unit="step", desc="push-switch ppo", dynamic_ncols=True,
                disable=not progress)
 
-    def on_iteration(stats: IterationStats) -> None:
-        bar.update(config.batch_size)
-        if stats.iteration % settings.eval_every and stats.iteration != config.iterations:
-            return
-        real = real_success(policy, 0, 0, "train", settings.eval_episodes, 10_000 + settings.seed, probe,
-                            mix=TRAINING_TASKS)
-        steps = {"imagined_steps": stats.steps, "real_steps": real_steps} if settings.imagined else \
-            {"imagined_steps": 0, "real_steps": stats.steps}
-        curve.append({**steps, "success": real["success"], "training_episodes": stats.episodes,
-                      "training_success": stats.successes / max(1, stats.episodes), "entropy": stats.entropy})
-        bar.set_postfix_str(f"real success {real['success']:.2f}")
+    def measure() -> float:
+        return real_success(policy, 0, 0, "train", settings.eval_episodes, 10_000 + settings.seed, probe,
+                            mix=TRAINING_TASKS)["success"]
 
-    train_ppo(env, policy, config, on_iteration)
+    train_ppo(env, policy, config, curve_recorder(curve, bar, config, settings, real_steps, measure))
     bar.close()
     results = {"settings": asdict(settings), "ppo": asdict(config), "curve": curve,
                "real_steps": curve[-1]["real_steps"], "imagined_steps": curve[-1]["imagined_steps"]}

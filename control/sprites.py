@@ -10,6 +10,7 @@ training step sees.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -157,19 +158,11 @@ def train(settings: TrainSettings, out: Path, progress: bool = True) -> dict:
     bar = tqdm(total=config.iterations * config.batch_size, unit="step", desc=f"{settings.task} ppo",
                dynamic_ncols=True, disable=not progress)
 
-    def on_iteration(stats: IterationStats) -> None:
-        bar.update(config.batch_size)
-        if stats.iteration % settings.eval_every and stats.iteration != config.iterations:
-            return
-        real = real_success(policy, settings.task, "train", settings.eval_episodes, 10_000 + settings.seed,
-                            adapter=probe)
-        steps = {"imagined_steps": stats.steps, "real_steps": real_steps} if settings.imagined else \
-            {"imagined_steps": 0, "real_steps": stats.steps}
-        curve.append({**steps, "success": real["success"], "training_episodes": stats.episodes,
-                      "training_success": stats.successes / max(1, stats.episodes), "entropy": stats.entropy})
-        bar.set_postfix_str(f"real success {real['success']:.2f}")
+    def measure() -> float:
+        return real_success(policy, settings.task, "train", settings.eval_episodes, 10_000 + settings.seed,
+                            adapter=probe)["success"]
 
-    train_ppo(env, policy, config, on_iteration)
+    train_ppo(env, policy, config, curve_recorder(curve, bar, config, settings, real_steps, measure))
     bar.close()
     results = {"settings": asdict(settings), "ppo": asdict(config), "curve": curve,
                "reward_head": report if settings.imagined else None,
@@ -186,6 +179,25 @@ def train(settings: TrainSettings, out: Path, progress: bool = True) -> dict:
         write(tmp)
         tmp.replace(out / name)
     return results
+
+
+def curve_recorder(curve: list[dict], bar: tqdm, config: PPOConfig, settings, real_steps: int,
+                   measure: Callable[[], float]) -> Callable[[IterationStats], None]:
+    """PPO's per-iteration callback: advance ``bar``, and every ``settings.eval_every`` iterations (and after the
+    last) append to ``curve`` the real success ``measure()`` against the real and imagined steps so far."""
+
+    def on_iteration(stats: IterationStats) -> None:
+        bar.update(config.batch_size)
+        if stats.iteration % settings.eval_every and stats.iteration != config.iterations:
+            return
+        success = measure()
+        steps = {"imagined_steps": stats.steps, "real_steps": real_steps} if settings.imagined else \
+            {"imagined_steps": 0, "real_steps": stats.steps}
+        curve.append({**steps, "success": success, "training_episodes": stats.episodes,
+                      "training_success": stats.successes / max(1, stats.episodes), "entropy": stats.entropy})
+        bar.set_postfix_str(f"real success {success:.2f}")
+
+    return on_iteration
 
 
 def load_policy(run: Path) -> tuple[SetActorCritic, str, str]:

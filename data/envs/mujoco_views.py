@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from data.envs import stacking_gl  # (must precede mujoco: picks the headless GL backend)
 
 # isort: split
 import mujoco
 import numpy as np
+
+from data.envs.base import ObjectSceneEnv
 
 GEOM_TYPE = int(mujoco.mjtObj.mjOBJ_GEOM)  # object type of geoms in segmentation images (a plain int: fast compare)
 
@@ -65,3 +69,23 @@ class SceneCamera:
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+class MujocoSceneEnv(ObjectSceneEnv):
+    """What the MuJoCo scenes share: ``render`` returns the last camera image (``self._image``) in ``rgb_array``
+    mode, ``close`` frees the ``self.camera``, and ``options`` returns ``self._options``."""
+
+    camera: SceneCamera
+    render_mode: str | None
+    _image: np.ndarray
+    _options: dict[str, Any]
+
+    def render(self) -> np.ndarray | None:
+        """The current camera image (H, W, 3) uint8 in ``rgb_array`` mode."""
+        return self._image.copy() if self.render_mode == "rgb_array" else None
+
+    def close(self) -> None:
+        self.camera.close()
+
+    def options(self) -> dict[str, Any]:
+        return dict(self._options)

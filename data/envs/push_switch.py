@@ -12,8 +12,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from data.envs.base import ObjectSceneEnv
-from data.envs.mujoco_views import SceneCamera
+from data.envs.mujoco_views import MujocoSceneEnv, SceneCamera
 from data.envs.push_switch_scene import (
     CLASS_NAMES,
     COLOUR_NAMES,
@@ -45,7 +44,7 @@ FEATURE_NAMES = (*(f"is_{c}" for c in CLASS_NAMES), "x", "y", "z", "vx", "vy", "
                  *GOAL_NAMES)
 
 
-class PushSwitchEnv(ObjectSceneEnv):
+class PushSwitchEnv(MujocoSceneEnv):
     """Boxes pushed to goal positions and switches flipped by an end effector on a table (Fetch Push & Switch).
 
     ## Description
@@ -197,17 +196,7 @@ class PushSwitchEnv(ObjectSceneEnv):
         obs, info, reward = self._observe(target, contacts.touched)
         return obs, reward, bool(info["is_success"]), self._steps >= self.max_steps, info
 
-    def render(self) -> np.ndarray | None:
-        """The current camera image (H, W, 3) uint8 in ``rgb_array`` mode."""
-        return self._image.copy() if self.render_mode == "rgb_array" else None
-
-    def close(self) -> None:
-        self.camera.close()
-
     # --- ObjectSceneEnv API ---
-
-    def options(self) -> dict[str, Any]:
-        return dict(self._options)
 
     def exploration_action(self, rng: np.random.Generator) -> np.ndarray:
         """Push a random box through its centre, flick a random switch, or move to a random point (``Explorer``)."""

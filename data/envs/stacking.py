@@ -12,8 +12,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from data.envs.base import ObjectSceneEnv
-from data.envs.mujoco_views import SceneCamera
+from data.envs.mujoco_views import MujocoSceneEnv, SceneCamera
 from data.envs.stacking_goals import BW, MIN_BLOCK_GAP, goal_errors, sample_goal, sample_spots
 from data.envs.stacking_gripper import ContactRecorder, Gripper, bind_block
 from data.envs.stacking_scene import (
@@ -40,7 +39,7 @@ PLACE_JITTER = 0.25 * BW  # std of the place point around the centre of the bloc
 PLACE_LIMIT = 0.9  # random place points stay within |x|, |y| <= this
 
 
-class StackingEnv(ObjectSceneEnv):
+class StackingEnv(MujocoSceneEnv):
     """Blocks on a table, moved by pick-and-place actions towards a goal arrangement shown as an image.
 
     ## Description
@@ -191,17 +190,7 @@ class StackingEnv(ObjectSceneEnv):
         obs, info, reward = self._observe(target, contacts.touched, self.gripper.physics_steps - before, settled)
         return obs, reward, bool(info["is_success"]), self._steps >= self.max_steps, info
 
-    def render(self) -> np.ndarray | None:
-        """The current camera image (H, W, 3) uint8 in ``rgb_array`` mode."""
-        return self._image.copy() if self.render_mode == "rgb_array" else None
-
-    def close(self) -> None:
-        self.camera.close()
-
     # --- ObjectSceneEnv API ---
-
-    def options(self) -> dict[str, Any]:
-        return dict(self._options)
 
     def exploration_action(self, rng: np.random.Generator) -> np.ndarray:
         """Mostly pick a block (near its centre) and place it on the table or onto another block (off centre, so
