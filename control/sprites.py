@@ -151,8 +151,8 @@ def train(settings: TrainSettings, out: Path, progress: bool = True) -> dict:
     else:
         if settings.theta:
             raise UserError("--theta needs a step-2.2 world model (--model CKPT): the real scene has no theta")
-        env, probe = RealSprites(settings.task, "train", settings.num_envs, settings.seed,
-                                 reward="dense" if settings.dense else "sparse"), None
+        env, probe, real_steps = RealSprites(settings.task, "train", settings.num_envs, settings.seed,
+                                             reward="dense" if settings.dense else "sparse"), None, 0
     policy = make_policy(model.core.theta_dim if settings.theta else 0)
     curve: list[dict] = []
     bar = tqdm(total=config.iterations * config.batch_size, unit="step", desc=f"{settings.task} ppo",
