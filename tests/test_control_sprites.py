@@ -206,9 +206,18 @@ def test_a_policy_on_theta_meets_prior_draws_in_imagination_and_inferred_theta_i
     with pytest.raises(ValueError, match="latent parameters"):
         ImaginedSprites(DAFTWorldModel(_sprite_model()), pool, SpriteTask("object_goal"), 2, 0, sample_theta=True)
     policy = make_policy(theta_dim=2)
-    probed = real_success(policy, "object_goal", "test", 2, seed=0, num_envs=2, adapter=ThetaProbe(model, 2, 5))
+    probe, paid = ThetaProbe(model, 2, 5), []
+
+    def adapter(env, seed):
+        theta, steps = probe(env, seed)
+        paid.append(steps)
+        return theta, steps
+
+    probed = real_success(policy, "object_goal", "test", 2, seed=0, num_envs=2, adapter=adapter)
     prior = real_success(policy, "object_goal", "test", 2, seed=0, num_envs=2, adapter=ThetaProbe(model, 0))
-    assert probed["steps"] - prior["steps"] >= 2 * 2 * 5  # each episode's probe is paid for in real steps
+    assert paid and all(p == 2 * 5 for p in paid)  # each episode's probe is paid for in real steps
+    acted = probed["steps"] - sum(paid)
+    assert acted > 0 and acted % 2 == 0 and prior["steps"] % 2 == 0  # and the rest are steps of both scenes
 
 
 def test_a_learned_outcome_head_learns_touches_from_real_task_episodes(tmp_path):
