@@ -74,24 +74,28 @@ def log_dataset(path: str | os.PathLike, episodes: slice, out: str | os.PathLike
         attribute_names = json.loads(f.attrs["attribute_names"])
         class_names = json.loads(f.attrs["class_names"])
         colour_names = json.loads(f.attrs.get("colour_names", "[]"))
+        class_attributes = json.loads(f.attrs.get("class_attributes", "{}"))
         loaded = [(f"episode_{e}", {k: f[k][start:stop] for k in f if k != EPISODE_ENDS}) for e, start, stop in rows]
         has_goal = "goal_images" in f
     rec = file_stream("daft-rl", out, default_blueprint=_blueprint(
         [(base, varying_attributes(ep, attribute_names)) for base, ep in loaded], has_goal))
     for base, ep in loaded:
-        labels = _object_labels(ep, attribute_names, class_names, colour_names)
+        labels = _object_labels(ep, attribute_names, class_names, colour_names, class_attributes)
         _log_episode(rec, base, ep, attribute_names, labels)
     close_stream(rec)
 
 
-def _object_labels(ep: dict[str, np.ndarray], attribute_names: list[str], class_names: list[str], colour_names: list[str]) -> dict[int, str]:
-    """``{k: "k: green square"}`` for the objects present in the episode (colour where the scene names it)."""
+def _object_labels(ep: dict[str, np.ndarray], attribute_names: list[str], class_names: list[str], colour_names: list[str],
+                   class_attributes: dict[str, list[str]]) -> dict[int, str]:
+    """``{k: "k: green square"}`` for the objects present in the episode (colour where the scene names it and the
+    object's class has one)."""
     present = np.flatnonzero(ep["valid"].any(axis=0))
     first = ep["valid"].argmax(axis=0)  # the first frame each object appears in
     labels = {}
     for k in present:
-        words = [class_names[ep["classes"][first[k], k]]]
-        if colour_names and "colour" in attribute_names:
+        name = class_names[ep["classes"][first[k], k]]
+        words = [name]
+        if colour_names and "colour" in class_attributes.get(name, attribute_names):
             words.insert(0, colour_names[int(ep["objects"][first[k], k, attribute_names.index("colour")])])
         labels[int(k)] = f"{k}: {' '.join(words)}"
     return labels
