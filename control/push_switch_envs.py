@@ -18,7 +18,7 @@ import torch
 from torch import Tensor
 
 import data  # noqa: F401  registers daft/PushSwitch-v0
-from control.sprite_envs import SetObservation, Transition
+from control.sprite_envs import RealScenes, SetObservation, Transition
 from data.envs.push_switch import ATTRIBUTE_NAMES, CLASS_NAMES, STEPS_PER_OBJECT, PushSwitchEnv
 from data.envs.push_switch_scene import BOX_SIZE, COLOUR_NAMES, SHAPE_NAMES, TABLE_HALF
 from data.envs.push_switch_tasks import ANGLE_TOLERANCE, BOX_TOLERANCE, LEVER_Z, PUSH_Z
@@ -137,30 +137,18 @@ def make_scenes(mix: Sequence[tuple[int, int]], count: int, split: str, **option
                      split=split, images=False, **options).unwrapped for i in range(count)]
 
 
-class RealPushSwitch:
-    """``num_envs`` real scenes of the (boxes, switches) ``mix``, stepped in turn; ``steps`` counts transitions.
-
-    ``adapter(env, seed) -> (theta (m, D), transitions)`` runs before each episode (step 4), as in
-    ``control.sprite_envs.RealSprites``.
-    """
+class RealPushSwitch(RealScenes):
+    """``num_envs`` real scenes of the (boxes, switches) ``mix`` in turn, behind PPO's protocol (``RealScenes`` says
+    how they are seeded, counted and adapted), rewarded by ``Shaping``."""
 
     def __init__(self, mix: Sequence[tuple[int, int]], split: str, num_envs: int, seed: int, adapter=None,
                  **options) -> None:
-        self.envs = make_scenes(mix, num_envs, split, **options)
+        super().__init__(make_scenes(mix, num_envs, split, **options), seed, adapter)
         self.shaping = Shaping()
-        self.num_envs, self.max_objects = num_envs, max(env.max_objects for env in self.envs)
-        self._seeds = np.random.default_rng(seed)
-        self.steps = self.episodes = 0
-        self._rows: list = [None] * num_envs
-        self.adapter, self._theta = adapter, [None] * num_envs
 
-    def _reset_one(self, i: int) -> None:
-        seed = int(self._seeds.integers(2**31))
-        if self.adapter is not None:
-            self._theta[i], probe_steps = self.adapter(self.envs[i], seed)
-            self.steps += probe_steps
-        _, info = self.envs[i].reset(seed=seed)
-        self._rows[i] = (info["objects"], info["classes"], info["goals"])
+    @staticmethod
+    def _row(info: dict) -> tuple:
+        return info["objects"], info["classes"], info["goals"]
 
     def reset(self) -> PushSwitchObservation:
         for i in range(self.num_envs):
@@ -174,7 +162,7 @@ class RealPushSwitch:
         for i, action in enumerate(actions.clamp(-1.0, 1.0).numpy()):
             _, _, terminated, truncated, info = self.envs[i].step(action)
             done[i] = terminated or truncated
-            self._rows[i] = (info["objects"], info["classes"], info["goals"])
+            self._rows[i] = self._row(info)
         reward, success = self.shaping.reward(pad_scenes(self._rows, self.max_objects))
         for i in np.flatnonzero(done):
             self.episodes += 1
@@ -186,12 +174,7 @@ class RealPushSwitch:
 
     def _observation(self) -> PushSwitchObservation:
         obs = pad_scenes(self._rows, self.max_objects)
-        if self.adapter is None:
-            return obs
-        theta = torch.zeros(self.num_envs, self.max_objects, self._theta[0].shape[-1])
-        for i, t in enumerate(self._theta):
-            theta[i, : len(t)] = t
-        return PushSwitchObservation(obs.objects, obs.classes, obs.valid, theta, obs.goals)
+        return PushSwitchObservation(obs.objects, obs.classes, obs.valid, self.theta(), obs.goals)
 
 
 def reset_pool(mix: Sequence[tuple[int, int]], split: str, count: int, seed: int, **options) -> PushSwitchObservation:

@@ -72,27 +72,24 @@ class BatchEnv(Protocol):
     def step(self, actions: Tensor) -> Transition: ...
 
 
-class RealSprites:
-    """``num_envs`` ``daft/Sprites-v0`` scenes stepped in turn; ``steps`` counts the real transitions taken.
+class RealScenes:
+    """What the vectors of real scenes share: ``envs`` stepped in turn, episode ``i`` of a scene reset with a seed
+    drawn from ``seed`` (so a run replays), ``steps`` and ``episodes`` counted, and the optional ``adapter(env,
+    seed) -> (theta (m, D), transitions taken)`` run before each episode with the scene and its reset seed, to find
+    the latent parameters the policy reads (step 4); its transitions count in ``steps``. Subclasses say which
+    ``info`` entries make an observation row (``_row``)."""
 
-    Args:
-        task, split: the scene's task and generalisation preset; ``options`` pass on (masses, frictions, ...).
-        seed: episode ``i`` of scene ``j`` is reset with a seed drawn from it, so a run replays.
-        adapter: ``adapter(env, seed) -> (theta (m, D), transitions taken)``, called before each episode with the
-            scene and its reset seed, to find the latent parameters the policy reads (step 4,
-            ``control.sprites.ThetaProbe``); its transitions count in ``steps``.
-    """
-
-    def __init__(self, task: str, split: str, num_envs: int, seed: int, adapter=None, **options) -> None:
-        options = {"image_size": SYMBOLIC_IMAGE, **options}
-        self.envs: list[SpritesEnv] = [gym.make("daft/Sprites-v0", task=task, split=split, **options).unwrapped
-                                       for _ in range(num_envs)]
-        self.num_envs, self.max_objects = num_envs, self.envs[0].max_objects
+    def __init__(self, envs: list, seed: int, adapter=None) -> None:
+        self.envs, self.num_envs = envs, len(envs)
+        self.max_objects = max(env.max_objects for env in envs)
         self._seeds = np.random.default_rng(seed)
-        self.steps = 0
-        self.episodes = 0
-        self._rows: list[tuple[np.ndarray, np.ndarray]] = [None] * num_envs  # type: ignore[list-item]
-        self.adapter, self._theta = adapter, [None] * num_envs
+        self.steps = self.episodes = 0
+        self._rows: list = [None] * self.num_envs
+        self.adapter, self._theta = adapter, [None] * self.num_envs
+
+    @staticmethod
+    def _row(info: dict) -> tuple:
+        raise NotImplementedError
 
     def _reset_one(self, i: int) -> None:
         seed = int(self._seeds.integers(2**31))
@@ -100,7 +97,30 @@ class RealSprites:
             self._theta[i], probe_steps = self.adapter(self.envs[i], seed)
             self.steps += probe_steps
         _, info = self.envs[i].reset(seed=seed)
-        self._rows[i] = (info["objects"], info["classes"])
+        self._rows[i] = self._row(info)
+
+    def theta(self) -> Tensor | None:
+        """(N, K, D) the adapter's theta of every scene's episode, padded; None without an adapter."""
+        if self.adapter is None:
+            return None
+        theta = torch.zeros(self.num_envs, self.max_objects, self._theta[0].shape[-1])
+        for i, t in enumerate(self._theta):
+            theta[i, : len(t)] = t
+        return theta
+
+
+class RealSprites(RealScenes):
+    """``num_envs`` ``daft/Sprites-v0`` scenes of ``task`` and ``split`` (``options`` pass on: masses, frictions,
+    ...), behind PPO's protocol (``RealScenes`` says how they are seeded, counted and adapted)."""
+
+    def __init__(self, task: str, split: str, num_envs: int, seed: int, adapter=None, **options) -> None:
+        options = {"image_size": SYMBOLIC_IMAGE, **options}
+        super().__init__([gym.make("daft/Sprites-v0", task=task, split=split, **options).unwrapped
+                          for _ in range(num_envs)], seed, adapter)
+
+    @staticmethod
+    def _row(info: dict) -> tuple:
+        return info["objects"], info["classes"]
 
     def reset(self) -> SetObservation:
         for i in range(self.num_envs):
@@ -112,7 +132,7 @@ class RealSprites:
         for i, action in enumerate(actions.tolist()):
             _, reward, terminated, truncated, info = self.envs[i].step(int(action))
             rewards[i], done[i], success[i] = reward, terminated or truncated, info["is_success"]
-            self._rows[i] = (info["objects"], info["classes"])
+            self._rows[i] = self._row(info)
             if done[i]:
                 self.episodes += 1
                 self._reset_one(i)
@@ -121,12 +141,7 @@ class RealSprites:
 
     def _observation(self) -> SetObservation:
         obs = pad_scenes(self._rows, self.max_objects)
-        if self.adapter is None:
-            return obs
-        theta = torch.zeros(self.num_envs, self.max_objects, self._theta[0].shape[-1])
-        for i, t in enumerate(self._theta):
-            theta[i, : len(t)] = t
-        return SetObservation(obs.objects, obs.classes, obs.valid, theta)
+        return SetObservation(obs.objects, obs.classes, obs.valid, self.theta())
 
 
 def pad_scenes(rows: list[tuple[np.ndarray, np.ndarray]], max_objects: int) -> SetObservation:
