@@ -54,7 +54,8 @@ class PushSwitchEnv(MujocoSceneEnv):
     masses {4, 6, 8, 10}, frictions {0.4, 0.6, 0.8, 1.0}; test from {1, 2, 3, 11, 13} and {3, 5, 7, 9}, and
     {0.1, 0.2, 1.1, 1.3} and {0.5, 0.7, 0.9}). A heavy or rough box moves less under the same push and slides
     less far after it; a heavy lever is harder to lift past upright, a rough hinge turns less
-    (``push_switch_scene``). A lever past upright falls to its stop at +-0.6 rad under its own weight.
+    (``push_switch_scene``). Past upright, a lever falls on to its stop at +-0.6 rad when its weight beats its
+    hinge's friction; a rough hinge holds it where the push left it.
 
     ## Frames
     The table frame: x, y in [-1, 1] over the table top (1 unit = 0.25 m = 5 box widths), z in box widths above
