@@ -9,6 +9,7 @@ masses and frictions.
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -72,7 +73,7 @@ class BatchEnv(Protocol):
     def step(self, actions: Tensor) -> Transition: ...
 
 
-class RealScenes:
+class RealScenes(ABC):
     """What the vectors of real scenes share: ``envs`` stepped in turn, episode ``i`` of a scene reset with a seed
     drawn from ``seed`` (so a run replays), ``steps`` and ``episodes`` counted, and the optional ``adapter(env,
     seed) -> (theta (m, D), transitions taken)`` run before each episode with the scene and its reset seed, to find
@@ -88,8 +89,9 @@ class RealScenes:
         self.adapter, self._theta = adapter, [None] * self.num_envs
 
     @staticmethod
+    @abstractmethod
     def _row(info: dict) -> tuple:
-        raise NotImplementedError
+        """The observation row of one scene from its ``info``."""
 
     def _reset_one(self, i: int) -> None:
         seed = int(self._seeds.integers(2**31))
