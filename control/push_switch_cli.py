@@ -20,9 +20,10 @@ from pathlib import Path
 from control.push_switch import EVAL_FILE, PushSwitchSettings, evaluate, train
 from control.set_policy import POOLINGS
 from control.sprites import POLICY_FILE, RESULTS_FILE
+from control.sprites_cli import append_rows, check_counts
 from data.envs.push_switch_tasks import SETTINGS, TRAINING_SETTINGS
 from data.errors import UserError
-from data.output import OutputLock, refuse_inputs, temporary_name
+from data.output import OutputLock, refuse_inputs
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -64,15 +65,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     ta.add_argument("--name", action="append", default=[], metavar="RUN=NAME", help="a row label for a run")
 
 
-def _positive(**values: int) -> None:
-    bad = [f"--{k.replace('_', '-')} {v}" for k, v in values.items() if v is not None and v < 1]
-    if bad:
-        raise UserError(f"{', '.join(bad)}: must be at least 1")
-
-
 def run_train(args: argparse.Namespace) -> None:
-    _positive(imagined_steps=args.imagined_steps, real_steps=args.real_steps, envs=args.envs, horizon=args.horizon,
-              eval_every=args.eval_every, eval_episodes=args.eval_episodes)
+    check_counts(imagined_steps=args.imagined_steps, real_steps=args.real_steps, envs=args.envs, horizon=args.horizon,
+                 eval_every=args.eval_every, eval_episodes=args.eval_episodes)
     if args.learning_rate is not None and not args.learning_rate > 0:
         raise UserError(f"--learning-rate must be positive, got {args.learning_rate}")
     if (args.out / RESULTS_FILE).exists() and not args.overwrite:
@@ -93,18 +88,13 @@ def run_train(args: argparse.Namespace) -> None:
 
 
 def run_eval(args: argparse.Namespace) -> None:
-    _positive(episodes=args.episodes)
+    check_counts(episodes=args.episodes)
     rows = evaluate(args.policy, args.settings, args.episodes, args.seed, args.adapt, args.greedy)
     for row in rows:
         low, high = row["ci95"]
         print(f"{row['setting']}: success {row['success']:.3f} [{low:.2f}, {high:.2f}] over {row['episodes']} episodes")
     path = args.policy / EVAL_FILE
-    with OutputLock(path):
-        previous = json.loads(path.read_text()) if path.is_file() else []
-        tmp = temporary_name(path)
-        tmp.write_text(json.dumps(previous + rows, indent=1))
-        tmp.replace(path)
-    print(f"added to {path}")
+    append_rows(path, rows)
 
 
 def run_table(args: argparse.Namespace) -> None:

@@ -82,15 +82,26 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     tab.add_argument("--name", action="append", default=[], metavar="RUN=NAME", help="a run's name in the table")
 
 
-def _positive(**values: int) -> None:
+def check_counts(**values: int) -> None:
+    """A one-line UserError for the first ``--flag`` count below 1."""
     for name, value in values.items():
         if value < 1:
             raise UserError(f"--{name.replace('_', '-')} must be >= 1, got {value}")
 
 
+def append_rows(path: Path, rows: list[dict]) -> None:
+    """Add ``rows`` to the JSON list in ``path`` under its lock, the file replaced whole; print where."""
+    with OutputLock(path):
+        previous = json.loads(path.read_text()) if path.is_file() else []
+        tmp = temporary_name(path)
+        tmp.write_text(json.dumps(previous + rows, indent=1))
+        tmp.replace(path)
+    print(f"added to {path}")
+
+
 def run_train(args: argparse.Namespace) -> None:
-    _positive(imagined_steps=args.imagined_steps, real_steps=args.real_steps, envs=args.envs, horizon=args.horizon,
-              eval_every=args.eval_every, eval_episodes=args.eval_episodes)
+    check_counts(imagined_steps=args.imagined_steps, real_steps=args.real_steps, envs=args.envs, horizon=args.horizon,
+                 eval_every=args.eval_every, eval_episodes=args.eval_episodes)
     if args.model == "real" and args.model_data:
         raise UserError("--model-data counts a world model's data; model-free PPO (--model real) has none")
     if (args.reward == "learned") != (args.reward_data is not None):
@@ -152,7 +163,7 @@ def run_table(args: argparse.Namespace) -> None:
 
 
 def run_eval(args: argparse.Namespace) -> None:
-    _positive(episodes=args.episodes, record_episodes=args.record_episodes)
+    check_counts(episodes=args.episodes, record_episodes=args.record_episodes)
     if args.rerun is not None and args.rerun.exists():
         raise UserError(f"--rerun {args.rerun} exists; choose another name")
     policy, task, model = load_policy(args.policy)
@@ -184,10 +195,5 @@ def run_eval(args: argparse.Namespace) -> None:
         print(f"wrote {args.rerun} ({sum(outcomes)} of {len(outcomes)} recorded episodes succeeded); open it with: "
               f"rerun {args.rerun}")
     path = args.policy / EVAL_FILE
-    with OutputLock(path):
-        previous = json.loads(path.read_text()) if path.is_file() else []
-        tmp = temporary_name(path)
-        tmp.write_text(json.dumps(previous + rows, indent=1))
-        tmp.replace(path)
-    print(f"added to {path}")
+    append_rows(path, rows)
 
