@@ -2,10 +2,15 @@
 
 Positions are in the scene's table frame: x, y in table units, z in block widths (``data.envs.stacking``).
 
-Cost of a predicted final state: the mean distance of the blocks from their goal positions in block widths (the
-scene's reward, negated), minus ``SUCCESS_BONUS`` when every block is within the success tolerance, so that a
-predicted success always beats a near miss. Only the objects marked ``valid`` count: in pixel mode, the slots
-matched to a goal block.
+Cost of a predicted state, in block widths: per block its distance from its goal position (the scene's reward,
+negated) plus ``MISPLACED_PENALTY`` while it is outside the success tolerance, averaged with ``support_weights``;
+minus ``SUCCESS_BONUS`` when every block is within the tolerance, so that a predicted success always beats a near
+miss. Only the objects marked ``valid`` count: in pixel mode, the slots matched to a goal block.
+
+Why not the plain mean distance: under it, a block 0.9 block widths from its goal costs little, the planner leaves
+it and builds the tower on top of it, and the tower then cannot be finished without taking it down. The penalty
+makes bringing each block inside the tolerance worth a move, and the weights make the bottom of a goal tower worth
+as much as the blocks it carries (``docs/experiments/2026-12-24-stacking-planner-oracle.md``).
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ from torch import Tensor
 from data.envs.stacking_goals import BW
 
 SUCCESS_BONUS = 1.0  # block widths
+MISPLACED_PENALTY = 1.0  # block widths, per block outside the tolerance
 SUCCESS_TOLERANCE = 0.5  # block widths, the scene's default
 _SCALE = (1 / BW, 1 / BW, 1.0)  # table frame -> block widths
 
@@ -28,11 +34,25 @@ def goal_distances(positions: Tensor, goal: Tensor) -> Tensor:
     return torch.linalg.vector_norm((positions - goal.to(positions)) * scale, dim=-1)
 
 
+def support_weights(goal: Tensor, valid: Tensor) -> Tensor:
+    """Weight (K,) of each goal position (K, 3): 1 plus the number of ``valid`` goal blocks stacked above it.
+
+    A goal read from an image puts a tower's blocks only near the same (x, y), so "above" means within half a
+    block width in x, y and at least half a block width higher.
+    """
+    scale = goal.new_tensor(_SCALE[:2])
+    apart = torch.cdist(goal[:, :2] * scale, goal[:, :2] * scale)  # (K, K) block widths
+    above = (apart < 0.5) & (goal[None, :, 2] > goal[:, None, 2] + 0.5) & valid[None, :]  # [k, j]: j over k
+    return (1 + above.sum(-1)).to(goal.dtype) * valid
+
+
 def goal_cost(positions: Tensor, goal: Tensor, valid: Tensor, tolerance: float = SUCCESS_TOLERANCE) -> Tensor:
-    """Planner cost (...,) of final positions (..., K, 3) for a goal (K, 3) over the ``valid`` (K,) objects."""
+    """Planner cost (...,) of positions (..., K, 3) for a goal (K, 3) over the ``valid`` (K,) objects."""
     distances = goal_distances(positions, goal)  # (..., K)
     valid = valid.to(distances.device)
-    mean = (distances * valid).sum(-1) / valid.sum().clamp_min(1)
+    weights = support_weights(goal.to(distances), valid)  # (K,)
+    per_block = distances + MISPLACED_PENALTY * (distances > tolerance).to(distances.dtype)
+    mean = (per_block * weights).sum(-1) / weights.sum().clamp_min(1)
     success = ((distances <= tolerance) | ~valid).all(-1)
     return mean - SUCCESS_BONUS * success.to(mean.dtype)
 

@@ -133,6 +133,24 @@ def test_goal_matching_is_invariant_to_a_permutation_of_the_slots():
         assert (np.where(regoal >= 0, goal_order[np.maximum(regoal, 0)], -1) == match).all()
 
 
+def test_the_cost_weighs_a_tower_bottom_by_what_it_carries_and_rewards_each_placed_block():
+    from control.goals import BW, goal_cost, support_weights
+
+    # a goal tower of blocks 0 (bottom), 1, 2 at (0.4, 0.4), and block 3 alone; a read-out's goal is only near
+    goal = torch.tensor([[0.4, 0.4, 0.5], [0.41, 0.4, 1.5], [0.4, 0.39, 2.5], [-0.4, -0.4, 0.5]], dtype=torch.float64)
+    valid = torch.ones(4, dtype=torch.bool)
+    assert support_weights(goal, valid).tolist() == [3, 2, 1, 1]
+    assert support_weights(goal, torch.tensor([True, True, False, True])).tolist() == [2, 1, 0, 1]
+    # the same error (0.9 block widths, outside the tolerance) costs more at the tower's bottom than on top of it
+    bottom_off, top_off = goal.clone()[None].repeat(2, 1, 1), goal.clone()[None].repeat(2, 1, 1)
+    bottom_off[0, 0, 0] += 0.9 * BW
+    top_off[0, 2, 0] += 0.9 * BW
+    assert goal_cost(bottom_off[:1], goal, valid) > goal_cost(top_off[:1], goal, valid)
+    # inside the tolerance a block costs its distance only: 0.6 -> 0.4 gains more than 0.4 -> 0.2
+    costs = [goal_cost((goal + torch.tensor([d * BW, 0, 0]) * torch.tensor([[0], [0], [0], [1]]))[None], goal, valid)
+             for d in (0.6, 0.4, 0.2)]
+    assert costs[0] - costs[1] > costs[1] - costs[2] + 0.1
+
 # --- the oracle planner ---------------------------------------------------------------------------------------
 
 def test_the_simulator_model_predicts_the_real_step_and_restores_the_scene():
