@@ -41,6 +41,8 @@ def load_perception(path: str | Path) -> tuple[ObjectCentricModule, str]:
     """A perception checkpoint's model (eval mode) and the interpolation its training frames were resized with."""
     checkpoint = read_checkpoint(path)
     return model_from_checkpoint(checkpoint, path), training_interpolation(checkpoint)
+
+
 READOUT_EPISODES = 60  # episodes of the read-out file encoded (the first ones): thousands of slots already
 
 
@@ -82,12 +84,12 @@ class SlotReadout:
         train, test = episode < held_out, episode >= held_out
         if not train.any() or not test.any():
             raise ValueError(f"{path}: the read-out needs at least 2 episodes (fit and held out)")
-        weights = _ridge(x[train], y[train])
+        weights = ridge(x[train], y[train])
         position = [ATTRIBUTE_NAMES.index(n) for n in POSITION_NAMES]
         predicted = np.concatenate([x[test], np.ones((test.sum(), 1))], -1) @ weights
         error = float(goal_errors(predicted[:, position], y[test][:, position]).mean())
         right, objects = np.sum(matched, axis=0)
-        return cls(ATTRIBUTE_NAMES, _ridge(x, y), error, len(x), float(right / max(objects, 1)))
+        return cls(ATTRIBUTE_NAMES, ridge(x, y), error, len(x), float(right / max(objects, 1)))
 
     def columns(self, names: tuple[str, ...]) -> list[int]:
         return [self.names.index(n) for n in names]
@@ -130,7 +132,7 @@ def _goal_matching(model: ObjectCentricModule, batch: dict[str, torch.Tensor], o
     return int(right.sum()), int(objects.sum())
 
 
-def _ridge(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+def ridge(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Least squares with a bias and a small ridge: (N, D), (N, A) -> (D + 1, A)."""
     design = np.concatenate([x, np.ones((len(x), 1))], -1).astype(np.float64)
     gram = design.T @ design

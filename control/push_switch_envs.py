@@ -147,7 +147,7 @@ class RealPushSwitch(RealScenes):
         self.shaping = Shaping()
 
     @staticmethod
-    def _row(info: dict) -> tuple:
+    def _row(obs, info: dict) -> tuple:
         return info["objects"], info["classes"], info["goals"]
 
     def reset(self) -> PushSwitchObservation:
@@ -160,9 +160,9 @@ class RealPushSwitch(RealScenes):
     def step(self, actions: Tensor) -> Transition:
         done = np.zeros(self.num_envs, bool)
         for i, action in enumerate(actions.clamp(-1.0, 1.0).numpy()):
-            _, _, terminated, truncated, info = self.envs[i].step(action)
+            obs, _, terminated, truncated, info = self.envs[i].step(action)
             done[i] = terminated or truncated
-            self._rows[i] = self._row(info)
+            self._rows[i] = self._row(obs, info)
         reward, success = self.shaping.reward(pad_scenes(self._rows, self.max_objects))
         for i in np.flatnonzero(done):
             self.episodes += 1

@@ -77,8 +77,8 @@ class RealScenes(ABC):
     """What the vectors of real scenes share: ``envs`` stepped in turn, episode ``i`` of a scene reset with a seed
     drawn from ``seed`` (so a run replays), ``steps`` and ``episodes`` counted, and the optional ``adapter(env,
     seed) -> (theta (m, D), transitions taken)`` run before each episode with the scene and its reset seed, to find
-    the latent parameters the policy reads (step 4); its transitions count in ``steps``. Subclasses say which
-    ``info`` entries make an observation row (``_row``)."""
+    the latent parameters the policy reads (step 4); its transitions count in ``steps``. Subclasses say what of a
+    scene's observation and ``info`` makes an observation row (``_row``)."""
 
     def __init__(self, envs: list, seed: int, adapter=None) -> None:
         self.envs, self.num_envs = envs, len(envs)
@@ -90,16 +90,16 @@ class RealScenes(ABC):
 
     @staticmethod
     @abstractmethod
-    def _row(info: dict) -> tuple:
-        """The observation row of one scene from its ``info``."""
+    def _row(obs, info: dict) -> tuple:
+        """The observation row of one scene from its observation and ``info``."""
 
     def _reset_one(self, i: int) -> None:
         seed = int(self._seeds.integers(2**31))
         if self.adapter is not None:
             self._theta[i], probe_steps = self.adapter(self.envs[i], seed)
             self.steps += probe_steps
-        _, info = self.envs[i].reset(seed=seed)
-        self._rows[i] = self._row(info)
+        obs, info = self.envs[i].reset(seed=seed)
+        self._rows[i] = self._row(obs, info)
 
     def theta(self) -> Tensor | None:
         """(N, K, D) the adapter's theta of every scene's episode, padded; None without an adapter."""
@@ -121,7 +121,7 @@ class RealSprites(RealScenes):
                           for _ in range(num_envs)], seed, adapter)
 
     @staticmethod
-    def _row(info: dict) -> tuple:
+    def _row(obs, info: dict) -> tuple:
         return info["objects"], info["classes"]
 
     def reset(self) -> SetObservation:
@@ -132,9 +132,9 @@ class RealSprites(RealScenes):
     def step(self, actions: Tensor) -> Transition:
         rewards, done, success = np.zeros(self.num_envs, np.float32), np.zeros(self.num_envs, bool), np.zeros(self.num_envs, bool)
         for i, action in enumerate(actions.tolist()):
-            _, reward, terminated, truncated, info = self.envs[i].step(int(action))
+            obs, reward, terminated, truncated, info = self.envs[i].step(int(action))
             rewards[i], done[i], success[i] = reward, terminated or truncated, info["is_success"]
-            self._rows[i] = self._row(info)
+            self._rows[i] = self._row(obs, info)
             if done[i]:
                 self.episodes += 1
                 self._reset_one(i)

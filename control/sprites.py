@@ -86,10 +86,11 @@ def transitions_in(paths: tuple[str, ...]) -> int:
 
 
 def real_success(policy: SetActorCritic, task: str, split: str, episodes: int, seed: int, num_envs: int = 50,
-                 adapter: ThetaProbe | None = None, greedy: bool = False, **options) -> dict:
+                 adapter: ThetaProbe | None = None, greedy: bool = False, scenes=RealSprites, **options) -> dict:
     """Run ``episodes`` real episodes with the policy (sampled actions, or the likeliest with ``greedy``); success
-    rate with its Wilson interval. A policy on theta needs the ``adapter`` that finds it in each scene."""
-    env = RealSprites(task, split, min(num_envs, episodes), seed, adapter, **options)
+    rate with its Wilson interval. A policy on theta needs the ``adapter`` that finds it in each scene. ``scenes``
+    makes the vector of scenes (``RealSprites``' arguments): e.g. seen through perception."""
+    env = scenes(task, split, min(num_envs, episodes), seed, adapter, **options)
     successes = evaluate_policy(env, policy, episodes, greedy)
     low, high = wilson_interval(successes, episodes)
     return {"split": split, "episodes": episodes, "success": successes / episodes, "ci95": [low, high],

@@ -11,6 +11,7 @@ import argparse
 import json
 from pathlib import Path
 
+from control.sprite_envs import RealSprites
 from control.sprite_tasks import GOAL_TASKS
 from control.sprites import (
     CURVE_FILE,
@@ -72,6 +73,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     help="a policy on theta: infer it in each scene from N trajectories of 10 random steps (step 4; "
                          "their steps are counted); default: the prior mean")
     ev.add_argument("--greedy", action="store_true", help="act with the likeliest action (default: sampled)")
+    ev.add_argument("--mode", choices=("symbolic", "pixel"), default="symbolic",
+                    help="what the policy sees: the simulator's attributes, or the slots of --perception read out")
+    ev.add_argument("--perception", type=Path, default=None,
+                    help="--mode pixel: a `daft-perception fit` checkpoint of the sprite scene (Slot Attention or AIR)")
+    ev.add_argument("--check-data", type=Path, default=None,
+                    help="--mode pixel: a sprite trajectory file with ground truth to score the slot read-out on "
+                         "(position error, colour, shape, agent found; in the eval row)")
+    ev.add_argument("--image-size", type=int, default=64,
+                    help="--mode pixel: the frame size the scenes render at, that of the perception's training data")
     ev.add_argument("--rerun", type=Path, default=None, metavar="PATH",
                     help="also record --record-episodes episodes of the first split (frames, masks, the arena with the "
                          "agent and its target, actions, rewards) to this .rrd file")
@@ -162,8 +172,35 @@ def run_table(args: argparse.Namespace) -> None:
     print("\n".join(lines))
 
 
+def pixel_scenes(args: argparse.Namespace) -> tuple:
+    """``--mode pixel``: the scenes' factory through the perception checkpoint, and what the eval row records."""
+    from control.pixel import load_perception
+    from control.sprites_pixel import make_pixel_scenes, score_readout
+
+    if args.perception is None:
+        raise UserError("--mode pixel needs --perception, a `daft-perception fit` checkpoint of the sprite scene")
+    if args.adapt is not None or args.rerun is not None:
+        raise UserError("--mode pixel: --adapt and --rerun read the simulator's states; run them in symbolic mode")
+    for path in (args.perception, args.check_data):
+        if path is not None and not path.is_file():
+            raise UserError(f"no file at {path}")
+    try:
+        model, resize = load_perception(args.perception)
+        scores = None if args.check_data is None else score_readout(model, args.check_data, resize)
+    except (ValueError, KeyError, OSError, RuntimeError) as error:
+        raise UserError(f"--mode pixel: {error}") from None
+    if scores is not None:
+        print(f"slot read-out against {args.check_data}: position error {scores['position_error']:.3f} arena units, "
+              f"colour {scores['colour_accuracy']:.2f}, shape {scores['class_accuracy']:.2f}, agent found "
+              f"{scores['agent_accuracy']:.2f}")
+    return make_pixel_scenes(model, resize, args.image_size), {"mode": "pixel", "perception": str(args.perception),
+                                                               "readout": scores}
+
+
 def run_eval(args: argparse.Namespace) -> None:
     check_counts(episodes=args.episodes, record_episodes=args.record_episodes)
+    if args.mode == "symbolic" and (args.perception is not None or args.check_data is not None):
+        raise UserError("--perception and --check-data are for --mode pixel")
     if args.rerun is not None and args.rerun.exists():
         raise UserError(f"--rerun {args.rerun} exists; choose another name")
     policy, task, model = load_policy(args.policy)
@@ -175,14 +212,15 @@ def run_eval(args: argparse.Namespace) -> None:
     elif args.adapt is not None:
         raise UserError(f"--adapt: the policy in {args.policy} does not read theta (train it with --theta)")
     options = {k: tuple(v) for k, v in (("masses", args.masses), ("frictions", args.frictions)) if v is not None}
+    scenes, seen = pixel_scenes(args) if args.mode == "pixel" else (RealSprites, {"mode": "symbolic"})
     rows = []
     for split in args.split:
         try:
             row = real_success(policy, task, split, args.episodes, 20_000 + args.seed, adapter=adapter,
-                               greedy=args.greedy, **options)
+                               greedy=args.greedy, scenes=scenes, **options)
         except ValueError as error:  # the scene's own check of the options
             raise UserError(str(error)) from None
-        rows.append({**row, **{k: list(v) for k, v in options.items()}, "adapt": args.adapt or 0})
+        rows.append({**row, **{k: list(v) for k, v in options.items()}, "adapt": args.adapt or 0, **seen})
         low, high = row["ci95"]
         print(f"{task} {split}: success {row['success']:.3f} [{low:.2f}, {high:.2f}] over {args.episodes} episodes, "
               f"{row['actions']} actions")
