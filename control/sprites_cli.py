@@ -154,7 +154,7 @@ def _read(path: Path) -> dict | list:
 def run_table(args: argparse.Namespace) -> None:
     names = dict(n.split("=", 1) for n in args.name if "=" in n)
     lines = ["| run | task | model | reward | real steps | imagined steps | split | masses, frictions | adapt | actions | "
-             "success (95% CI) |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "seen as | success (95% CI) |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for run in args.runs:
         trained = _read(run / RESULTS_FILE)
         model = trained["settings"]["model"]
@@ -167,7 +167,7 @@ def run_table(args: argparse.Namespace) -> None:
             low, high = row["ci95"]
             lines.append(f"| {names.get(str(run), run.name)} | {trained['settings']['task']} | {model} | {reward} | "
                          f"{trained['real_steps']} | {trained['imagined_steps']} | {row['split']} | {unseen} | "
-                         f"{row.get('adapt', 0)} | {row.get('actions', 'sampled')} | {row['success']:.3f} "
+                         f"{row.get('adapt', 0)} | {row.get('actions', 'sampled')} | {_seen_as(row)} | {row['success']:.3f} "
                          f"({low:.2f}-{high:.2f}) |")
     print("\n".join(lines))
 
@@ -195,6 +195,13 @@ def pixel_scenes(args: argparse.Namespace) -> tuple:
               f"{scores['agent_accuracy']:.2f}")
     return make_pixel_scenes(model, resize, args.image_size), {"mode": "pixel", "perception": str(args.perception),
                                                                "readout": scores}
+
+
+def _seen_as(row: dict) -> str:
+    """An eval row's observer: the simulator's attributes, or the perception checkpoint's slots."""
+    if row.get("mode", "symbolic") == "symbolic":
+        return "attributes"
+    return "slots of " + "/".join(Path(row["perception"]).parts[-3:-2])
 
 
 def run_eval(args: argparse.Namespace) -> None:

@@ -5,7 +5,8 @@ object where the classifier gives it a class, and that class is the object's sha
 coloured pixels the slot owns (where its mask is the largest; the black background and the grey goal region are
 split among slots, so they are left out): the position is their centroid, the scale their bounding
 side, the colour the palette colour nearest in hue to their mean. The agent is the slot most like a red circle
-(the scene never draws another one), put first as the policy expects. Velocities are the change in position since
+(the scene never draws another one; its slot is kept whatever the classifier says), put first as the policy
+expects. Velocities are the change in position since
 the scene's previous frame, the slots of the two frames paired by the Hungarian algorithm on position (a sprite
 moves at most 0.05 arena units a step, and sprites stand at least a scale apart).
 
@@ -79,8 +80,13 @@ def read_slots(model: ObjectCentricModule, frames: Tensor) -> SlotObjects:
     mean_rgb = owned @ rearrange(frames, "n c h w -> n (h w) c") / count.clamp_min(1)[..., None]  # (N, K, 3)
     colour = (F.normalize(mean_rgb, dim=-1) @ _PALETTE.T).argmax(-1)
     valid = torch.from_numpy(slot_valid(out.class_logits)) & (count > 0)
-    circle = torch.log_softmax(out.class_logits, -1)[..., CIRCLE]
-    agent = (circle + 100.0 * (colour == RED) + 1000.0 * valid).argmax(-1)  # red beats shape; valid beats both
+    # The red slot with the most pixels, a circle counting three times another shape. Not the classifier's "empty",
+    # which took the agent's slot in nine of ten frames where it was missed; the pixel count passes over the few
+    # pixels of the agent that another slot takes. (Tracking the agent from the frame before, within 1.5 agent
+    # steps, found the agent in 0.94 and 0.92 of the frames of the test and train files against 0.93 and 0.97 frame
+    # by frame.)
+    circle = torch.softmax(out.class_logits[..., :-1], -1)[..., CIRCLE]  # among the shapes
+    agent = (count * (colour == RED) * (0.5 + circle) + 1e-3 * circle).argmax(-1)
     return SlotObjects(xy, scale, colour, out.class_logits[..., :-1].argmax(-1), valid, agent, out.pred_ids)
 
 

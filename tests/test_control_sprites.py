@@ -162,7 +162,7 @@ def test_sprites_commands_train_evaluate_and_refuse_bad_input(tmp_path, capfd):
     assert {p.name for p in run.iterdir()} >= {"policy.pt", "results.json", "learning_curve.png", "eval.json"}
     capfd.readouterr()
     assert main(["sprites", "table", str(run)]) == 0
-    assert "| run | object_goal | model-free (real scene) | sparse | 256 | 0 | test | scene's | 0 | greedy |" in capfd.readouterr().out
+    assert "| run | object_goal | model-free (real scene) | sparse | 256 | 0 | test | scene's | 0 | greedy | attributes |" in capfd.readouterr().out
     ckpt = tmp_path / "vxvy.ckpt"
     core = _sprite_model(("vx", "vy"))
     torch.save({"daft_core": {"spec": core.spec.to_dict(), "mlp_hidden": 8, "gru_hidden": 8},
