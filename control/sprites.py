@@ -52,6 +52,8 @@ class TrainSettings:
     reward: str = "analytic"  # imagination's judge: the task rule, or a head "learned" on reward_data
     reward_data: str | None = None  # real task episodes for the learned head; their transitions count as real
     ppo: dict = field(default_factory=dict)  # PPOConfig overrides
+    perception: str | None = None  # pixel mode: real scenes seen through this perception checkpoint's slots
+    image_size: int = 64  # pixel mode: the frame size the scenes render at
 
     @property
     def imagined(self) -> bool:
@@ -130,14 +132,21 @@ class ThetaProbe:
         return inference.theta, self.trajectories * self.steps
 
 
-def train(settings: TrainSettings, out: Path, progress: bool = True) -> dict:
-    """Train a policy as ``settings`` say; returns (and writes to ``out``) the results."""
+def train(settings: TrainSettings, out: Path, progress: bool = True, readout: dict | None = None) -> dict:
+    """Train a policy as ``settings`` say; returns (and writes to ``out``) the results, with ``readout``, the
+    pixel-mode read-out's scores, when given."""
     check_task(settings.task)
     torch.manual_seed(settings.seed)
     config = settings.ppo_config()
+    scenes = RealSprites
+    if settings.perception is not None:
+        from control.sprites_pixel import perceived_pool, pixel_scenes
+
+        scenes = pixel_scenes(settings.perception, settings.image_size)[0]
     if settings.imagined:
         model = load_world_model(settings.model)
-        pool = reset_pool(settings.task, "train", START_POOL, settings.seed)
+        pool = reset_pool(settings.task, "train", START_POOL, settings.seed) if scenes is RealSprites else \
+            perceived_pool(scenes, settings.task, "train", START_POOL, settings.seed)
         real_steps, outcome, report = transitions_in(settings.model_data), None, None
         if settings.reward == "learned":
             data = outcome_data(settings.reward_data)
@@ -152,8 +161,8 @@ def train(settings: TrainSettings, out: Path, progress: bool = True) -> dict:
     else:
         if settings.theta:
             raise UserError("--theta needs a step-2.2 world model (--model CKPT): the real scene has no theta")
-        env, probe, real_steps = RealSprites(settings.task, "train", settings.num_envs, settings.seed,
-                                             reward="dense" if settings.dense else "sparse"), None, 0
+        env, probe, real_steps = scenes(settings.task, "train", settings.num_envs, settings.seed,
+                                        reward="dense" if settings.dense else "sparse"), None, 0
     policy = make_policy(model.core.theta_dim if settings.theta else 0)
     curve: list[dict] = []
     bar = tqdm(total=config.iterations * config.batch_size, unit="step", desc=f"{settings.task} ppo",
@@ -161,12 +170,12 @@ def train(settings: TrainSettings, out: Path, progress: bool = True) -> dict:
 
     def measure() -> float:
         return real_success(policy, settings.task, "train", settings.eval_episodes, 10_000 + settings.seed,
-                            adapter=probe)["success"]
+                            adapter=probe, scenes=scenes)["success"]
 
     train_ppo(env, policy, config, curve_recorder(curve, bar, config, settings, real_steps, measure))
     bar.close()
     results = {"settings": asdict(settings), "ppo": asdict(config), "curve": curve,
-               "reward_head": report if settings.imagined else None,
+               "reward_head": report if settings.imagined else None, "readout": readout,
                "real_steps": curve[-1]["real_steps"], "imagined_steps": curve[-1]["imagined_steps"]}
     out.mkdir(parents=True, exist_ok=True)
     model_name = "/".join(Path(settings.model).parts[-2:])

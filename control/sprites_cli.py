@@ -55,6 +55,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("--horizon", type=int, default=32, help="steps per PPO iteration; imagination's horizon")
     tr.add_argument("--learning-rate", type=float, default=None, help="Adam's (default 3e-4, annealed)")
     tr.add_argument("--ent-coef", type=float, default=None, help="entropy bonus (default 0.05, the paper's)")
+    _add_pixel_arguments(tr, " (the learning curve's episodes, the starts of imagination, model-free PPO's scenes)")
     tr.add_argument("--theta", action="store_true",
                     help="the policy reads each object's latent parameters (a step-2.2 model): imagination draws them "
                          "from the prior; `eval --adapt N` infers them in each new scene")
@@ -73,15 +74,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     help="a policy on theta: infer it in each scene from N trajectories of 10 random steps (step 4; "
                          "their steps are counted); default: the prior mean")
     ev.add_argument("--greedy", action="store_true", help="act with the likeliest action (default: sampled)")
-    ev.add_argument("--mode", choices=("symbolic", "pixel"), default="symbolic",
-                    help="what the policy sees: the simulator's attributes, or the slots of --perception read out")
-    ev.add_argument("--perception", type=Path, default=None,
-                    help="--mode pixel: a `daft-perception fit` checkpoint of the sprite scene (Slot Attention or AIR)")
-    ev.add_argument("--check-data", type=Path, default=None,
-                    help="--mode pixel: a sprite trajectory file with ground truth to score the slot read-out on "
-                         "(position error, colour, shape, agent found; in the eval row)")
-    ev.add_argument("--image-size", type=int, default=64,
-                    help="--mode pixel: the frame size the scenes render at, that of the perception's training data")
+    _add_pixel_arguments(ev, "")
     ev.add_argument("--rerun", type=Path, default=None, metavar="PATH",
                     help="also record --record-episodes episodes of the first split (frames, masks, the arena with the "
                          "agent and its target, actions, rewards) to this .rrd file")
@@ -90,6 +83,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     tab = verbs.add_parser("table", help="the markdown table of trained and evaluated runs, one row per evaluation")
     tab.add_argument("runs", type=Path, nargs="+", help="run folders of `sprites train` (with `sprites eval` done)")
     tab.add_argument("--name", action="append", default=[], metavar="RUN=NAME", help="a run's name in the table")
+
+
+def _add_pixel_arguments(parser: argparse.ArgumentParser, where: str) -> None:
+    parser.add_argument("--mode", choices=("symbolic", "pixel"), default="symbolic",
+                        help=f"what the policy sees of the real scenes{where}: the simulator's attributes, or the slots "
+                             f"of --perception read out (control/sprites_pixel.py)")
+    parser.add_argument("--perception", type=Path, default=None,
+                        help="--mode pixel: a `daft-perception fit` checkpoint of the sprite scene (Slot Attention or AIR)")
+    parser.add_argument("--check-data", type=Path, default=None,
+                        help="--mode pixel: a sprite trajectory file with ground truth to score the slot read-out on "
+                             "(position error, colour, shape, agent found; in results.json or the eval row)")
+    parser.add_argument("--image-size", type=int, default=64,
+                        help="--mode pixel: the frame size the scenes render at, that of the perception's training data")
 
 
 def check_counts(**values: int) -> None:
@@ -118,6 +124,9 @@ def run_train(args: argparse.Namespace) -> None:
         raise UserError("--reward learned needs --reward-data (real episodes of the task), and only it reads them")
     if args.model == "real" and args.reward == "learned":
         raise UserError("--reward learned judges imagined states; model-free PPO (--model real) gets the scene's reward")
+    if args.mode == "pixel" and args.theta:
+        raise UserError("--theta with --mode pixel: adaptation infers theta from the simulator's states")
+    readout = check_pixel(args)
     inputs = [args.model, *args.model_data, args.reward_data] if args.model != "real" else []
     if args.out.is_file():
         raise UserError(f"--out {args.out} is a file; give the run's folder")
@@ -127,11 +136,12 @@ def run_train(args: argparse.Namespace) -> None:
     settings = TrainSettings(args.task, args.model, args.seed, args.imagined_steps, args.real_steps,
                              tuple(map(str, args.model_data)), args.envs, args.horizon, args.eval_every,
                              args.eval_episodes, args.theta, args.dense, args.reward,
-                             None if args.reward_data is None else str(args.reward_data), ppo)
+                             None if args.reward_data is None else str(args.reward_data), ppo,
+                             None if args.perception is None else str(args.perception), args.image_size)
     with OutputLock(args.out):
         if (args.out / POLICY_FILE).exists() and not args.overwrite:
             raise UserError(f"{args.out} holds a trained policy; choose another --out, or --overwrite to replace it")
-        results = train(settings, args.out)
+        results = train(settings, args.out, readout=readout)
     if results["reward_head"]:
         head = results["reward_head"]
         print(f"learned reward head, held-out episodes: step agreement {head['agreement']:.3f}, success recall "
@@ -172,20 +182,22 @@ def run_table(args: argparse.Namespace) -> None:
     print("\n".join(lines))
 
 
-def pixel_scenes(args: argparse.Namespace) -> tuple:
-    """``--mode pixel``: the scenes' factory through the perception checkpoint, and what the eval row records."""
-    from control.pixel import load_perception
-    from control.sprites_pixel import make_pixel_scenes, score_readout
+def check_pixel(args: argparse.Namespace) -> dict | None:
+    """Refuse inconsistent pixel-mode flags; in pixel mode, score the slot read-out on ``--check-data`` (None
+    without it). Returns None in symbolic mode too."""
+    from control.sprites_pixel import pixel_scenes, score_readout
 
+    if args.mode == "symbolic":
+        if args.perception is not None or args.check_data is not None:
+            raise UserError("--perception and --check-data are for --mode pixel")
+        return None
     if args.perception is None:
         raise UserError("--mode pixel needs --perception, a `daft-perception fit` checkpoint of the sprite scene")
-    if args.adapt is not None or args.rerun is not None:
-        raise UserError("--mode pixel: --adapt and --rerun read the simulator's states; run them in symbolic mode")
     for path in (args.perception, args.check_data):
         if path is not None and not path.is_file():
             raise UserError(f"no file at {path}")
     try:
-        model, resize = load_perception(args.perception)
+        _, model, resize = pixel_scenes(args.perception, args.image_size)
         scores = None if args.check_data is None else score_readout(model, args.check_data, resize)
     except (ValueError, KeyError, OSError, RuntimeError) as error:
         raise UserError(f"--mode pixel: {error}") from None
@@ -193,8 +205,7 @@ def pixel_scenes(args: argparse.Namespace) -> tuple:
         print(f"slot read-out against {args.check_data}: position error {scores['position_error']:.3f} arena units, "
               f"colour {scores['colour_accuracy']:.2f}, shape {scores['class_accuracy']:.2f}, agent found "
               f"{scores['agent_accuracy']:.2f}")
-    return make_pixel_scenes(model, resize, args.image_size), {"mode": "pixel", "perception": str(args.perception),
-                                                               "readout": scores}
+    return scores
 
 
 def _seen_as(row: dict) -> str:
@@ -206,8 +217,9 @@ def _seen_as(row: dict) -> str:
 
 def run_eval(args: argparse.Namespace) -> None:
     check_counts(episodes=args.episodes, record_episodes=args.record_episodes)
-    if args.mode == "symbolic" and (args.perception is not None or args.check_data is not None):
-        raise UserError("--perception and --check-data are for --mode pixel")
+    if args.mode == "pixel" and (args.adapt is not None or args.rerun is not None):
+        raise UserError("--mode pixel: --adapt and --rerun read the simulator's states; run them in symbolic mode")
+    readout = check_pixel(args)
     if args.rerun is not None and args.rerun.exists():
         raise UserError(f"--rerun {args.rerun} exists; choose another name")
     policy, task, model = load_policy(args.policy)
@@ -219,7 +231,12 @@ def run_eval(args: argparse.Namespace) -> None:
     elif args.adapt is not None:
         raise UserError(f"--adapt: the policy in {args.policy} does not read theta (train it with --theta)")
     options = {k: tuple(v) for k, v in (("masses", args.masses), ("frictions", args.frictions)) if v is not None}
-    scenes, seen = pixel_scenes(args) if args.mode == "pixel" else (RealSprites, {"mode": "symbolic"})
+    scenes, seen = RealSprites, {"mode": "symbolic"}
+    if args.mode == "pixel":
+        from control.sprites_pixel import pixel_scenes
+
+        scenes = pixel_scenes(args.perception, args.image_size)[0]
+        seen = {"mode": "pixel", "perception": str(args.perception), "readout": readout}
     rows = []
     for split in args.split:
         try:

@@ -27,7 +27,7 @@ from einops import rearrange
 from scipy.optimize import linear_sum_assignment
 from torch import Tensor
 
-from control.pixel import slot_valid
+from control.pixel import load_perception, slot_valid
 from control.sprite_envs import RealSprites, SetObservation
 from data.envs.sprites import ATTRIBUTE_NAMES
 from data.envs.sprites_physics import SHAPE_NAMES
@@ -163,13 +163,24 @@ class PixelSprites(RealSprites):
         return velocity
 
 
-def make_pixel_scenes(model: ObjectCentricModule, resize: str, image_size: int):
-    """A factory with ``RealSprites``' arguments for the evaluation loop, the scenes rendered at ``image_size``."""
+def pixel_scenes(perception: str | os.PathLike, image_size: int):
+    """``(scenes, model, resize)``: a factory of ``PixelSprites`` with ``RealSprites``' arguments, through the
+    perception checkpoint ``perception``, the scenes rendered at ``image_size`` (that of its training frames)."""
+    model, resize = load_perception(perception)
 
     def scenes(task: str, split: str, num_envs: int, seed: int, adapter=None, **options) -> PixelSprites:
         if adapter is not None:
             raise ValueError("adaptation infers theta from the simulator's states; pixel mode does not give them")
         return PixelSprites(task, split, num_envs, seed, model, resize, image_size, **options)
 
-    return scenes
+    return scenes, model, resize
+
+
+def perceived_pool(scenes, task: str, split: str, count: int, seed: int, batch: int = 64) -> SetObservation:
+    """``count`` resets of the task's scene as ``scenes`` see them (no step taken: they cost no real transitions),
+    the start states of imagination in pixel mode."""
+    env = scenes(task, split, batch, seed)
+    parts = [env.reset() for _ in range(-(-count // batch))]
+    return SetObservation(*(torch.cat([getattr(p, name) for p in parts])[:count] for name in ("objects", "classes",
+                                                                                              "valid")))
 

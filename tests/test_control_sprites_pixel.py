@@ -1,5 +1,7 @@
 """Pixel mode of the sprite tasks: objects read from a perception model's slots (``control.sprites_pixel``)."""
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -107,14 +109,22 @@ def test_sprites_eval_in_pixel_mode_runs_end_to_end_and_refuses_bad_input(tmp_pa
                  "--perception", str(perception), "--check-data", str(frames)]) == 0
     printed = capfd.readouterr().out
     assert "slot read-out against" in printed and "object_goal test: success" in printed
-    import json
 
     rows = json.loads((run / "eval.json").read_text())
     assert rows[-1]["mode"] == "pixel" and rows[-1]["episodes"] == 2
     assert np.isfinite(rows[-1]["readout"]["position_error"])
+    trained = tmp_path / "pixel_run"  # model-free PPO on the scenes seen through the slots
+    assert main(["sprites", "train", "--task", "object_goal", "--model", "real", "--real-steps", "64", "--envs", "4",
+                 "--eval-episodes", "2", "--mode", "pixel", "--perception", str(perception), "--check-data",
+                 str(frames), "--out", str(trained)]) == 0
+    results = json.loads((trained / "results.json").read_text())
+    assert results["settings"]["perception"] == str(perception) and results["readout"]["episodes"] == 4
+    assert results["real_steps"] >= 64 and results["curve"]
     pixel = ["sprites", "eval", "--policy", str(run), "--episodes", "2", "--mode", "pixel"]
     assert_refused(main, pixel, capfd, match="needs --perception", inputs=[run / "eval.json"])
     assert_refused(main, [*pixel, "--perception", "control/checkpoints/stacking_daft.ckpt"], capfd,
                    match="not a Lightning checkpoint of a perception model", inputs=[run / "eval.json"])
     assert_refused(main, ["sprites", "eval", "--policy", str(run), "--perception", str(perception)], capfd,
                    match="for --mode pixel", inputs=[run / "eval.json"])
+    assert_refused(main, [*pixel, "--perception", str(perception), "--adapt", "3"], capfd, match="read the simulator",
+                   inputs=[run / "eval.json"])
