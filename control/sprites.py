@@ -181,7 +181,7 @@ def train(settings: TrainSettings, out: Path, progress: bool = True, readout: di
     model_name = "/".join(Path(settings.model).parts[-2:])
     where = f"imagination in {model_name}" if settings.imagined else "the real scene"
     if settings.perception is not None:
-        where += f", real scenes seen through the slots of {Path(settings.perception).name}"
+        where += f",\nreal scenes seen through the slots of {settings.perception}"
     for name, write in ((CURVE_FILE, lambda p: plot_curve(curve, p, f"{settings.task}, PPO in {where}")),
                         (RESULTS_FILE, lambda p: p.write_text(json.dumps(results, indent=1))),
                         (POLICY_FILE, lambda p: torch.save({"state_dict": policy.state_dict(), "theta_dim":
