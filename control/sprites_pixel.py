@@ -3,12 +3,11 @@
 A ``daft-perception fit`` checkpoint (Slot Attention or AIR) decomposes each frame on its own. A slot holds an
 object where the classifier gives it a class, and that class is the object's shape. The rest is read from the
 coloured pixels the slot owns (where its mask is the largest; the black background and the grey goal region are
-split among slots, so they are left out): the position is their centroid, the scale their bounding
-side, the colour the palette colour nearest in hue to their mean. The agent is the slot most like a red circle
-(the scene never draws another one; its slot is kept whatever the classifier says), put first as the policy
-expects. Velocities are the change in position since
-the scene's previous frame, the slots of the two frames paired by the Hungarian algorithm on position (a sprite
-moves at most 0.05 arena units a step, and sprites stand at least a scale apart).
+split among slots, so they are left out): the position is their centroid, the scale their bounding side, the colour
+the palette colour nearest in hue to their mean. The agent is the slot most like a red circle (the scene never
+draws another one; its slot is kept whatever the classifier says), put first as the policy expects. Velocities are
+the change in position since the scene's previous frame, the slots of the two frames paired by the Hungarian
+algorithm on position (a sprite moves at most 0.05 arena units a step, and sprites stand at least a scale apart).
 
 Nothing here is fitted to the simulator's state; ``score_readout`` measures the read-out against a trajectory
 file's ground truth.
@@ -16,6 +15,7 @@ file's ground truth.
 
 from __future__ import annotations
 
+import json
 import os
 from dataclasses import dataclass
 
@@ -82,9 +82,8 @@ def read_slots(model: ObjectCentricModule, frames: Tensor) -> SlotObjects:
     valid = torch.from_numpy(slot_valid(out.class_logits)) & (count > 0)
     # The red slot with the most pixels, a circle counting three times another shape. Not the classifier's "empty",
     # which took the agent's slot in nine of ten frames where it was missed; the pixel count passes over the few
-    # pixels of the agent that another slot takes. (Tracking the agent from the frame before, within 1.5 agent
-    # steps, found the agent in 0.94 and 0.92 of the frames of the test and train files against 0.93 and 0.97 frame
-    # by frame.)
+    # pixels of the agent that another slot takes. Tracking the agent from the frame before (within 1.5 agent
+    # steps) found it in 0.94 / 0.92 of the test / train file's frames, against 0.93 / 0.97 frame by frame.
     circle = torch.softmax(out.class_logits[..., :-1], -1)[..., CIRCLE]  # among the shapes
     agent = (count * (colour == RED) * (0.5 + circle) + 1e-3 * circle).argmax(-1)
     return SlotObjects(xy, scale, colour, out.class_logits[..., :-1].argmax(-1), valid, agent, out.pred_ids)
@@ -96,6 +95,8 @@ def score_readout(model: ObjectCentricModule, path: str | os.PathLike, resize: s
     the slots matched to an object (as the classifier's targets are): mean position error (arena units), colour
     and shape accuracy, and the share of frames whose agent slot is the agent's."""
     with h5py.File(path, "r") as f:
+        if json.loads(f.attrs.get("attribute_names", "[]")) != list(ATTRIBUTE_NAMES) or "masks" not in f:
+            raise ValueError(f"{path}: not a sprite trajectory file with ground-truth masks")
         episodes = min(episodes, len(f["episode_ends"]))
     errors, colours, shapes, agents = [], [], [], []
     for _, start, end, batch in episode_frames(path, model, resize, range(episodes)):

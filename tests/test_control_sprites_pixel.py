@@ -128,3 +128,8 @@ def test_sprites_eval_in_pixel_mode_runs_end_to_end_and_refuses_bad_input(tmp_pa
                    match="for --mode pixel", inputs=[run / "eval.json"])
     assert_refused(main, [*pixel, "--perception", str(perception), "--adapt", "3"], capfd, match="read the simulator",
                    inputs=[run / "eval.json"])
+    stacking = tmp_path / "stacking.h5"
+    generate_dataset(GenerationSettings("daft/Stacking-v0", {"num_blocks": 2, "image_size": 16, "max_steps": 2}, 1, 2, 0),
+                     stacking)
+    assert_refused(main, [*pixel, "--perception", str(perception), "--check-data", str(stacking)], capfd,
+                   match="not a sprite trajectory file", inputs=[run / "eval.json"])
