@@ -126,7 +126,7 @@ def run_train(args: argparse.Namespace) -> None:
         raise UserError("--reward learned judges imagined states; model-free PPO (--model real) gets the scene's reward")
     if args.mode == "pixel" and args.theta:
         raise UserError("--theta with --mode pixel: adaptation infers theta from the simulator's states")
-    readout = check_pixel(args)
+    readout = check_pixel(args)[1]
     inputs = [args.model, *args.model_data, args.reward_data] if args.model != "real" else []
     if args.out.is_file():
         raise UserError(f"--out {args.out} is a file; give the run's folder")
@@ -182,22 +182,23 @@ def run_table(args: argparse.Namespace) -> None:
     print("\n".join(lines))
 
 
-def check_pixel(args: argparse.Namespace) -> dict | None:
-    """Refuse inconsistent pixel-mode flags; in pixel mode, score the slot read-out on ``--check-data`` (None
-    without it). Returns None in symbolic mode too."""
+def check_pixel(args: argparse.Namespace) -> tuple:
+    """Refuse inconsistent pixel-mode flags. In pixel mode, ``(scenes, scores)``: the factory of scenes seen through
+    ``--perception`` and the slot read-out's scores on ``--check-data`` (None without it); ``(RealSprites, None)``
+    in symbolic mode."""
     from control.sprites_pixel import pixel_scenes, score_readout
 
     if args.mode == "symbolic":
         if args.perception is not None or args.check_data is not None:
             raise UserError("--perception and --check-data are for --mode pixel")
-        return None
+        return RealSprites, None
     if args.perception is None:
         raise UserError("--mode pixel needs --perception, a `daft-perception fit` checkpoint of the sprite scene")
     for path in (args.perception, args.check_data):
         if path is not None and not path.is_file():
             raise UserError(f"no file at {path}")
     try:
-        _, model, resize = pixel_scenes(args.perception, args.image_size)
+        scenes, model, resize = pixel_scenes(args.perception, args.image_size)
         scores = None if args.check_data is None else score_readout(model, args.check_data, resize)
     except (ValueError, KeyError, OSError, RuntimeError) as error:
         raise UserError(f"--mode pixel: {error}") from None
@@ -205,7 +206,7 @@ def check_pixel(args: argparse.Namespace) -> dict | None:
         print(f"slot read-out against {args.check_data}: position error {scores['position_error']:.3f} arena units, "
               f"colour {scores['colour_accuracy']:.2f}, shape {scores['class_accuracy']:.2f}, agent found "
               f"{scores['agent_accuracy']:.2f}")
-    return scores
+    return scenes, scores
 
 
 def _seen_as(row: dict) -> str:
@@ -219,7 +220,7 @@ def run_eval(args: argparse.Namespace) -> None:
     check_counts(episodes=args.episodes, record_episodes=args.record_episodes)
     if args.mode == "pixel" and (args.adapt is not None or args.rerun is not None):
         raise UserError("--mode pixel: --adapt and --rerun read the simulator's states; run them in symbolic mode")
-    readout = check_pixel(args)
+    scenes, readout = check_pixel(args)
     if args.rerun is not None and args.rerun.exists():
         raise UserError(f"--rerun {args.rerun} exists; choose another name")
     policy, task, model = load_policy(args.policy)
@@ -231,12 +232,8 @@ def run_eval(args: argparse.Namespace) -> None:
     elif args.adapt is not None:
         raise UserError(f"--adapt: the policy in {args.policy} does not read theta (train it with --theta)")
     options = {k: tuple(v) for k, v in (("masses", args.masses), ("frictions", args.frictions)) if v is not None}
-    scenes, seen = RealSprites, {"mode": "symbolic"}
-    if args.mode == "pixel":
-        from control.sprites_pixel import pixel_scenes
-
-        scenes = pixel_scenes(args.perception, args.image_size)[0]
-        seen = {"mode": "pixel", "perception": str(args.perception), "readout": readout}
+    seen = {"mode": "symbolic"} if args.mode == "symbolic" else \
+        {"mode": "pixel", "perception": str(args.perception), "readout": readout}
     rows = []
     for split in args.split:
         try:

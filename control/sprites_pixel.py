@@ -98,10 +98,10 @@ def score_readout(model: ObjectCentricModule, path: str | os.PathLike, resize: s
         if json.loads(f.attrs.get("attribute_names", "[]")) != list(ATTRIBUTE_NAMES) or "masks" not in f:
             raise ValueError(f"{path}: not a sprite trajectory file with ground-truth masks")
         episodes = min(episodes, len(f["episode_ends"]))
+        truths = torch.from_numpy(f["objects"][: int(f["episode_ends"][episodes - 1])])  # (rows, O, A)
     errors, colours, shapes, agents = [], [], [], []
     for _, start, end, batch in episode_frames(path, model, resize, range(episodes)):
-        with h5py.File(path, "r") as f:
-            objects = torch.from_numpy(f["objects"][start:end])
+        objects = truths[start:end]
         read = read_slots(model, batch["image"])
         matches = match_slots(read.ids, batch["masks"], read.xy.shape[1], batch["classes"].shape[-1])
         t, k = torch.nonzero(matches >= 0, as_tuple=True)
