@@ -30,10 +30,10 @@ from control.sprites import (
     load_world_model,
     plot_curve,
     transitions_in,
+    write_run,
 )
 from data.envs.push_switch_tasks import SETTINGS, TRAINING_SETTINGS, TRAINING_TASKS, scripted_action
 from data.errors import UserError
-from data.output import temporary_name
 from worldmodel.api import DAFTWorldModel
 
 ACTION_DIM = 4
@@ -156,15 +156,6 @@ def train(settings: PushSwitchSettings, out: Path, progress: bool = True) -> dic
                     RESULTS_FILE: lambda p: p.write_text(json.dumps(results, indent=1)),
                     POLICY_FILE: lambda p: torch.save(saved, p)})
     return results
-
-
-def write_run(out: Path, files: dict) -> None:
-    """Write each ``{name: writer(path)}`` into ``out``, whole or not at all (a temporary name, then a rename)."""
-    out.mkdir(parents=True, exist_ok=True)
-    for name, write in files.items():
-        tmp = temporary_name(out / name)
-        write(tmp)
-        tmp.replace(out / name)
 
 
 class ScriptedPolicy:

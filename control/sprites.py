@@ -177,20 +177,25 @@ def train(settings: TrainSettings, out: Path, progress: bool = True, readout: di
     results = {"settings": asdict(settings), "ppo": asdict(config), "curve": curve,
                "reward_head": report if settings.imagined else None, "readout": readout,
                "real_steps": curve[-1]["real_steps"], "imagined_steps": curve[-1]["imagined_steps"]}
-    out.mkdir(parents=True, exist_ok=True)
     model_name = "/".join(Path(settings.model).parts[-2:])
     where = f"imagination in {model_name}" if settings.imagined else "the real scene"
     if settings.perception is not None:
         where += f",\nreal scenes seen through the slots of {settings.perception}"
-    for name, write in ((CURVE_FILE, lambda p: plot_curve(curve, p, f"{settings.task}, PPO in {where}")),
-                        (RESULTS_FILE, lambda p: p.write_text(json.dumps(results, indent=1))),
-                        (POLICY_FILE, lambda p: torch.save({"state_dict": policy.state_dict(), "theta_dim":
-                                                            policy.theta_dim, "task": settings.task,
-                                                            "model": settings.model}, p))):
-        tmp = temporary_name(out / name)  # each file appears whole or not at all
+    saved = {"state_dict": policy.state_dict(), "theta_dim": policy.theta_dim, "task": settings.task,
+             "model": settings.model}
+    write_run(out, {CURVE_FILE: lambda p: plot_curve(curve, p, f"{settings.task}, PPO in {where}"),
+                    RESULTS_FILE: lambda p: p.write_text(json.dumps(results, indent=1)),
+                    POLICY_FILE: lambda p: torch.save(saved, p)})
+    return results
+
+
+def write_run(out: Path, files: dict) -> None:
+    """Write each ``{name: writer(path)}`` into ``out``, whole or not at all (a temporary name, then a rename)."""
+    out.mkdir(parents=True, exist_ok=True)
+    for name, write in files.items():
+        tmp = temporary_name(out / name)
         write(tmp)
         tmp.replace(out / name)
-    return results
 
 
 def curve_recorder(curve: list[dict], bar: tqdm, config: PPOConfig, settings, real_steps: int,

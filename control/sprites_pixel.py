@@ -40,7 +40,7 @@ from perception.object_centric import ObjectCentricModule
 SATURATION = 0.2  # max - min channel: every palette colour is above it, black and grey are below
 RED, CIRCLE = COLOUR_NAMES.index("red"), SHAPE_NAMES.index("circle")
 _PALETTE = F.normalize(torch.tensor([PALETTE_RGB[c] for c in COLOUR_NAMES], dtype=torch.float32), dim=-1)  # (C, 3)
-_X, _Y, _SCALE, _COLOUR = (ATTRIBUTE_NAMES.index(n) for n in ("x", "y", "scale", "colour"))
+_X, _Y, _VX, _VY, _SCALE, _COLOUR = (ATTRIBUTE_NAMES.index(n) for n in ("x", "y", "vx", "vy", "scale", "colour"))
 
 
 @dataclass(frozen=True)
@@ -148,7 +148,7 @@ class PixelSprites(RealSprites):
             rows = objects[i, :len(order)]
             rows[:, [_X, _Y]], rows[:, _SCALE], rows[:, _COLOUR] = read.xy[i, order], read.scale[i, order], \
                 read.colour[i, order].float()
-            rows[:, 2:4] = self._velocities(i, rows[:, :2])
+            rows[:, [_VX, _VY]] = self._velocities(i, rows[:, [_X, _Y]])
             classes[i, :len(order)] = read.shape[i, order]
             classes[i, 0] = CIRCLE  # the agent is a circle by construction, whatever the classifier says
         return SetObservation(objects, classes, classes >= 0, self.theta())
