@@ -1,10 +1,9 @@
 """Agents for the stacking benchmark: model-predictive control with CEM, and the two reference policies.
 
 ``MPCAgent`` replans at every real step: CEM searches ``H``-step action sequences under its planning model,
-scored by ``goals.goal_cost`` averaged over the predicted states after each of the ``H`` actions, and the first
-action of the best sequence is executed; the next step starts from this plan shifted by one (warm start). On the
-final state alone, every plan whose last action repairs the scene scores alike, so the executed first action
-could be anything; the average prefers progress now.
+scored by ``goals.plan_cost`` on the predicted states after each of the ``H`` actions (the last state first), and
+the first action of the best sequence is executed; the next step starts from this plan shifted by one (warm
+start).
 
 ``RandomAgent`` (uniform actions, the floor) and ``ScriptedAgent`` (the goal-aware planner of
 ``data.envs.stacking_goals`` on the true state, the ceiling with full knowledge) read the simulator directly.
@@ -19,7 +18,7 @@ import torch
 
 from control.actions import ObjectPickPlace
 from control.cem import CEM, CEMConfig, SearchDistribution
-from control.goals import SUCCESS_TOLERANCE, goal_cost, goal_distances
+from control.goals import SUCCESS_TOLERANCE, goal_distances, plan_cost
 from control.models import PlanningModel, position_columns
 from control.observers import Observation
 from data.envs.stacking_goals import scripted_action
@@ -63,7 +62,7 @@ class MPCAgent:
         classes, valid = torch.from_numpy(ob.classes), torch.from_numpy(ob.valid)
         positions = torch.from_numpy(ob.positions)
         goal, scored = torch.from_numpy(ob.goal), torch.from_numpy(ob.valid & ob.has_goal)
-        start = self.space.initial(self.horizon, valid, goal, scored)
+        start = self.space.initial(self.horizon, valid, goal, scored, positions)
         carried = None
         if self._previous is not None:
             start = self._previous.shifted(start)
@@ -74,12 +73,12 @@ class MPCAgent:
             actions = self.space.to_env(candidates, positions).clamp(-1.0, 1.0)
             return self.model.predict(states, classes, valid, actions)[..., self.columns].double()
 
-        result = self.cem.plan(lambda c: goal_cost(predict(c), goal, scored).mean(-1), start, self._generator,
+        result = self.cem.plan(lambda c: plan_cost(predict(c), goal, scored), start, self._generator,
                                carried)
         self._previous, self._best = result.distribution, result.best
         best = result.best[None]  # (1, H, P)
         first = predict(best)[0, 0]  # (K, 3) after the first action
-        picked = int(self.space.picked(result.best)[0])
+        picked = int(self.space.picked(result.best, len(positions))[0])
         action = self.space.to_env(best, positions)[0, 0].clamp(-1.0, 1.0)
         distance = goal_distances(first, goal)[scored].mean() if scored.any() else torch.tensor(float("nan"))
         places = result.elites[:, 0, -2:]  # (E, 2): the place point ends every parameterisation

@@ -25,6 +25,7 @@ from data.envs.stacking_goals import BW
 SUCCESS_BONUS = 1.0  # block widths
 MISPLACED_PENALTY = 1.0  # block widths, per block outside the tolerance
 SUCCESS_TOLERANCE = 0.5  # block widths, the scene's default
+EARLY_WEIGHT = 0.25  # weight of each state before a plan's last in ``plan_cost``, the last one's being 1
 _SCALE = (1 / BW, 1 / BW, 1.0)  # table frame -> block widths
 
 
@@ -55,6 +56,20 @@ def goal_cost(positions: Tensor, goal: Tensor, valid: Tensor, tolerance: float =
     mean = (per_block * weights).sum(-1) / weights.sum().clamp_min(1)
     success = ((distances <= tolerance) | ~valid).all(-1)
     return mean - SUCCESS_BONUS * success.to(mean.dtype)
+
+
+def plan_cost(positions: Tensor, goal: Tensor, valid: Tensor) -> Tensor:
+    """Cost (B,) of each plan's predicted positions (B, H, K, 3): ``goal_cost`` of its last state, plus
+    ``EARLY_WEIGHT`` times that of each state before it, normalised.
+
+    The last state decides, so a plan may first set a block aside and lose ground for a step; the earlier states
+    break the ties among plans that end alike in favour of progress now (on the last state alone, the executed
+    first action of such plans could be anything, and the planner moved blocks back and forth).
+    """
+    horizon = positions.shape[1]
+    weights = positions.new_full((horizon,), EARLY_WEIGHT)
+    weights[-1] = 1.0
+    return (goal_cost(positions, goal, valid) * weights).sum(-1) / weights.sum()
 
 
 def match_goal(identity: np.ndarray, valid: np.ndarray, goal_identity: np.ndarray,

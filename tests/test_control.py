@@ -52,7 +52,8 @@ def without_timing(results: dict) -> dict:
 
 def test_cem_finds_the_optimum_of_a_quadratic():
     target = torch.tensor([[0.3, -0.6, 0.1, 0.8], [-0.2, 0.4, -0.5, 0.0]], dtype=torch.float64)  # (H, 4)
-    start = BoxPickPlace().initial(2, torch.ones(1, dtype=torch.bool), torch.zeros(1, 3), torch.ones(1, dtype=torch.bool))
+    one = torch.ones(1, dtype=torch.bool)
+    start = BoxPickPlace().initial(2, one, torch.zeros(1, 3), one, torch.zeros(1, 3))
     cem = CEM(CEMConfig(samples=300, iterations=8, min_std=0.001))
     result = cem.plan(lambda c: ((c - target) ** 2).sum((-1, -2)), start, torch.Generator().manual_seed(0))
     assert torch.allclose(result.best, target, atol=0.05)
@@ -64,7 +65,7 @@ def test_cem_learns_the_choice_and_its_own_place_per_choice():
     space = ObjectPickPlace()
     valid = torch.ones(3, dtype=torch.bool)
     goals = torch.tensor([[0.5, 0.5, 0.5], [-0.5, 0.0, 0.5], [0.0, -0.5, 0.5]], dtype=torch.float64)
-    start = space.initial(1, valid, goals, valid)
+    start = space.initial(1, valid, goals, valid, -goals)
     wanted = torch.tensor([-0.2, 0.2], dtype=torch.float64)  # object 1, placed 1.4 block widths from its goal
 
     def cost(c):
@@ -81,15 +82,17 @@ def test_cem_learns_the_choice_and_its_own_place_per_choice():
 def test_an_empty_slot_is_never_picked_even_after_a_warm_start():
     space = ObjectPickPlace()
     goals = torch.zeros(3, 3, dtype=torch.float64)
-    first = space.initial(2, torch.ones(3, dtype=torch.bool), goals, torch.ones(3, dtype=torch.bool))
+    positions = torch.tensor([[0.5, 0.0, 0.5], [0.0, 0.5, 0.5], [-0.5, 0.0, 0.5]], dtype=torch.float64)
+    first = space.initial(2, torch.ones(3, dtype=torch.bool), goals, torch.ones(3, dtype=torch.bool), positions)
     result = CEM(CEMConfig(samples=50, iterations=2)).plan(lambda c: c[:, :, 1].sum(-1), first,
                                                            torch.Generator().manual_seed(0))
     valid = torch.tensor([True, False, True])  # slot 1 no longer holds an object
-    start = result.distribution.shifted(space.initial(2, valid, goals, valid))
-    assert (start.probs[:, 1] == 0).all()
+    start = result.distribution.shifted(space.initial(2, valid, goals, valid, positions))
+    assert (start.probs[:, [1, 4]] == 0).all()  # neither towards its goal nor aside
     later = CEM(CEMConfig(samples=50, iterations=3)).plan(lambda c: c[:, :, 1].sum(-1), start,
                                                           torch.Generator().manual_seed(1))
-    assert (later.distribution.probs[:, 1] == 0).all() and (later.elites[..., 0] != 1).all()
+    assert (later.distribution.probs[:, [1, 4]] == 0).all()
+    assert (space.picked(later.elites, 3) != 1).all()
 
 
 def test_cem_config_rejects_bad_values():
@@ -100,7 +103,8 @@ def test_cem_config_rejects_bad_values():
 
 def test_mppi_weighting_plans_too():
     target = torch.tensor([[0.2, 0.2, -0.4, 0.4]], dtype=torch.float64)
-    start = BoxPickPlace().initial(1, torch.ones(1, dtype=torch.bool), torch.zeros(1, 3), torch.ones(1, dtype=torch.bool))
+    one = torch.ones(1, dtype=torch.bool)
+    start = BoxPickPlace().initial(1, one, torch.zeros(1, 3), one, torch.zeros(1, 3))
     result = CEM(CEMConfig(samples=200, iterations=8, mppi_temperature=0.05, min_std=0.001)).plan(
         lambda c: ((c - target) ** 2).sum((-1, -2)), start, torch.Generator().manual_seed(0))
     assert torch.allclose(result.best, target, atol=0.1)
@@ -108,11 +112,29 @@ def test_mppi_weighting_plans_too():
 
 def test_a_later_pick_of_a_moved_object_aims_where_the_plan_put_it():
     positions = torch.tensor([[0.1, 0.2, 0.5], [-0.3, 0.4, 0.5]], dtype=torch.float64)
-    candidates = torch.tensor([[[0, 0.5, 0.6], [0, -0.7, 0.1]], [[0, 0.5, 0.6], [1, 0.0, 0.0]]], dtype=torch.float64)
+    # choices 0, 1 place objects 0, 1 towards their goals, choices 2, 3 set them aside
+    candidates = torch.tensor([[[0, 0.5, 0.6], [2, -0.7, 0.1]], [[0, 0.5, 0.6], [1, 0.0, 0.0]]], dtype=torch.float64)
     actions = ObjectPickPlace().to_env(candidates, positions)  # (2, 2, 4)
     assert actions[0, 0].tolist() == [0.1, 0.2, 0.5, 0.6]
     assert actions[0, 1].tolist() == [0.5, 0.6, -0.7, 0.1]  # object 0 again: picked where step 1 placed it
     assert actions[1, 1].tolist() == [-0.3, 0.4, 0.0, 0.0]
+
+
+def test_setting_aside_starts_near_the_goal_clear_of_every_block_and_goal_place():
+    from control.actions import ASIDE_CLEARANCE
+    from control.goals import BW
+
+    positions = torch.tensor([[0.0, 0.0, 0.5], [0.3, 0.0, 0.5], [0.6, 0.6, 0.5]], dtype=torch.float64)
+    goals = torch.tensor([[-0.5, 0.5, 0.5], [-0.5, 0.5, 1.5], [0.5, -0.5, 0.5]], dtype=torch.float64)
+    valid = torch.tensor([True, True, False])  # the third slot is empty: neither it nor its goal counts
+    start = ObjectPickPlace().initial(2, valid, goals, valid, positions)
+    assert start.probs[0, :2].sum() == pytest.approx(0.75) and start.probs[0, 3:5].sum() == pytest.approx(0.25)
+    assert (start.probs[:, [2, 5]] == 0).all()
+    assert torch.equal(start.mean[0, 0], goals[0, :2])
+    aside = start.mean[0, 3:5]  # (2, 2) the aside place points of objects 0 and 1 (same goal place)
+    obstacles = torch.cat([positions[:2, :2], goals[:1, :2]])  # (3, 2)
+    assert (torch.cdist(aside, obstacles) >= ASIDE_CLEARANCE - 1e-9).all()
+    assert (aside - goals[:2, :2]).norm(dim=-1).max() < ASIDE_CLEARANCE + 0.25 * BW  # no farther than it must
 
 
 # --- goals ----------------------------------------------------------------------------------------------------
@@ -179,6 +201,28 @@ def test_the_oracle_planner_solves_a_two_block_goal():
         obs, _, terminated, truncated, info = env.step(agent.act(observer.observe(obs, info)).action)
         done = terminated or truncated
     assert info["is_success"], info["goal_distance"]
+
+
+def test_the_oracle_planner_first_clears_a_block_standing_by_a_goal_place():
+    from control.goals import BW
+    from control.observers import Observation
+
+    env = gym.make("daft/Stacking-v0", num_blocks=2, split="test", image_size=16)
+    env.reset(seed=0)
+    scene = env.unwrapped
+    # goal: block 0 at the table's centre, block 1 on it; block 1 stands 0.6 block widths from that place, so block 0
+    # cannot be put down there; block 0 waits at a corner
+    scene._set_blocks(np.array([[0.6, -0.6, 0.5], [0.6 * BW, 0.0, 0.5]]), np.zeros(2))
+    goal = np.array([[0.0, 0.0, 0.5], [0.0, 0.0, 1.5]])
+    positions = scene.block_positions()
+    ob = Observation(states=np.zeros((2, 12), np.float32), positions=positions, classes=np.zeros(2, np.int64),
+                     valid=np.ones(2, bool), goal=goal, has_goal=np.ones(2, bool))
+    model = SimulatorModel(scene)
+    agent = MPCAgent(model, ObjectPickPlace(), CEMConfig(samples=64, iterations=3), horizon=2)
+    agent.reset(0)
+    decision = agent.act(ob)
+    assert decision.picked == 1
+    assert np.linalg.norm(decision.action[2:]) > BW  # set aside, clear of block 0's place
 
 
 # --- the command ----------------------------------------------------------------------------------------------

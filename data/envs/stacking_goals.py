@@ -69,13 +69,33 @@ def goal_errors(positions: np.ndarray, goal: np.ndarray) -> np.ndarray:
     return np.linalg.norm(delta, axis=1)
 
 
+def _spot_grid() -> np.ndarray:
+    axis = np.linspace(-PLACEMENT_LIMIT, PLACEMENT_LIMIT, 29)  # a quarter of a block width apart
+    return np.stack(np.meshgrid(axis, axis), axis=-1).reshape(-1, 2)  # (841, 2)
+
+
+def _clearance(grid: np.ndarray, positions: np.ndarray, avoid: np.ndarray) -> np.ndarray:
+    """(n,) distance of each grid point (n, 2) from the nearest block (m, 3) or point of ``avoid`` (k, 2)."""
+    obstacles = np.concatenate([positions[:, :2], avoid])
+    if not len(obstacles):
+        return np.full(len(grid), np.inf)
+    return np.linalg.norm(grid[:, None] - obstacles[None], axis=-1).min(axis=1)
+
+
 def free_spot(positions: np.ndarray, avoid: np.ndarray) -> np.ndarray:
     """The point (2,) of a grid on the table farthest from every block and every point of ``avoid`` (k, 2)."""
-    axis = np.linspace(-PLACEMENT_LIMIT, PLACEMENT_LIMIT, 15)
-    grid = np.stack(np.meshgrid(axis, axis), axis=-1).reshape(-1, 2)  # (225, 2)
-    obstacles = np.concatenate([positions[:, :2], avoid])
-    clearance = np.linalg.norm(grid[:, None] - obstacles[None], axis=-1).min(axis=1)
-    return grid[np.argmax(clearance)]
+    grid = _spot_grid()
+    return grid[np.argmax(_clearance(grid, positions, avoid))]
+
+
+def clear_spots(positions: np.ndarray, avoid: np.ndarray, near: np.ndarray, clearance: float) -> np.ndarray:
+    """For each point of ``near`` (n, 2), the nearest point (n, 2) of a grid on the table at least ``clearance``
+    from every block (m, 3) and every point of ``avoid`` (k, 2); ``free_spot`` where no point is that clear."""
+    grid = _spot_grid()
+    clear = grid[_clearance(grid, positions, avoid) >= clearance]
+    if not len(clear):
+        return np.repeat(free_spot(positions, avoid)[None], len(near), axis=0)
+    return clear[np.linalg.norm(near[:, None] - clear[None], axis=-1).argmin(axis=1)]
 
 
 def scripted_action(positions: np.ndarray, goal: np.ndarray, tolerance: float) -> np.ndarray | None:
