@@ -69,9 +69,10 @@ def goal_errors(positions: np.ndarray, goal: np.ndarray) -> np.ndarray:
     return np.linalg.norm(delta, axis=1)
 
 
-def _spot_grid() -> np.ndarray:
-    axis = np.linspace(-PLACEMENT_LIMIT, PLACEMENT_LIMIT, 29)  # a quarter of a block width apart
-    return np.stack(np.meshgrid(axis, axis), axis=-1).reshape(-1, 2)  # (841, 2)
+def _spot_grid(n: int) -> np.ndarray:
+    """(n * n, 2) points of the placement square."""
+    axis = np.linspace(-PLACEMENT_LIMIT, PLACEMENT_LIMIT, n)
+    return np.stack(np.meshgrid(axis, axis), axis=-1).reshape(-1, 2)
 
 
 def _clearance(grid: np.ndarray, positions: np.ndarray, avoid: np.ndarray) -> np.ndarray:
@@ -84,14 +85,14 @@ def _clearance(grid: np.ndarray, positions: np.ndarray, avoid: np.ndarray) -> np
 
 def free_spot(positions: np.ndarray, avoid: np.ndarray) -> np.ndarray:
     """The point (2,) of a grid on the table farthest from every block and every point of ``avoid`` (k, 2)."""
-    grid = _spot_grid()
+    grid = _spot_grid(15)
     return grid[np.argmax(_clearance(grid, positions, avoid))]
 
 
 def clear_spots(positions: np.ndarray, avoid: np.ndarray, near: np.ndarray, clearance: float) -> np.ndarray:
     """For each point of ``near`` (n, 2), the nearest point (n, 2) of a grid on the table at least ``clearance``
     from every block (m, 3) and every point of ``avoid`` (k, 2); ``free_spot`` where no point is that clear."""
-    grid = _spot_grid()
+    grid = _spot_grid(29)  # a quarter of a block width apart
     clear = grid[_clearance(grid, positions, avoid) >= clearance]
     if not len(clear):
         return np.repeat(free_spot(positions, avoid)[None], len(near), axis=0)
