@@ -10,7 +10,6 @@ are computed from those files only, and equal those of an uninterrupted run (up 
 from __future__ import annotations
 
 import json
-import multiprocessing as mp
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -28,7 +27,7 @@ from control.cem import CEMConfig
 from control.models import NoChangeModel, SimulatorModel, WorldModelPlanner
 from control.observers import SymbolicObserver
 from data.envs.stacking_goals import goal_errors
-from data.errors import workers_leave_interrupts
+from data.errors import worker_pool
 from data.output import writing
 
 REFERENCE_MODELS = ("random", "scripted")  # policies that read the simulator, no planning model
@@ -236,8 +235,6 @@ def run_jobs(settings: BenchmarkSettings, jobs: list, out: Path, workers: int, t
             write_json(episode_path(out, settings, model, seed, blocks, index), record)
             yield record
         return
-    with workers_leave_interrupts():
-        pool = mp.get_context("spawn").Pool(workers, _init_worker, (settings, threads, readout))
-    with pool:
+    with worker_pool(workers, _init_worker, (settings, threads, readout)) as pool:
         yield from pool.imap_unordered(_run_one, jobs)
 

@@ -9,12 +9,16 @@ keeps its traceback.
 from __future__ import annotations
 
 import argparse
+import multiprocessing as mp
 import os
 import signal
 import sys
+import threading
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from typing import NoReturn
+from multiprocessing.pool import Pool
+from typing import Any, NoReturn
 
 EXIT_USER_ERROR = 2
 EXIT_INTERRUPTED = 130  # 128 + SIGINT, as a shell reports a command stopped by Ctrl-C
@@ -58,6 +62,28 @@ def workers_leave_interrupts() -> Iterator[None]:
         yield
     finally:
         signal.signal(signal.SIGINT, previous)
+
+
+def worker_pool(processes: int, initializer: Callable[..., object] | None = None, initargs: tuple[Any, ...] = ()) -> Pool:
+    """A pool of spawned workers that leave Ctrl-C to the parent and end when the parent does.
+
+    A worker that outlived a killed command would finish its job and write it into the command's output folder,
+    where a rerun with other settings (after ``--overwrite`` cleared the folder) would take it for its own.
+    """
+    with workers_leave_interrupts():
+        return mp.get_context("spawn").Pool(processes, _start_worker, (os.getpid(), initializer, initargs))
+
+
+def _start_worker(parent: int, initializer: Callable[..., object] | None, initargs: tuple[Any, ...]) -> None:
+    threading.Thread(target=_end_with, args=(parent,), daemon=True).start()
+    if initializer is not None:
+        initializer(*initargs)
+
+
+def _end_with(parent: int) -> None:
+    while os.getppid() == parent:  # an orphan is handed to another process
+        time.sleep(0.5)
+    os._exit(EXIT_INTERRUPTED)
 
 
 class Parser(argparse.ArgumentParser):

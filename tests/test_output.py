@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import lightning.pytorch as pl
@@ -129,3 +130,29 @@ def test_the_guard_stops_a_runaway_loss_and_lets_a_normal_run_finish(tmp_path):
     assert _fit(0.05, tmp_path).global_step == 60
     with pytest.raises(DivergenceError, match="training diverged at step"):
         _fit(3.0, tmp_path)  # SGD far past the stable rate: the loss grows geometrically, still finite at first
+
+
+def test_pool_workers_end_when_their_parent_is_killed(tmp_path):
+    """A worker that outlived a killed command would go on writing into the command's outputs."""
+    code = ("import sys, time\n"
+            "from data.errors import worker_pool\n"
+            "if __name__ == '__main__':\n"
+            "    pool = worker_pool(1)\n"
+            "    print(pool.apply(__import__('os').getpid), flush=True)\n"
+            "    pool.apply_async(time.sleep, (60,))\n"
+            "    time.sleep(60)\n")
+    script = tmp_path / "parent.py"
+    script.write_text(code)
+    parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True,
+                              cwd=Path(__file__).resolve().parents[1])
+    worker = int(parent.stdout.readline())
+    parent.kill()
+    parent.wait()
+    for _ in range(40):  # the worker polls every half second
+        try:
+            os.kill(worker, 0)
+        except ProcessLookupError:
+            return
+        time.sleep(0.25)
+    os.kill(worker, 9)
+    pytest.fail("the worker outlived its parent by 10 s")

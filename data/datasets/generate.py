@@ -12,7 +12,6 @@ the output's lock (:class:`data.output.OutputLock`) from its first check to the 
 from __future__ import annotations
 
 import json
-import multiprocessing as mp
 import os
 import shutil
 import zipfile
@@ -29,7 +28,7 @@ import data  # noqa: F401  (registers the scene ids in spawned workers)
 from data.datasets.episode import collect_episode, episode_seeds
 from data.datasets.schema import SCHEMA_VERSION
 from data.datasets.store import DatasetError, read_attrs, write_dataset
-from data.errors import UserError, workers_leave_interrupts
+from data.errors import UserError, worker_pool
 from data.output import OutputError, OutputLock
 
 
@@ -183,9 +182,7 @@ def _generate(settings: GenerationSettings, out: Path, largest: gym.Env, workers
     with tqdm(total=settings.episodes, initial=settings.episodes - len(todo), unit="episode", desc=out.name,
               disable=not progress) as bar:
         if workers > 1 and len(jobs) > 1:
-            with workers_leave_interrupts():
-                pool = mp.get_context("spawn").Pool(workers)
-            with pool:
+            with worker_pool(workers) as pool:
                 for _ in pool.imap_unordered(_write_episode, jobs):
                     bar.update()
         else:
