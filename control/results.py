@@ -30,6 +30,14 @@ def _mean(values: Iterable[float]) -> float | None:
     return float(np.mean(values)) if values else None
 
 
+STACKED_Z = 1.0  # block widths: a block resting higher than this came to rest on another block
+
+
+def _median(values: Iterable[float]) -> float | None:
+    values = [v for v in values if v is not None and np.isfinite(v)]
+    return float(np.median(values)) if values else None
+
+
 def summarise(records: list[dict[str, Any]], settings: BenchmarkSettings) -> list[dict[str, Any]]:
     """One row per (model, blocks) in the settings' order, from the episode records."""
     rows = []
@@ -52,6 +60,10 @@ def summarise(records: list[dict[str, Any]], settings: BenchmarkSettings) -> lis
                 "seconds_per_action": _mean(r["seconds_per_action"] for r in eps),
                 # planners only: how far the model's expectation was from what happened
                 "landing_error": _mean(s.get("landing_error") for s in steps),
+                # where a model's stacking fails: the height of a block that lands on another one
+                "stacked_landing_z_error": _median(abs(s["predicted_landing"][2] - s["real_landing"][2])
+                                                   for s in steps if s.get("predicted_landing") is not None
+                                                   and s["real_landing"][2] > STACKED_Z),
                 "distance_gap": _mean(s["distance"] - s["predicted_distance"] for s in steps
                                       if s.get("predicted_distance") is not None),
             })

@@ -173,6 +173,24 @@ def test_the_cost_weighs_a_tower_bottom_by_what_it_carries_and_rewards_each_plac
              for d in (0.6, 0.4, 0.2)]
     assert costs[0] - costs[1] > costs[1] - costs[2] + 0.1
 
+def test_the_rows_give_the_landing_height_error_where_a_block_lands_on_another():
+    from control.evaluate import BenchmarkSettings
+    from control.results import summarise
+
+    def step(predicted_z, real_z):
+        return {"action": [0.0] * 4, "moved": 0, "distance": 1.0, "predicted_distance": 1.0,
+                "predicted_landing": [0.0, 0.0, predicted_z], "real_landing": [0.0, 0.0, real_z], "landing_error": 0.0}
+
+    record = {"model": "m", "blocks": 2, "episode": 0, "eval_seed": 0, "success": False, "steps": 3,
+              "final_distance": 1.0, "seconds_per_action": 0.1,
+              "step_log": [step(0.5, 1.5), step(0.5, 0.5), step(2.0, 2.5)]}  # on a block, on the table, on a block
+    rows = summarise([record], BenchmarkSettings(models=("m",), blocks=(2,), episodes=1))
+    assert rows[0]["stacked_landing_z_error"] == pytest.approx(0.75)  # median of 1.0 and 0.5; the table move left out
+    no_landing = {**record, "step_log": [{"action": [0.0] * 4, "moved": 0, "distance": 1.0}]}
+    assert summarise([no_landing], BenchmarkSettings(models=("m",), blocks=(2,), episodes=1))[0][
+        "stacked_landing_z_error"] is None
+
+
 # --- the oracle planner ---------------------------------------------------------------------------------------
 
 def test_the_simulator_model_predicts_the_real_step_and_restores_the_scene():
