@@ -16,8 +16,9 @@ demo: $(STAMP)
 	$(BIN)/daft-control stacking --preset quick --out outputs/demo/control \
 		--rerun outputs/demo/control/plans.rrd --overwrite
 
-# Rebuilds the world model that `make demo` plans with (control/checkpoints/stacking_daft.ckpt): symbolic
-# stacking data, then steps 1, 2.1 and 2.2 (about 15 minutes on 2 cores).
+# Rebuilds the world model that `make demo` plans with (control/checkpoints/stacking_daft.ckpt) and the shipped GNN
+# baseline (control/checkpoints/stacking_gnn.ckpt): symbolic stacking data, then steps 1, 2.1 and 2.2 (about 15
+# minutes on 2 cores).
 WM := outputs/wm_scenes
 demo-models: $(STAMP)
 	$(BIN)/daft-data generate stacking --image-size 32 --workers 2 --num-blocks 1 --episodes 200 --steps 10 --seed 10 --out $(WM)/stacking_single.h5
@@ -29,6 +30,7 @@ demo-models: $(STAMP)
 		--hidden mass --context 10 --horizon 10 --seeds 0 --out outputs/wm_control --threads 1 --resume --overwrite \
 		--no-residual --no-self-edges --effect-masks hard --models "GNN baseline" "MLP baseline"
 	$(BIN)/python -m control.export outputs/wm_control/seed0/step22/last.ckpt control/checkpoints/stacking_daft.ckpt --overwrite
+	$(BIN)/python -m control.export outputs/wm_control/seed0/gnn/last.ckpt control/checkpoints/stacking_gnn.ckpt --overwrite
 
 test: $(STAMP)
 	$(BIN)/ruff check .

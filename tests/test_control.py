@@ -381,9 +381,10 @@ def test_a_later_run_adds_to_the_episodes_already_there(tmp_path, capsys):
         ("scripted", 2, 2), ("scripted", 3, 2), ("random", 2, 2), ("random", 3, 2)]
 
 
-def test_the_shipped_demo_model_is_small_loads_and_plans():
-    assert DEMO_MODEL.stat().st_size < 5e6  # made by `make demo-models`
-    planner = WorldModelPlanner.load(DEMO_MODEL)
+@pytest.mark.parametrize("shipped", [DEMO_MODEL, Path("control/checkpoints/stacking_gnn.ckpt")], ids=["daft", "gnn"])
+def test_the_shipped_stacking_models_are_small_load_and_plan(shipped):
+    assert shipped.stat().st_size < 5e6  # made by `make demo-models`
+    planner = WorldModelPlanner.load(shipped)
     assert {"x", "y", "z"} <= set(planner.attribute_names)
     states = torch.zeros(3, len(planner.attribute_names))
     predicted = planner.predict(states, torch.zeros(3, dtype=torch.long), torch.ones(3, dtype=torch.bool),
