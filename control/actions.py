@@ -5,15 +5,14 @@ in the table frame, and gives the search distribution CEM starts from.
 
 - ``ObjectPickPlace`` (the default, OP3's object-oriented action): a categorical over the objects present for the
   pick, whose pick point is that object's position, plus a Gaussian place point per choice. Each object is two
-  choices: towards its goal (the place points start around it), or aside (they start around the point nearest
-  its goal that is clear of every block and goal place). A pick of an object that an earlier step of the same candidate
-  moved aims at that step's place point, where the plan left it.
-
-Why an aside choice: a block standing within about 1.4 block widths of a goal place (closer than two rotated
-blocks can stand side by side) stops the gripper from putting the place's block there, and a block carried to its
-goal tower's top cannot clear it. Place points drawn around the goals almost never clear the place, so the plan
-built on a block that had landed off its place (``docs/experiments/2026-12-24-stacking-planner-oracle.md``).
+  choices: towards its goal (the place points start around it), or aside (they start around the point nearest its
+  goal that is clear of every block and goal place). A pick of an object that an earlier step of the same
+  candidate moved aims at that step's place point, where the plan left it.
 - ``BoxPickPlace``: the raw four numbers, a Gaussian over all of them (the baseline parameterisation).
+
+Why an aside choice: a block standing on or beside a goal place stops the gripper from putting that place's block
+down there, and place points drawn around the goals almost never move it out of the way, so the plan built on a
+block that had landed off its place (``docs/experiments/2026-12-24-stacking-planner-oracle.md``).
 """
 
 from __future__ import annotations
