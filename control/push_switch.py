@@ -9,7 +9,6 @@ with one row per test setting.
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -22,13 +21,10 @@ from control.push_switch_envs import COL, FEATURES, ImaginedPushSwitch, RealPush
 from control.results import wilson_interval
 from control.set_policy import POOLINGS, SetGaussianActorCritic
 from control.sprites import (
-    CURVE_FILE,
     POLICY_FILE,
-    RESULTS_FILE,
     START_POOL,
     curve_recorder,
     load_world_model,
-    plot_curve,
     transitions_in,
     write_run,
 )
@@ -117,8 +113,7 @@ def train(settings: PushSwitchSettings, out: Path, progress: bool = True) -> dic
         raise UserError(f"--pooling must be one of {POOLINGS}, got {settings.pooling!r}")
     if settings.model == "scripted":  # nothing to train: the run records the reference controller
         results = {"settings": asdict(settings), "curve": [], "real_steps": 0, "imagined_steps": 0}
-        write_run(out, {RESULTS_FILE: lambda p: p.write_text(json.dumps(results, indent=1)),
-                        POLICY_FILE: lambda p: torch.save({"model": "scripted"}, p)})
+        write_run(out, results, {"model": "scripted"})
         return results
     torch.manual_seed(settings.seed)
     config = settings.ppo_config()
@@ -152,9 +147,7 @@ def train(settings: PushSwitchSettings, out: Path, progress: bool = True) -> dic
     where = f"imagination in {'/'.join(Path(settings.model).parts[-2:])}" if settings.imagined else "the real scenes"
     saved = {"state_dict": policy.state_dict(), "theta_dim": policy.theta_dim, "pooling": settings.pooling,
              "model": settings.model}
-    write_run(out, {CURVE_FILE: lambda p: plot_curve(curve, p, f"Push & Switch training tasks, PPO in {where}"),
-                    RESULTS_FILE: lambda p: p.write_text(json.dumps(results, indent=1)),
-                    POLICY_FILE: lambda p: torch.save(saved, p)})
+    write_run(out, results, saved, curve, f"Push & Switch training tasks, PPO in {where}")
     return results
 
 

@@ -13,6 +13,7 @@ from control.evaluate import REFERENCE_MODELS, BenchmarkSettings
 from data.output import writing
 
 WILSON_Z = 1.959964  # 95% two-sided
+STACKED_Z = 1.0  # block widths: a block resting higher than this came to rest on another block
 
 
 def wilson_interval(successes: int, n: int, z: float = WILSON_Z) -> tuple[float, float]:
@@ -25,16 +26,17 @@ def wilson_interval(successes: int, n: int, z: float = WILSON_Z) -> tuple[float,
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
+def _finite(values: Iterable[float]) -> list[float]:
+    return [v for v in values if v is not None and np.isfinite(v)]
+
+
 def _mean(values: Iterable[float]) -> float | None:
-    values = [v for v in values if v is not None and np.isfinite(v)]
+    values = _finite(values)
     return float(np.mean(values)) if values else None
 
 
-STACKED_Z = 1.0  # block widths: a block resting higher than this came to rest on another block
-
-
 def _median(values: Iterable[float]) -> float | None:
-    values = [v for v in values if v is not None and np.isfinite(v)]
+    values = _finite(values)
     return float(np.median(values)) if values else None
 
 

@@ -183,14 +183,16 @@ def train(settings: TrainSettings, out: Path, progress: bool = True, readout: di
         where += f",\nreal scenes seen through the slots of {settings.perception}"
     saved = {"state_dict": policy.state_dict(), "theta_dim": policy.theta_dim, "task": settings.task,
              "model": settings.model}
-    write_run(out, {CURVE_FILE: lambda p: plot_curve(curve, p, f"{settings.task}, PPO in {where}"),
-                    RESULTS_FILE: lambda p: p.write_text(json.dumps(results, indent=1)),
-                    POLICY_FILE: lambda p: torch.save(saved, p)})
+    write_run(out, results, saved, curve, f"{settings.task}, PPO in {where}")
     return results
 
 
-def write_run(out: Path, files: dict) -> None:
-    """Write each ``{name: writer(path)}`` into ``out``, whole or not at all (a temporary name, then a rename)."""
+def write_run(out: Path, results: dict, policy: dict, curve: list[dict] | None = None, title: str = "") -> None:
+    """A run's files in ``out``: ``results.json``, the policy checkpoint and, with ``curve``, the learning curve
+    titled ``title``; each whole or not at all (a temporary name, then a rename)."""
+    files = {} if curve is None else {CURVE_FILE: lambda p: plot_curve(curve, p, title)}
+    files[RESULTS_FILE] = lambda p: p.write_text(json.dumps(results, indent=1))
+    files[POLICY_FILE] = lambda p: torch.save(policy, p)
     out.mkdir(parents=True, exist_ok=True)
     for name, write in files.items():
         tmp = temporary_name(out / name)

@@ -54,7 +54,7 @@ def run_command(prog: str, body: Callable[[], object], interrupted: str = "nothi
 
 
 @contextmanager
-def workers_leave_interrupts() -> Iterator[None]:
+def _workers_leave_interrupts() -> Iterator[None]:
     """Start worker processes in this block: they leave Ctrl-C to the parent, which ends the pool (a worker would
     print a traceback). An ignored signal stays ignored through the workers' start, from their first instruction."""
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -64,13 +64,14 @@ def workers_leave_interrupts() -> Iterator[None]:
         signal.signal(signal.SIGINT, previous)
 
 
-def worker_pool(processes: int, initializer: Callable[..., object] | None = None, initargs: tuple[Any, ...] = ()) -> Pool:
+def worker_pool(processes: int, initializer: Callable[..., object] | None = None,
+                initargs: tuple[Any, ...] = ()) -> Pool:
     """A pool of spawned workers that leave Ctrl-C to the parent and end when the parent does.
 
     A worker that outlived a killed command would finish its job and write it into the command's output folder,
     where a rerun with other settings (after ``--overwrite`` cleared the folder) would take it for its own.
     """
-    with workers_leave_interrupts():
+    with _workers_leave_interrupts():
         return mp.get_context("spawn").Pool(processes, _start_worker, (os.getpid(), initializer, initargs))
 
 
